@@ -1,0 +1,32 @@
+"""canon: learned non-rigid shape matching by canonical embeddings (Sharma & Ovsjanikov).
+
+Public API (imported lazily, so ``import canon`` is cheap)::
+
+    model = canon.load_model("checkpoints/synthetic_full.pt")
+    phi_x = canon.embed(model, points_x)              # (n_x, k) float32
+    map_xy = canon.match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
+    canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
+    canon.nearest_neighbors(A, B)                     # (n,) int64
+"""
+from importlib import import_module
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "load_model": "canon.api",
+    "embed": "canon.api",
+    "match": "canon.api",
+    "CheckpointError": "canon.api",
+    "softmap_apply": "canon.softmap",
+    "nearest_neighbors": "canon.neighbors",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'canon' has no attribute {name!r}")

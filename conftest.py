@@ -1,0 +1,43 @@
+"""Shared small fixtures for ``tests/`` and ``benchmarks/``: deterministic and fast."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session")
+def icosphere():
+    """Unit icosphere, 2 subdivisions: V (162, 3) float64, F (320, 3) int64."""
+    from data_tools.sources.toy import icosphere as make
+
+    return make(2)
+
+
+@pytest.fixture(scope="session")
+def square():
+    """The unit square as two triangles: V (4, 3) float64, F (2, 3) int64."""
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
+    F = np.array([[0, 1, 2], [0, 2, 3]], np.int64)
+    return V, F
+
+
+@pytest.fixture(scope="session")
+def shape_pair():
+    """Two toy bodies sharing topology (642 vertices), exact symmetry, identity ground truth."""
+    from data_tools.sources.toy import build_shape
+
+    return build_shape(0, 0, 3, "test"), build_shape(1, 0, 3, "test")
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """Path of a small prepared dataset made by the real pipeline (``prepare toy``).
+
+    Splits train 12 / val 3 / test 3; 642-vertex shapes sharing one topology; exact ``sym``;
+    graph geodesics for val and test.
+    """
+    from data_tools.prepare import main
+
+    out = tmp_path_factory.mktemp("tiny_dataset")
+    main(["toy", "--out", str(out), "--geodesics", "graph", "--no-progress"])
+    return out

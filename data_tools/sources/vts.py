@@ -1,0 +1,154 @@
+"""Folders laid out as ``off/*.off`` + ``corres/*.vts`` (FAUST_r, TOSCA_r, and alike).
+
+Layout (``../shared/datasets/README.md``): ``off/NAME.off``; ``corres/NAME.vts``, the
+1-based vertex of NAME that is reference sample i (line i); optionally
+``corres/NAME.sym.vts``, the 1-based vertex that is the left-right counterpart of sample i;
+``corres/sampleID.vts`` or ``corres/CLASS_sampleID.vts`` name the reference sampling.
+
+Sources:
+
+- ``vts``: any such folder. With no ``--split-file`` every shape goes into one split ``test``.
+  ``--classes prefix`` groups shapes by their name without trailing digits, and pairs are then
+  evaluated within a class only.
+- ``faust_r``: 000-079 train (the last 8 of them carved out as ``val``), 080-099 test.
+- ``tosca_r``: classes from the name prefix, correspondences only within a class; every shape
+  in ``test`` (TOSCA_r has no learning split of its own).
+
+The symmetry is the given ``*.sym.vts`` on samples, extended to every vertex through
+:func:`data_tools.symmetry.symmetry_from_samples`.
+"""
+from __future__ import annotations
+
+import json
+import re
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from ..cache import input_key
+from ..io import ShapeFileError, read_mesh, read_vts
+from ..shape import Shape, mesh_area, nearest_sample_map
+from . import Plan, ShapeTask
+
+HELP = "a folder of off/*.off + corres/*.vts (presets: faust_r, tosca_r)"
+HELPS = {
+    "vts": HELP,
+    "faust_r": "FAUST_r: 000-071 train, 072-079 val, 080-099 test",
+    "tosca_r": "TOSCA_r: 76 shapes, 8 classes from the name prefix, all in test",
+}
+
+PRESETS = {
+    "vts": {"classes": "none", "val_count": 0},
+    "faust_r": {"classes": "none", "val_count": 8},
+    "tosca_r": {"classes": "prefix", "val_count": 0},
+}
+
+
+def add_arguments(parser) -> None:
+    """Options of the vts sources."""
+    parser.add_argument("--root", required=True, type=Path,
+                        help="the raw folder holding off/ and corres/")
+    parser.add_argument("--split-file", type=Path, default=None,
+                        help="JSON {split: [names]} (vts only; default: all shapes in 'test')")
+    parser.add_argument("--classes", choices=["none", "prefix"], default=None,
+                        help="group shapes into classes by name prefix (default per preset)")
+
+
+def class_of(name: str) -> str:
+    """Class of a shape from its name: the name without trailing digits (``cat10`` -> ``cat``)."""
+    return re.sub(r"\d+$", "", name)
+
+
+def _shape_names(root: Path) -> list[str]:
+    off = root / "off"
+    if not off.is_dir():
+        raise ShapeFileError(root, "no off/ folder (expected off/*.off + corres/*.vts)")
+    names = sorted(p.stem for p in off.glob("*.off"))
+    if not names:
+        raise ShapeFileError(off, "no .off files")
+    return names
+
+
+def _splits(source: str, names: list[str], split_file: Path | None) -> dict[str, list[str]]:
+    if split_file is not None:
+        try:
+            splits = json.loads(Path(split_file).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ShapeFileError(split_file, f"unreadable split file ({e})") from e
+        unknown = sorted({n for v in splits.values() for n in v} - set(names))
+        if unknown:
+            raise ShapeFileError(split_file, f"names not in off/: {unknown[:5]}")
+        return {k: list(v) for k, v in splits.items()}
+    if source == "faust_r":
+        ids = {n: int(n.rsplit("_", 1)[-1]) for n in names}
+        train = [n for n in names if ids[n] < 80]
+        test = [n for n in names if ids[n] >= 80]
+        k = PRESETS["faust_r"]["val_count"]
+        return {"train": train[:-k], "val": train[-k:], "test": test}
+    return {"test": list(names)}
+
+
+def _sample_file(root: Path, cls: str) -> Path | None:
+    for p in (root / "corres" / f"{cls}_sampleID.vts", root / "corres" / "sampleID.vts"):
+        if p.is_file():
+            return p
+    return None
+
+
+def build_shape(name: str, root: str, cls: str) -> Shape:
+    """Read one shape of a vts folder (mesh, samples, symmetry) into a :class:`Shape`."""
+    from ..symmetry import symmetry_from_samples
+
+    root = Path(root)
+    V, F = read_mesh(root / "off" / f"{name}.off")
+    n = len(V)
+    corr = read_vts(root / "corres" / f"{name}.vts", n_vertices=n)
+    sample_file = _sample_file(root, cls)
+    if sample_file is not None:
+        ref_len = len(read_vts(sample_file))
+        if ref_len != len(corr):
+            raise ShapeFileError(root / "corres" / f"{name}.vts",
+                                 f"{len(corr)} samples, but {sample_file.name} has {ref_len}")
+    ref_map = nearest_sample_map(V, corr)
+    sym = None
+    sym_path = root / "corres" / f"{name}.sym.vts"
+    if sym_path.is_file():
+        sym_samples = read_vts(sym_path, n_vertices=n, length=len(corr))
+        sym = symmetry_from_samples(n, corr, sym_samples, ref_map)
+    return Shape(name=name, points=V.astype(np.float32), faces=F, corr=corr, ref_map=ref_map,
+                 sym=sym, area=mesh_area(V, F), cls=cls)
+
+
+def _file_bytes(*paths: Path) -> list[bytes]:
+    return [p.read_bytes() if p.is_file() else b"" for p in paths]
+
+
+def plan(args) -> Plan:
+    """Plan a vts-folder source: one task per ``off/*.off``."""
+    source = args.source
+    preset = PRESETS[source]
+    root = Path(args.root).resolve()
+    classes = args.classes or preset["classes"]
+    names = _shape_names(root)
+    splits = _splits(source, names, getattr(args, "split_file", None))
+    split_of = {n: s for s, ns in splits.items() for n in ns}
+    params = {"root": str(root), "classes": classes, "splits": "preset" if args.split_file is None
+              else str(args.split_file)}
+    tasks = []
+    for name in names:
+        if name not in split_of:
+            continue
+        cls = class_of(name) if classes == "prefix" else ""
+        c = root / "corres"
+        files = _file_bytes(root / "off" / f"{name}.off", c / f"{name}.vts", c / f"{name}.sym.vts")
+        key = input_key(source, name, cls, *files)
+        tasks.append(ShapeTask(name=name, split=split_of[name], key=key, cls=cls,
+                               build=partial(build_shape, name, str(root), cls)))
+    has_sym = all((root / "corres" / f"{t.name}.sym.vts").is_file() for t in tasks)
+    symmetry = ({"method": "given", "from": "corres/*.sym.vts",
+                 "extension": "each vertex takes the counterpart of its nearest sample"}
+                if has_sym else {"method": "none"})
+    return Plan(tasks=tasks, splits=splits, pairing="class" if classes == "prefix" else "all",
+                params=params, symmetry=symmetry,
+                eval_splits=tuple(s for s in ("val", "test") if s in splits))

@@ -1,0 +1,31 @@
+"""canon: learned non-rigid shape matching by canonical embeddings."""
+from setuptools import find_packages, setup
+
+setup(
+    name="canon",
+    version="0.1.0",
+    description="Learning Canonical Embedding for Non-rigid Shape Matching (Sharma & Ovsjanikov)",
+    long_description=open("README.md", encoding="utf-8").read(),
+    long_description_content_type="text/markdown",
+    license="Apache-2.0",
+    python_requires=">=3.10",
+    packages=find_packages(include=["canon", "canon.*", "geodesics", "geodesics.*",
+                                    "data_tools", "data_tools.*"]),
+    package_data={"canon": ["configs/*.yaml"]},
+    install_requires=[
+        "torch>=2.1,<2.15",
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "numba>=0.58",
+        "libigl>=2.5",
+        "pymeshlab>=2023.12",
+        "potpourri3d>=1.0",
+        "tqdm>=4.60",
+        "matplotlib>=3.7",
+        "pyyaml>=6.0",
+        "anny==0.6.2",
+    ],
+    extras_require={
+        "test": ["pytest>=7", "pytest-benchmark>=4"],
+    },
+)

@@ -1,0 +1,191 @@
+"""The prepared-dataset cache and ``python -m data_tools.prepare``."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data_tools import prepare
+from data_tools.cache import CacheError, PreparedDataset, write_shape
+from data_tools.io import ShapeFileError, write_mesh, write_vts
+from data_tools.shape import ground_truth_map, sample_ground_truth
+
+DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
+
+
+def _toy(out, *extra):
+    prepare.main(["toy", "--out", str(out), "--count", "4", "--val-count", "1",
+                  "--test-count", "2", "--subdivisions", "2", "--no-progress", *extra])
+    return PreparedDataset(out)
+
+
+def test_toy_dataset_reads_back(tmp_path):
+    ds = _toy(tmp_path / "d")
+    assert ds.names("train") == ["toy_000", "toy_001", "toy_002", "toy_003"]
+    assert ds.pairs("test") == [("toy_005", "toy_006"), ("toy_006", "toy_005")]
+    x, y = ds.shape("toy_000"), ds.shape("toy_001")
+    assert x.points.dtype == np.float32 and x.faces.dtype == np.int64
+    np.testing.assert_array_equal(ground_truth_map(x, y), np.arange(x.n))
+    assert np.array_equal(x.sym[x.sym], np.arange(x.n)) and (x.sym != np.arange(x.n)).any()
+    src, dst = sample_ground_truth(x, y)
+    assert len(src) == x.n
+    assert ds.manifest["symmetry"]["method"] == "template-reflection"
+    assert ds.manifest["params"]["count"] == 4
+
+
+def test_rerun_does_no_work(tmp_path, monkeypatch):
+    _toy(tmp_path / "d")
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "d" / "shapes").iterdir()}
+    calls = []
+    import data_tools.sources.toy as toy
+
+    real = toy.build_shape
+    monkeypatch.setattr(toy, "build_shape", lambda *a: calls.append(a) or real(*a))
+    _toy(tmp_path / "d")
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "d" / "shapes").iterdir()}
+    assert before == after and calls == []
+
+
+def test_interrupted_prepare_resumes_to_the_same_manifest(tmp_path, monkeypatch):
+    ref = _toy(tmp_path / "ref").manifest
+    import data_tools.cache as cache
+
+    real = cache.np.savez
+    count = {"n": 0}
+
+    def crash(path, **arrays):  # the third shape write dies half-way through
+        count["n"] += 1
+        if count["n"] == 3:
+            Path(path).write_bytes(b"PK\x03\x04 partial")
+            raise KeyboardInterrupt
+        real(path, **arrays)
+
+    monkeypatch.setattr(cache.np, "savez", crash)
+    with pytest.raises(KeyboardInterrupt):
+        _toy(tmp_path / "d")
+    monkeypatch.setattr(cache.np, "savez", real)
+    shapes = sorted(p.name for p in (tmp_path / "d" / "shapes").iterdir())
+    assert shapes == ["toy_000.npz", "toy_001.npz"]  # no partial file left behind
+    got = _toy(tmp_path / "d").manifest
+    ref.pop("command"), got.pop("command")
+    assert got == ref
+
+
+def test_hash_mismatch_names_the_rebuild_command(tmp_path):
+    ds = _toy(tmp_path / "d")
+    shape = ds.shape("toy_001")
+    shape.points[0] += 1
+    write_shape(tmp_path / "d" / "shapes" / "toy_001.npz", shape, "k")
+    with pytest.raises(CacheError, match=r"hash mismatch.*python -m data_tools\.prepare toy"):
+        PreparedDataset(tmp_path / "d").shape("toy_001")
+
+
+def test_truncated_shape_file(tmp_path):
+    _toy(tmp_path / "d")
+    p = tmp_path / "d" / "shapes" / "toy_002.npz"
+    p.write_bytes(p.read_bytes()[:100])
+    with pytest.raises(CacheError, match="toy_002.npz: unreadable"):
+        PreparedDataset(tmp_path / "d").shape("toy_002")
+
+
+def test_wrong_version_and_corrupt_manifest(tmp_path):
+    _toy(tmp_path / "d")
+    m = tmp_path / "d" / "manifest.json"
+    data = json.loads(m.read_text())
+    data["format_version"] = 99
+    m.write_text(json.dumps(data))
+    with pytest.raises(CacheError, match="format version 99.*rebuild"):
+        PreparedDataset(tmp_path / "d")
+    m.write_text("{not json")
+    with pytest.raises(CacheError, match="corrupt manifest"):
+        PreparedDataset(tmp_path / "d")
+    with pytest.raises(CacheError, match="not a prepared dataset"):
+        PreparedDataset(tmp_path / "nothing")
+
+
+def test_missing_geodesics_says_which_command(tmp_path):
+    ds = _toy(tmp_path / "d")
+    with pytest.raises(CacheError, match="--geodesics exact"):
+        ds.geodesics("toy_005")
+
+
+def test_geodesics_are_cached_for_eval_splits(tmp_path):
+    ds = _toy(tmp_path / "d", "--geodesics", "graph")
+    assert ds.geodesics_method == "graph"
+    assert not ds.has_geodesics("toy_000") and ds.has_geodesics("toy_005")
+    D = ds.geodesics("toy_005")
+    assert D.shape == (ds.shape("toy_005").n,) * 2 and D.dtype == np.float32
+    assert np.all(np.diag(D) == 0) and np.isfinite(D).all()
+
+
+def test_bad_parameters(tmp_path):
+    with pytest.raises(SystemExit):
+        prepare.main(["toy", "--out", str(tmp_path / "d"), "--count", "0"])
+    with pytest.raises(SystemExit):
+        prepare.main(["nosuchsource", "--out", str(tmp_path / "d")])
+    ro = tmp_path / "ro"
+    ro.write_text("a file, not a folder")
+    with pytest.raises(SystemExit, match="cannot write"):
+        prepare.main(["toy", "--out", str(ro / "x")])
+
+
+def _vts_folder(root, icosphere, n_shapes=3, bad=None):
+    V, F = icosphere
+    (root / "off").mkdir(parents=True)
+    (root / "corres").mkdir()
+    samples = np.arange(0, len(V), 2)
+    for i in range(n_shapes):
+        write_mesh(root / "off" / f"shape{i}.off", V * (1 + 0.1 * i), F)
+        write_vts(root / "corres" / f"shape{i}.vts", samples)
+    write_vts(root / "corres" / "sampleID.vts", samples)
+    if bad == "range":
+        (root / "corres" / "shape1.vts").write_text(f"{len(V) + 5}\n" * len(samples))
+    if bad == "length":
+        write_vts(root / "corres" / "shape1.vts", samples[:-3])
+    return samples
+
+
+def test_vts_source_without_split_file(tmp_path, icosphere):
+    samples = _vts_folder(tmp_path / "raw", icosphere)
+    prepare.main(["vts", "--root", str(tmp_path / "raw"), "--out", str(tmp_path / "d"),
+                  "--no-progress"])
+    ds = PreparedDataset(tmp_path / "d")
+    assert ds.splits == {"test": ["shape0", "shape1", "shape2"]}
+    s = ds.shape("shape1")
+    np.testing.assert_array_equal(s.corr, samples)
+    assert s.ref_map[samples[4]] == 4 and s.sym is None
+
+
+@pytest.mark.parametrize("bad, message", [("range", "the mesh's vertex count"),
+                                          ("length", "samples, but sampleID.vts has")])
+def test_vts_source_bad_index_file(tmp_path, icosphere, bad, message):
+    _vts_folder(tmp_path / "raw", icosphere, bad=bad)
+    with pytest.raises(ShapeFileError, match=f"shape1.vts: .*{message}"):
+        prepare.main(["vts", "--root", str(tmp_path / "raw"), "--out", str(tmp_path / "d"),
+                      "--no-progress"])
+
+
+@pytest.mark.skipif(not (DATASETS / "FAUST_r").is_dir(), reason="FAUST_r not present")
+def test_faust_r(tmp_path):
+    prepare.main(["faust_r", "--root", str(DATASETS / "FAUST_r"), "--out", str(tmp_path / "f"),
+                  "--jobs", "2", "--no-progress"])
+    ds = PreparedDataset(tmp_path / "f")
+    assert len(ds.names()) == 100
+    assert len(ds.names("train")) == 72 and ds.names("val") == [f"tr_reg_{i:03d}" for i in range(72, 80)]
+    assert ds.names("test") == [f"tr_reg_{i:03d}" for i in range(80, 100)]
+    assert len(ds.pairs("test")) == 380
+    s = ds.shape("tr_reg_080")
+    assert s.corr.shape == (5000,) and s.sym is not None and ds.manifest["symmetry"]["method"] == "given"
+
+
+@pytest.mark.skipif(not (DATASETS / "TOSCA_r").is_dir(), reason="TOSCA_r not present")
+def test_tosca_r(tmp_path):
+    prepare.main(["tosca_r", "--root", str(DATASETS / "TOSCA_r"), "--out", str(tmp_path / "t"),
+                  "--jobs", "2", "--no-progress"])
+    ds = PreparedDataset(tmp_path / "t")
+    assert len(ds.names()) == 76
+    classes = {ds.shape_class(n) for n in ds.names()}
+    assert classes == {"cat", "centaur", "david", "dog", "horse", "michael", "victoria", "wolf"}
+    pairs = ds.pairs("test")
+    assert all(ds.shape_class(x) == ds.shape_class(y) for x, y in pairs)
+    assert len(pairs) == sum(k * (k - 1) for k in (11, 6, 7, 9, 8, 20, 12, 3))
