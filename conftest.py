@@ -1,8 +1,34 @@
 """Shared small fixtures for ``tests/`` and ``benchmarks/``: deterministic and fast."""
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+#: the real benchmarks (FAUST_r, TOSCA_r), beside the repository unless CANON_DATASETS says
+DATASETS = Path(os.environ.get("CANON_DATASETS",
+                               Path(__file__).resolve().parent.parent / "shared" / "datasets"))
+
+
+def _dataset(name: str) -> Path:
+    root = DATASETS / name
+    if not (root / "off").is_dir():
+        pytest.skip(f"{name} not present at {root} (set CANON_DATASETS)")
+    return root
+
+
+@pytest.fixture(scope="session")
+def faust_r_root():
+    """Raw FAUST_r folder; the test is skipped when it is absent."""
+    return _dataset("FAUST_r")
+
+
+@pytest.fixture(scope="session")
+def tosca_r_root():
+    """Raw TOSCA_r folder; the test is skipped when it is absent."""
+    return _dataset("TOSCA_r")
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,6 @@ from data_tools.cache import CacheError, PreparedDataset, write_shape
 from data_tools.io import ShapeFileError, write_mesh, write_vts
 from data_tools.shape import ground_truth_map, sample_ground_truth
 
-DATASETS = Path(__file__).resolve().parents[2] / "shared" / "datasets"
 
 
 def _toy(out, *extra):
@@ -165,12 +164,12 @@ def test_vts_source_bad_index_file(tmp_path, icosphere, bad, message):
                       "--no-progress"])
 
 
-@pytest.mark.skipif(not (DATASETS / "FAUST_r").is_dir(), reason="FAUST_r not present")
-def test_faust_r(tmp_path):
-    prepare.main(["faust_r", "--root", str(DATASETS / "FAUST_r"), "--out", str(tmp_path / "f"),
+def test_faust_r(tmp_path, faust_r_root):
+    prepare.main(["faust_r", "--root", str(faust_r_root), "--out", str(tmp_path / "f"),
                   "--jobs", "2", "--no-progress"])
     ds = PreparedDataset(tmp_path / "f")
     assert len(ds.names()) == 100
+    assert all(ds.manifest["shapes"][n]["s"] == 5000 for n in ds.names())
     assert len(ds.names("train")) == 72 and ds.names("val") == [f"tr_reg_{i:03d}" for i in range(72, 80)]
     assert ds.names("test") == [f"tr_reg_{i:03d}" for i in range(80, 100)]
     assert len(ds.pairs("test")) == 380
@@ -178,9 +177,8 @@ def test_faust_r(tmp_path):
     assert s.corr.shape == (5000,) and s.sym is not None and ds.manifest["symmetry"]["method"] == "given"
 
 
-@pytest.mark.skipif(not (DATASETS / "TOSCA_r").is_dir(), reason="TOSCA_r not present")
-def test_tosca_r(tmp_path):
-    prepare.main(["tosca_r", "--root", str(DATASETS / "TOSCA_r"), "--out", str(tmp_path / "t"),
+def test_tosca_r(tmp_path, tosca_r_root):
+    prepare.main(["tosca_r", "--root", str(tosca_r_root), "--out", str(tmp_path / "t"),
                   "--jobs", "2", "--no-progress"])
     ds = PreparedDataset(tmp_path / "t")
     assert len(ds.names()) == 76
