@@ -113,7 +113,7 @@ def main(argv=None) -> int:
         flip = s.get("flip_rate")
         flip = "n/a" if flip is None else f"{100 * flip:.1f}%"
         print(f"{name:<12} {s['n_pairs']:>6} {s['mean']:>14.2f} {s['median']:>8.2f} "
-              f"{flip:>10}  {s.get('geodesics', '?')}")
+              f"{flip:>10}  {s.get('geodesics_method', '?')}")
     return 0
 
 

@@ -249,14 +249,31 @@ class PreparedDataset:
         return (g.get("shapes", {}).get(name) == entry.get("hash")
                 and (self.root / "geodesics" / f"{name}.npy").is_file())
 
+    def _geodesics_command(self, name: str) -> str:
+        """The prepare command that adds exact geodesics for ``name``'s split."""
+        import shlex
+
+        words = shlex.split(self.manifest.get("command", "python -m data_tools.prepare ..."))
+        keep, skip = [], False
+        for w in words:  # drop any earlier --geodesics / --geodesic-splits choice
+            if skip:
+                skip = False
+                continue
+            if w in ("--geodesics", "--geodesic-splits"):
+                skip = True
+                continue
+            if w.startswith(("--geodesics=", "--geodesic-splits=")):
+                continue
+            keep.append(w)
+        split = self.manifest.get("shapes", {}).get(name, {}).get("split", "test")
+        return shlex.join(keep + ["--geodesics", "exact", "--geodesic-splits", split])
+
     def geodesics(self, name: str) -> np.ndarray:
         """(n, n) float32 memory-mapped geodesic matrix of a shape; ``D[i, j]`` = d(v_i, v_j)."""
         path = self.root / "geodesics" / f"{name}.npy"
         if not self.has_geodesics(name):
-            cmd = self.manifest.get("command", "python -m data_tools.prepare ...")
-            raise CacheError(
-                f"{path}: no geodesic matrix for {name!r}; compute them with "
-                f"`{cmd} --geodesics exact` (or heat)")
+            raise CacheError(f"{path}: no geodesic matrix for {name!r}; compute them with "
+                             f"`{self._geodesics_command(name)}` (or --geodesics heat)")
         try:
             D = np.load(path, mmap_mode="r")
         except Exception as e:

@@ -140,6 +140,10 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
         atomic_write_json(out / "manifest.json", manifest)  # a finished matrix is never redone
         if progress:
             tqdm.write(f"  {name}: {time.time() - t0:.1f} s")
+    # matrices of other splits computed earlier with the same method stay valid
+    kept = {n: h for n, h in done.items() if manifest["shapes"].get(n, {}).get("hash") == h}
+    record["shapes"] = {**kept, **record["shapes"]}
+    record["splits"] = sorted(set(prev.get("splits", [])) | set(splits)) if done else list(splits)
     manifest["geodesics"] = record
     return record
 
