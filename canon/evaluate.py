@@ -1,0 +1,587 @@
+"""Evaluate maps on a prepared dataset: geodesic errors, PCK, symmetric flips, a report.
+
+Score a trained model (each shape embedded once, maps by nearest neighbours in the
+embedding at full resolution), or re-score maps saved earlier::
+
+    python -m canon.evaluate --checkpoint CKPT --data DIR --out REPORT [--split test]
+        [--max-pairs N] [--save-maps FILE.npz] [--render]
+    python -m canon.evaluate --maps FILE.npz --data DIR --out REPORT
+
+From Python, :func:`evaluate` takes either an ``embed_fn`` (points (n, 3) -> (n, k)) or a
+``map_fn`` (shape_x, shape_y -> map_xy) and returns a :class:`Report`;
+:func:`rescore_maps` scores a saved ``.npz`` through the same code path.
+
+Conventions (``shared/docs/METHOD.md``): a map ``map_xy`` is (n_x,) int64, x_i |-> y_j with
+``j = map_xy[i]``, over *every* vertex of the source. The evaluation points of a pair are the
+dataset's reference samples (:func:`data_tools.shape.sample_ground_truth`): vertex ``src[i]``
+of X truly maps to ``dst[i]`` of Y, and ``err_i = D_Y[map_xy[src_i], dst_i] / sqrt(area_Y)
+* 100`` with ``D_Y`` the target's cached geodesic matrix. Saved maps are one array per pair,
+named ``SOURCE__TARGET``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import io
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json
+from data_tools.shape import Shape, sample_ground_truth
+
+from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck_curve
+
+#: PCK thresholds, as fractions of sqrt(target area) (errors / 100).
+PCK_THRESHOLDS = np.linspace(0.0, 0.25, 51)
+
+ERROR_UNIT = "geodesic distance on the target / sqrt(total surface area of the target) x 100"
+UNREACHABLE = ("an unreachable (inf) geodesic distance counts as the target shape's largest "
+               "finite geodesic distance")
+FLIP_RULE = ("a pair is flipped when its map is closer, on average over the evaluation points, "
+             "to the left-right symmetric ground truth sym_Y[dst] than to the ground truth dst "
+             "(points whose symmetric counterpart is missing are skipped; pairs whose target "
+             "has no symmetry are not tested)")
+PAIRING = {
+    "all": "all ordered pairs (X, Y) of distinct shapes of the split, both directions",
+    "class": "ordered pairs (X, Y) of distinct shapes of the split within the same class, "
+             "both directions",
+}
+
+
+def pair_key(source: str, target: str) -> str:
+    """The name of a pair's map in a saved ``.npz``: ``SOURCE__TARGET``."""
+    return f"{source}__{target}"
+
+
+def select_pairs(pairs: list, max_pairs: int | None) -> tuple[list, str]:
+    """A deterministic subset of ``pairs`` and a sentence that says how it was drawn.
+
+    With P pairs and ``max_pairs = N < P``, keeps pairs ``round(i * (P - 1) / (N - 1))``,
+    i = 0..N-1 (``numpy.linspace``, first and last included; the rule of
+    :func:`canon.train.val_pairs`): evenly spaced through the pair order, which lists pairs
+    by source, so every part of the split is represented and the same N gives the same pairs.
+    """
+    P = len(pairs)
+    if max_pairs is None or max_pairs >= P:
+        return list(pairs), f"all {P} pairs"
+    if max_pairs < 1:
+        raise ValueError(f"max_pairs must be at least 1, got {max_pairs}")
+    idx = np.linspace(0, P - 1, max_pairs).round().astype(int)
+    return ([pairs[i] for i in idx],
+            f"{max_pairs} of {P} pairs, evenly spaced in the pair order "
+            f"(indices numpy.linspace(0, {P - 1}, {max_pairs}).round())")
+
+
+# ----------------------------------------------------------------------------- results
+
+@dataclass
+class PairResult:
+    """Scores of one ordered pair X -> Y; errors in :data:`ERROR_UNIT`.
+
+    ``flip_mean_sym_err`` / ``flip_mean_direct_err``: mean error against the symmetric and
+    the true ground truth over the points that have a symmetric counterpart (NaN, and
+    ``flipped`` None, when the target has no symmetry).
+    """
+
+    source: str
+    target: str
+    cls: str
+    mean: float
+    median: float
+    n_points: int
+    flip_mean_sym_err: float
+    flip_mean_direct_err: float
+    flipped: bool | None
+    n_unreachable: int = 0
+
+
+@dataclass
+class Report:
+    """The outcome of :func:`evaluate`: per-pair results, every point's error, kept maps."""
+
+    split: str
+    pairing: str
+    selection: str
+    n_pairs_split: int
+    results: list[PairResult]
+    pair_errors: list[np.ndarray]
+    geodesics_method: str | None
+    data: str
+    map_method: str
+    wall_time_s: float
+    maps: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.results)
+
+    @property
+    def errors(self) -> np.ndarray:
+        """(total points,) float64: every evaluated point's error, pairs in order."""
+        return np.concatenate(self.pair_errors) if self.pair_errors else np.zeros(0)
+
+    @property
+    def mean(self) -> float:
+        """Mean error over all evaluated points of all pairs."""
+        e = self.errors
+        return float(e.mean()) if e.size else float("nan")
+
+    @property
+    def median(self) -> float:
+        e = self.errors
+        return float(np.median(e)) if e.size else float("nan")
+
+    @property
+    def flip_rate(self) -> float:
+        return flip_rate([r.flipped for r in self.results])
+
+    def pck(self, thresholds=PCK_THRESHOLDS) -> np.ndarray:
+        """(t,) fraction of points with error / 100 at or below each threshold."""
+        return pck_curve(self.errors / 100.0, thresholds)
+
+    def per_class(self) -> dict:
+        """``{class: {n_pairs, mean, median, flip_rate}}``; pairs across two classes are
+        grouped as ``"cross-class"``, shapes without a class as ``"(no class)"``."""
+        groups: dict[str, list[int]] = {}
+        for i, r in enumerate(self.results):
+            groups.setdefault(r.cls, []).append(i)
+        out = {}
+        for cls, idx in groups.items():
+            e = np.concatenate([self.pair_errors[i] for i in idx])
+            out[cls] = {
+                "n_pairs": len(idx),
+                "mean": float(e.mean()) if e.size else float("nan"),
+                "median": float(np.median(e)) if e.size else float("nan"),
+                "flip_rate": flip_rate([self.results[i].flipped for i in idx]),
+            }
+        return out
+
+    def summary(self) -> dict:
+        """A JSON-able summary (NaN written as null)."""
+        frac = self.pck()
+        tested = sum(r.flipped is not None for r in self.results)
+        s = {
+            "mean": self.mean,
+            "median": self.median,
+            "mean_of_pair_means": float(np.nanmean([r.mean for r in self.results]))
+            if self.results else float("nan"),
+            "flip_rate": self.flip_rate,
+            "n_pairs_flip_tested": tested,
+            "n_pairs": self.n_pairs,
+            "n_points": int(sum(r.n_points for r in self.results)),
+            "per_class": self.per_class(),
+            "split": self.split,
+            "pairing": self.pairing,
+            "pair_selection": self.selection,
+            "n_pairs_in_split": self.n_pairs_split,
+            "error_unit": ERROR_UNIT,
+            "evaluation_points": "the dataset's reference samples present on both shapes "
+                                 "(FAUST_r / TOSCA_r: the corres/*.vts samples)",
+            "geodesics_method": self.geodesics_method,
+            "unreachable": UNREACHABLE,
+            "n_unreachable_points": int(sum(r.n_unreachable for r in self.results)),
+            "flip_definition": FLIP_RULE,
+            "map": self.map_method,
+            "data": self.data,
+            "pck": {"thresholds_fraction_of_sqrt_area": [round(float(t), 6) for t in
+                                                         PCK_THRESHOLDS],
+                    "fraction": [float(f) for f in frac],
+                    "auc": float(np.trapezoid(frac, PCK_THRESHOLDS) / PCK_THRESHOLDS[-1])},
+            "wall_time_s": self.wall_time_s,
+            **self.meta,
+        }
+        return _json_clean(s)
+
+    def table(self) -> str:
+        """A plain-text table: one row per class and one for all pairs."""
+        head = (f"split {self.split!r} of {self.data}: {self.selection}; "
+                f"geodesics: {self.geodesics_method or 'unknown'}")
+        lines = [head, f"{'class':<16}{'pairs':>7}{'mean':>9}{'median':>9}{'flip rate':>11}"]
+
+        def row(name, n, mean, median, flip):
+            flip_s = "n/a" if np.isnan(flip) else f"{flip:.3f}"
+            lines.append(f"{name:<16}{n:>7}{mean:>9.2f}{median:>9.2f}{flip_s:>11}")
+
+        classes = self.per_class()
+        if len(classes) > 1:
+            for cls, c in sorted(classes.items()):
+                row(cls, c["n_pairs"], c["mean"], c["median"], c["flip_rate"])
+        row("all", self.n_pairs, self.mean, self.median, self.flip_rate)
+        lines.append(f"errors: {ERROR_UNIT}, over {self.errors.size} points")
+        return "\n".join(lines)
+
+
+def _json_clean(obj):
+    if isinstance(obj, float):
+        return None if not np.isfinite(obj) else obj
+    if isinstance(obj, dict):
+        return {k: _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _json_clean(obj.item())
+    return obj
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+def _pair_class(x: Shape, y: Shape) -> str:
+    if x.cls != y.cls:
+        return "cross-class"
+    return x.cls or "(no class)"
+
+
+def _check_geodesics(ds: PreparedDataset, split: str, targets: Iterable[str]) -> None:
+    """Fail before any work when a target shape has no cached geodesic matrix."""
+    targets = sorted(set(targets))
+    missing = [t for t in targets if not ds.has_geodesics(t)]
+    if not missing:
+        return
+    context = (f"evaluating split {split!r} of {ds.root} needs the geodesic matrix of every "
+               f"target shape; {len(missing)} of {len(targets)} are missing "
+               f"({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''})")
+    try:
+        ds.geodesics(missing[0])
+    except CacheError as e:
+        raise CacheError(f"{context}: {e}") from e
+    raise CacheError(f"{context}; compute them with `python -m data_tools.prepare ... "
+                     "--geodesics exact`")
+
+
+def _check_map(map_xy, x: Shape, y: Shape) -> np.ndarray:
+    """map_xy as (n_x,) int64 in [0, n_y), or a ValueError naming the pair."""
+    m = np.asarray(map_xy)
+    hint = "was it made for another prepared dataset or split?"
+    if m.shape != (x.n,):
+        raise ValueError(f"map {x.name} -> {y.name} has shape {m.shape}, expected ({x.n},): "
+                         f"one target vertex per source vertex; {hint}")
+    if not np.issubdtype(m.dtype, np.integer):
+        raise ValueError(f"map {x.name} -> {y.name} has dtype {m.dtype}, expected integers")
+    if m.size and (m.min() < 0 or m.max() >= y.n):
+        raise ValueError(f"map {x.name} -> {y.name} has values in [{m.min()}, {m.max()}], "
+                         f"outside [0, {y.n}); {hint}")
+    return m.astype(np.int64, copy=False)
+
+
+def _embedder(embed_fn: Callable) -> Callable[[Shape], np.ndarray]:
+    """Wrap ``embed_fn`` so each shape is embedded once and checked."""
+    cache: dict[str, np.ndarray] = {}
+    dims: dict[str, int] = {}
+
+    def embedding(shape: Shape) -> np.ndarray:
+        if shape.name not in cache:
+            phi = np.asarray(embed_fn(shape.points))
+            if phi.ndim != 2 or phi.shape[0] != shape.n:
+                raise ValueError(f"embedding of {shape.name} has shape {phi.shape}, expected "
+                                 f"({shape.n}, k): one row per point")
+            if not np.isfinite(phi).all():
+                raise ValueError(f"embedding of {shape.name} is not finite")
+            if dims and phi.shape[1] != next(iter(dims.values())):
+                first, k = next(iter(dims.items()))
+                raise ValueError(f"embedding of {shape.name} has {phi.shape[1]} dimensions, "
+                                 f"that of {first} {k}")
+            dims.setdefault(shape.name, phi.shape[1])
+            cache[shape.name] = np.ascontiguousarray(phi, dtype=np.float32)
+        return cache[shape.name]
+
+    return embedding
+
+
+def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
+             map_fn: Callable | None = None, max_pairs: int | None = None,
+             pairs: list | None = None, keep_maps: bool | int = False, progress: bool = True,
+             map_method: str | None = None) -> Report:
+    """Score maps on the evaluated pairs of a split.
+
+    dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
+
+    - ``embed_fn(points (n, 3) float32) -> (n, k)``: each shape is embedded once and
+      ``map_xy = nearest_neighbors(Phi_X, Phi_Y)`` (exact, full resolution);
+    - ``map_fn(shape_x, shape_y) -> map_xy`` (n_x,) int X -> Y, for any other matcher.
+
+    pairs: ordered ``(source, target)`` names (default ``dataset.pairs(split)``), of which
+    ``max_pairs`` keeps an evenly spaced subset (:func:`select_pairs`). keep_maps: keep every
+    map (True), none (False) or that many evenly spaced ones, in ``Report.maps`` keyed by
+    ``(source, target)``. Raises :class:`~data_tools.cache.CacheError` naming the command to
+    run when a target has no geodesic matrix, before anything is embedded.
+    """
+    from tqdm.auto import tqdm
+
+    if (embed_fn is None) == (map_fn is None):
+        raise ValueError("give exactly one of embed_fn and map_fn")
+    ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
+    split_pairs = ds.pairs(split)
+    all_pairs = split_pairs if pairs is None else [tuple(p) for p in pairs]
+    chosen, selection = select_pairs(all_pairs, max_pairs)
+    if not chosen:
+        raise ValueError(f"split {split!r} of {ds.root} has no pairs to evaluate "
+                         f"({len(ds.names(split))} shapes)")
+    _check_geodesics(ds, split, (y for _, y in chosen))
+
+    if keep_maps is True:
+        keep = set(chosen)
+    elif keep_maps:
+        keep = set(select_pairs(chosen, int(keep_maps))[0])
+    else:
+        keep = set()
+
+    if embed_fn is not None:
+        from .neighbors import nearest_neighbors
+
+        embedding = _embedder(embed_fn)
+        default_method = ("nearest neighbours in the learned embedding, full resolution: "
+                          "map_xy[i] = argmin_j |Phi_X[i] - Phi_Y[j]|")
+
+        def map_fn(x, y):
+            return nearest_neighbors(embedding(x), embedding(y))
+    else:
+        default_method = "maps given by the caller"
+
+    inf_cache: dict[str, float] = {}
+    results, pair_errors, maps = [], [], {}
+    t0 = time.perf_counter()
+    for xn, yn in tqdm(chosen, desc=f"evaluate {split}", unit="pair", disable=not progress,
+                       dynamic_ncols=True):
+        x, y = ds.shape(xn), ds.shape(yn)
+        try:
+            src, dst = sample_ground_truth(x, y)
+        except ValueError as e:
+            raise ValueError(f"pair {xn} -> {yn} of {ds.root}: {e}") from e
+        map_xy = _check_map(map_fn(x, y), x, y)
+        D = ds.geodesics(yn)
+
+        def inf_value(name=yn, D=D):
+            if name not in inf_cache:
+                inf_cache[name] = largest_finite(D)
+            return inf_cache[name]
+
+        err, n_bad = geodesic_errors(D, map_xy, src, dst, y.area, inf_value,
+                                     return_unreachable=True)
+        flip = flip_score(D, map_xy, src, dst, y.sym, y.area, inf_value, errors=err)
+        results.append(PairResult(
+            source=xn, target=yn, cls=_pair_class(x, y),
+            mean=float(err.mean()) if err.size else float("nan"),
+            median=float(np.median(err)) if err.size else float("nan"),
+            n_points=int(err.size), flip_mean_sym_err=flip.sym_mean,
+            flip_mean_direct_err=flip.direct_mean, flipped=flip.flipped, n_unreachable=n_bad))
+        pair_errors.append(err)
+        if (xn, yn) in keep:
+            maps[(xn, yn)] = map_xy
+    wall = time.perf_counter() - t0
+
+    pairing = ds.manifest.get("pairing", "all")
+    pairing_text = PAIRING.get(pairing, pairing) if pairs is None else "pairs given by the caller"
+    return Report(split=split, pairing=pairing_text, selection=selection,
+                  n_pairs_split=len(split_pairs), results=results, pair_errors=pair_errors,
+                  geodesics_method=ds.geodesics_method, data=str(ds.root),
+                  map_method=map_method or default_method, wall_time_s=wall, maps=maps)
+
+
+# ----------------------------------------------------------------------------- saved maps
+
+def save_maps(maps: dict, path) -> Path:
+    """Write maps to a compressed ``.npz``: one (n_x,) int64 array per pair, named
+    ``SOURCE__TARGET``. maps: ``{(source, target): map_xy}``. Atomic."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{pair_key(x, y): np.asarray(m, dtype=np.int64)
+                                for (x, y), m in maps.items()})
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def rescore_maps(data_dir, maps_npz, split: str = "test", max_pairs: int | None = None,
+                 progress: bool = True, keep_maps: bool | int = False) -> Report:
+    """Score maps saved by ``--save-maps`` (or written by anyone in that format).
+
+    Evaluates the pairs of ``split`` that the file holds, in the dataset's pair order, with
+    the code path of :func:`evaluate`. A map named after a pair that is not a pair of the
+    split is an error (the file was made for another split or dataset).
+    """
+    ds = data_dir if isinstance(data_dir, PreparedDataset) else PreparedDataset(data_dir)
+    maps_npz = Path(maps_npz)
+    with np.load(maps_npz, allow_pickle=False) as z:
+        names = set(z.files)
+        split_pairs = ds.pairs(split)
+        known = {pair_key(x, y) for x, y in split_pairs}
+        unknown = sorted(names - known)
+        if unknown:
+            raise ValueError(
+                f"{maps_npz}: {len(unknown)} map(s) are not pairs of split {split!r} of "
+                f"{ds.root} (e.g. {', '.join(unknown[:3])}); saved from another split or "
+                "dataset?")
+        pairs = [p for p in split_pairs if pair_key(*p) in names]
+
+        def map_fn(x, y):
+            return z[pair_key(x.name, y.name)]
+
+        report = evaluate(ds, split, map_fn=map_fn, max_pairs=max_pairs, pairs=pairs,
+                          keep_maps=keep_maps, progress=progress,
+                          map_method=f"maps saved in {maps_npz}")
+    report.pairing = (f"the pairs held in {maps_npz.name} ({len(pairs)} of the split's "
+                      f"{len(split_pairs)}; split pairing: "
+                      f"{PAIRING.get(ds.manifest.get('pairing', 'all'))})")
+    return report
+
+
+# ----------------------------------------------------------------------------- report files
+
+def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "y") -> dict:
+    """Write the report folder; returns ``{kind: path}``.
+
+    - ``pairs.csv``: source, target, class, mean, median, flip_mean_sym_err, flipped,
+      n_points, flip_mean_direct_err, n_unreachable (empty = not available);
+    - ``summary.json``: :meth:`Report.summary`;
+    - ``pck.png``: the PCK curve (overall, and per class when there are several);
+    - ``render.png`` when ``render`` > 0: that many of the kept maps as colour transfer
+      (needs ``dataset`` for the shapes).
+    """
+    from . import plots
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["source", "target", "class", "mean", "median", "flip_mean_sym_err", "flipped",
+                "n_points", "flip_mean_direct_err", "n_unreachable"])
+
+    def num(v):
+        return "" if v is None or not np.isfinite(v) else f"{v:.6g}"
+
+    for r in report.results:
+        w.writerow([r.source, r.target, r.cls, num(r.mean), num(r.median),
+                    num(r.flip_mean_sym_err), "" if r.flipped is None else int(r.flipped),
+                    r.n_points, num(r.flip_mean_direct_err), r.n_unreachable])
+    files["csv"] = out / "pairs.csv"
+    atomic_write_bytes(files["csv"], buf.getvalue().encode())
+
+    files["json"] = out / "summary.json"
+    atomic_write_json(files["json"], report.summary())
+
+    curves = {f"all pairs, mean {report.mean:.2f} (x100)": (PCK_THRESHOLDS, report.pck())}
+    classes = report.per_class()
+    if 1 < len(classes) <= 12:
+        for cls in sorted(classes):
+            e = np.concatenate([report.pair_errors[i] for i, r in enumerate(report.results)
+                                if r.cls == cls])
+            curves[f"{cls}, mean {classes[cls]['mean']:.2f}"] = (
+                PCK_THRESHOLDS, pck_curve(e / 100.0, PCK_THRESHOLDS))
+    files["pck"] = plots.plot_pck(
+        curves, out / "pck.png",
+        title=f"PCK, split {report.split}, {report.n_pairs} pairs, "
+              f"geodesics: {report.geodesics_method or 'unknown'}")
+
+    if render > 0 and report.maps:
+        if dataset is None:
+            raise ValueError("rendering needs the dataset the maps were made on")
+        ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
+        means = {(r.source, r.target): r.mean for r in report.results}
+        shown, _ = select_pairs(list(report.maps), render)
+        items = [(ds.shape(x), ds.shape(y), report.maps[(x, y)], f"mean error {means[(x, y)]:.2f}")
+                 for x, y in shown]
+        files["render"] = plots.render_pairs(
+            items, out / "render.png", up=up,
+            title="target coloured by its coordinates, source by the colours pulled back "
+                  "through the map")
+    return files
+
+
+# ----------------------------------------------------------------------------- CLI
+
+def file_sha256(path) -> str:
+    """sha256 of a file's bytes, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _canon_version() -> str | None:
+    try:
+        from importlib.metadata import version
+
+        return version("canon")
+    except Exception:
+        return getattr(sys.modules.get("canon"), "__version__", None)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m canon.evaluate",
+        description="Mean geodesic error, PCK and symmetric flips of a model (or of saved "
+                    "maps) on a prepared dataset.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", type=Path, help="trained model (canon.api.load_model)")
+    src.add_argument("--maps", type=Path, help="re-score maps saved with --save-maps")
+    p.add_argument("--data", type=Path, required=True, help="prepared dataset folder")
+    p.add_argument("--out", type=Path, default=Path("runs/eval"), help="report folder")
+    p.add_argument("--split", default="test")
+    p.add_argument("--max-pairs", type=int, default=None,
+                   help="evaluate N pairs evenly spaced in the pair order (deterministic)")
+    p.add_argument("--save-maps", type=Path, default=None, metavar="FILE.npz",
+                   help="write every map (one int64 array per pair, SOURCE__TARGET)")
+    p.add_argument("--render", action="store_true",
+                   help="write render.png: colour transfer through a few maps")
+    p.add_argument("--render-pairs", type=int, default=4, help="pairs shown by --render")
+    p.add_argument("--up", choices=("auto", "x", "y", "z"), default="auto",
+                   help="vertical axis of the shapes in --render (auto: the checkpoint's "
+                        "training up axis, else y; FAUST_r: y, TOSCA_r: z)")
+    p.add_argument("--device", default="cpu", help="device for the model")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    t0 = time.perf_counter()
+    keep = True if args.save_maps else (args.render_pairs if args.render else False)
+    errors: tuple = (CacheError, ValueError, FileNotFoundError, KeyError)
+    up = "y" if args.up == "auto" else args.up
+    try:
+        ds = PreparedDataset(args.data)
+        if args.maps is not None:
+            report = rescore_maps(ds, args.maps, args.split, max_pairs=args.max_pairs,
+                                  progress=not args.no_progress, keep_maps=keep)
+            meta = {"maps_file": str(args.maps.resolve()),
+                    "maps_sha256": file_sha256(args.maps)}
+        else:
+            from .api import CheckpointError, embed, load_model
+
+            errors += (CheckpointError,)
+            model = load_model(args.checkpoint, device=args.device)
+            if args.up == "auto" and getattr(model, "config", None) is not None:
+                up = "xyz"[model.config.up_axis]
+            report = evaluate(ds, args.split, lambda pts: embed(model, pts),
+                              max_pairs=args.max_pairs, keep_maps=keep,
+                              progress=not args.no_progress)
+            meta = {"checkpoint": str(args.checkpoint.resolve()),
+                    "checkpoint_sha256": file_sha256(args.checkpoint),
+                    "device": args.device}
+        report.meta.update(meta, data_source=ds.source, canon_version=_canon_version(),
+                           command="python -m canon.evaluate " + " ".join(
+                               sys.argv[1:] if argv is None else map(str, argv)))
+        if args.save_maps:
+            save_maps(report.maps, args.save_maps)
+            report.meta["saved_maps"] = str(args.save_maps.resolve())
+        report.meta["wall_time_with_loading_s"] = time.perf_counter() - t0
+        files = write_report(report, args.out, dataset=ds,
+                             render=args.render_pairs if args.render else 0, up=up)
+    except errors as e:
+        raise SystemExit(f"python -m canon.evaluate: error: {e}") from e
+    print(report.table())
+    print("report: " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Figures of an evaluation: PCK curves and colour transfer through maps.
+
+Figures are built on :class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI
+backend), so they can be drawn from worker processes and tests alike.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _figure(width: float, height: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=110)
+
+
+def plot_pck(curves: dict, path, title: str = "", xlabel: str | None = None) -> Path:
+    """Write a PCK plot to ``path`` (PNG).
+
+    curves: ``{label: (thresholds (t,), fraction (t,))}``, drawn in order, the first one
+    thicker (the overall curve). Thresholds are fractions of sqrt(target area).
+    """
+    fig = _figure(5.2, 4.0)
+    ax = fig.add_subplot()
+    for i, (label, (t, frac)) in enumerate(curves.items()):
+        ax.plot(t, frac, lw=2.2 if i == 0 else 1.2, label=label,
+                color="k" if i == 0 else None, zorder=3 if i == 0 else 2)
+    ax.set_xlabel(xlabel or "geodesic error threshold (fraction of sqrt(area))")
+    ax.set_ylabel("fraction of correspondences within threshold")
+    lo, hi = (min(float(t[0]) for t, _ in curves.values()),
+              max(float(t[-1]) for t, _ in curves.values())) if curves else (0.0, 0.25)
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(0.0, 1.0)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    if curves:
+        ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    return path
+
+
+def coordinate_colors(points: np.ndarray) -> np.ndarray:
+    """A smooth colouring of a shape by its own coordinates.
+
+    points: (n, 3). Returns (n, 3) float64 RGB in [0, 1]: each coordinate rescaled to its
+    range, so nearby points get nearby colours and left/right, up/down, front/back differ.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    rgb = (p - lo) / np.where(hi > lo, hi - lo, 1.0)
+    # Keep away from black and white so every part stays visible on a white page.
+    return 0.1 + 0.8 * rgb
+
+
+def transfer_colors(colors_y: np.ndarray, map_xy: np.ndarray) -> np.ndarray:
+    """Pull colours on Y back to X through a map X -> Y.
+
+    colors_y: (n_y, c); map_xy: (n_x,) int. Returns (n_x, c): ``colors_x = colors_y[map_xy]``.
+    """
+    return np.asarray(colors_y)[np.asarray(map_xy, dtype=np.int64)]
+
+
+# Rotations (not permutations, which would mirror the picture) taking the world's up axis to
+# the display's z; for y-up shapes the camera at display -y then looks at their +z side.
+_TO_DISPLAY = {
+    "z": np.eye(3),
+    "y": np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float),
+    "x": np.array([[0, 1, 0], [0, 0, 1], [1, 0, 0]], float),
+}
+
+
+def _display(points, up: str) -> np.ndarray:
+    q = np.asarray(points, dtype=np.float64) @ _TO_DISPLAY[up].T
+    return q - (q.max(0) + q.min(0)) / 2
+
+
+def _draw_shape(ax, q, faces, colors, azim: float) -> None:
+    """One shape, already in display coordinates ``q`` (n, 3), on a 3D axis: shaded
+    triangles when faces are given, else small dots."""
+    if faces is not None and len(faces):
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        tri = q[faces]
+        face_col = np.asarray(colors)[faces].mean(axis=1)
+        # Lambert shading from a light near the camera, so the shape reads as 3D.
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+        a = np.deg2rad(azim + 25)
+        light = np.array([np.cos(a), np.sin(a), 0.6])
+        light /= np.linalg.norm(light)
+        shade = 0.5 + 0.5 * np.abs(nrm @ light)
+        coll = Poly3DCollection(tri, facecolors=np.clip(face_col * shade[:, None], 0, 1),
+                                edgecolors="none", linewidths=0)
+        ax.add_collection3d(coll)
+    else:
+        ax.scatter(q[:, 0], q[:, 1], q[:, 2], c=np.asarray(colors), s=1.5, linewidths=0,
+                   depthshade=False)
+    half = np.maximum(np.abs(q).max(axis=0), 1e-9)
+    ax.set_xlim(-half[0], half[0])
+    ax.set_ylim(-half[1], half[1])
+    ax.set_zlim(-half[2], half[2])
+    ax.set_box_aspect(tuple(half), zoom=1.0)
+    ax.view_init(elev=8, azim=azim)
+    ax.set_axis_off()
+
+
+def render_pairs(items: Sequence[tuple], path, up: str = "y", title: str = "") -> Path:
+    """Write a PNG of maps X -> Y shown as colour transfer, one pair per row.
+
+    items: ``(shape_x, shape_y, map_xy, caption)`` with :class:`~data_tools.shape.Shape`
+    objects and ``map_xy`` (n_x,) int. The target Y is coloured by :func:`coordinate_colors`
+    and the source X by the colours pulled back through the map, source on the left. A good
+    map gives the two shapes the same colours on corresponding parts. ``up``: the shapes'
+    vertical axis (``"x"``, ``"y"`` or ``"z"``).
+    """
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3d projection)
+
+    if up not in _AXES:
+        raise ValueError(f"up must be one of x, y, z, got {up!r}")
+    n = max(len(items), 1)
+    per_row = 1 if n == 1 else 2               # pairs per row, each pair two panels
+    rows = -(-n // per_row)
+    fig = _figure(4.2 * per_row, 3.6 * rows)
+    for k, (x, y, map_xy, caption) in enumerate(items):
+        colors_y = coordinate_colors(y.points)
+        colors_x = transfer_colors(colors_y, map_xy)
+        qx, qy = _display(x.points, up), _display(y.points, up)
+        # Look across the thinner horizontal extent of the target, so its silhouette is
+        # widest (a standing human from the front, a four-legged animal from the side).
+        ext = qy.max(0) - qy.min(0)
+        azim = -90.0 if ext[1] <= ext[0] else 0.0
+        for c, (shape, q, colors, role) in enumerate(((x, qx, colors_x, "source"),
+                                                      (y, qy, colors_y, "target"))):
+            ax = fig.add_subplot(rows, 2 * per_row, 2 * k + c + 1, projection="3d")
+            _draw_shape(ax, q, shape.faces, colors, azim)
+            text = f"{role}: {shape.name}"
+            if c == 0 and caption:
+                text += f"\n{caption}"
+            ax.set_title(text, fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92 if title else 0.97,
+                        wspace=0.0, hspace=0.08)
+    path = Path(path)
+    fig.savefig(path)
+    return path

@@ -1,0 +1,243 @@
+"""canon.evaluate end to end on the tiny prepared dataset: oracle, mirrored and perturbed
+maps, the report files, saved maps and their re-scoring, and the errors users meet."""
+import csv
+import hashlib
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from canon.evaluate import (evaluate, main, pair_key, rescore_maps, save_maps,
+                            select_pairs)
+from data_tools.cache import CacheError, PreparedDataset, atomic_write_json, write_shape
+from data_tools.shape import ground_truth_map, sample_ground_truth
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def mirrored(x, y):
+    """The ground truth followed by the target's symmetry: a perfectly flipped map."""
+    return y.sym[ground_truth_map(x, y)]
+
+
+@pytest.fixture(scope="module")
+def ds(tiny_dataset):
+    return PreparedDataset(tiny_dataset)
+
+
+@pytest.fixture(scope="module")
+def saved(ds, tmp_path_factory):
+    """A report with every map kept (nearest neighbours in R^3), and its maps saved."""
+    rng = np.random.default_rng(0)
+
+    def noisy(x, y):                 # truth, with a third of the vertices sent anywhere
+        m = ground_truth_map(x, y).copy()
+        hit = rng.random(x.n) < 0.3
+        m[hit] = rng.integers(0, y.n, hit.sum())
+        return m
+
+    report = evaluate(ds, "test", map_fn=noisy, keep_maps=True, progress=False)
+    path = tmp_path_factory.mktemp("maps") / "maps.npz"
+    save_maps(report.maps, path)
+    return report, path
+
+
+def test_oracle_map_scores_zero_and_is_not_flipped(ds):
+    r = evaluate(ds, "test", map_fn=ground_truth_map, progress=False)
+    assert r.n_pairs == len(ds.pairs("test")) == 6
+    assert r.mean == 0.0 and r.median == 0.0 and r.flip_rate == 0.0
+    for res in r.results:
+        assert res.mean == 0.0 and res.flipped is False and res.flip_mean_sym_err > 0
+        assert res.n_points == len(sample_ground_truth(ds.shape(res.source),
+                                                       ds.shape(res.target))[0])
+    assert r.pck()[0] == 1.0
+
+
+def test_symmetry_map_is_always_flipped(ds):
+    r = evaluate(ds, "test", map_fn=mirrored, progress=False)
+    assert r.flip_rate == 1.0 and r.mean > 5.0
+    assert all(res.flip_mean_sym_err == 0.0 and res.flipped for res in r.results)
+
+
+def test_errors_match_a_direct_computation(ds, saved):
+    report, _ = saved
+    for res, err in zip(report.results, report.pair_errors):
+        x, y = ds.shape(res.source), ds.shape(res.target)
+        src, dst = sample_ground_truth(x, y)
+        D = np.asarray(ds.geodesics(y.name))
+        expect = D[report.maps[(x.name, y.name)][src], dst] / np.sqrt(y.area) * 100
+        np.testing.assert_allclose(err, expect, rtol=1e-12)
+        assert res.mean == pytest.approx(expect.mean())
+    pooled = np.concatenate(report.pair_errors)
+    assert report.mean == pytest.approx(pooled.mean()) and report.mean > 1.0
+
+
+def test_embed_fn_path_embeds_each_shape_once(ds):
+    pytest.importorskip("canon.neighbors")
+    calls = []
+
+    def embed_fn(points):
+        calls.append(len(points))
+        return points * [1.0, 2.0, 0.5]
+
+    r = evaluate(ds, "test", embed_fn, keep_maps=True, progress=False)
+    assert len(calls) == len(ds.names("test"))
+    (x, y), m = next(iter(r.maps.items()))
+    a, b = ds.shape(x).points * [1.0, 2.0, 0.5], ds.shape(y).points * [1.0, 2.0, 0.5]
+    d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+    # each point goes to a nearest neighbour (ties and float32 rounding aside)
+    np.testing.assert_allclose(d[np.arange(len(a)), m], d.min(axis=1), rtol=1e-5, atol=1e-6)
+
+
+def test_cli_report_files_saved_maps_and_rescore(ds, saved, tmp_path, capsys):
+    report, maps_path = saved
+    out, resaved = tmp_path / "report", tmp_path / "again.npz"
+    assert main(["--maps", str(maps_path), "--data", str(ds.root), "--out", str(out),
+                 "--save-maps", str(resaved), "--render", "--render-pairs", "2",
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "mean" in printed and "flip rate" in printed and "all" in printed
+
+    rows = list(csv.DictReader(open(out / "pairs.csv")))
+    assert len(rows) == report.n_pairs
+    assert list(rows[0])[:7] == ["source", "target", "class", "mean", "median",
+                                 "flip_mean_sym_err", "flipped"]
+    for row, res in zip(rows, report.results):
+        assert (row["source"], row["target"]) == (res.source, res.target)
+        assert float(row["mean"]) == pytest.approx(res.mean, rel=1e-5)
+        assert row["flipped"] in ("0", "1")
+
+    summary = json.loads((out / "summary.json").read_text(),
+                         parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert summary["mean"] == pytest.approx(report.mean)
+    assert summary["median"] == pytest.approx(report.median)
+    assert summary["n_pairs"] == report.n_pairs and summary["split"] == "test"
+    assert summary["geodesics_method"] == ds.geodesics_method
+    assert summary["maps_sha256"] == hashlib.sha256(maps_path.read_bytes()).hexdigest()
+    for key in ("per_class", "flip_rate", "pairing", "pair_selection", "data", "wall_time_s",
+                "canon_version", "unreachable", "pck"):
+        assert key in summary
+    f = summary["pck"]["fraction"]
+    assert len(f) == len(summary["pck"]["thresholds_fraction_of_sqrt_area"])
+    assert all(a <= b for a, b in zip(f, f[1:]))
+
+    for png in ("pck.png", "render.png"):
+        assert (out / png).read_bytes()[:8] == PNG
+
+    # Saved maps: one int64 array per pair, named SOURCE__TARGET, over all source vertices.
+    with np.load(resaved) as z:
+        assert sorted(z.files) == sorted(pair_key(x, y) for x, y in ds.pairs("test"))
+        for x, y in ds.pairs("test"):
+            m = z[pair_key(x, y)]
+            assert m.dtype == np.int64 and m.shape == (ds.shape(x).n,)
+            np.testing.assert_array_equal(m, report.maps[(x, y)])
+    again = rescore_maps(ds, resaved, "test", progress=False)
+    assert again.mean == report.mean and again.median == report.median
+    assert [r.mean for r in again.results] == [r.mean for r in report.results]
+    assert [r.flipped for r in again.results] == [r.flipped for r in report.results]
+
+
+def test_max_pairs_is_deterministic_and_evenly_spaced(ds, saved, tmp_path):
+    chosen, text = select_pairs(list(range(10)), 4)
+    assert chosen == [0, 3, 6, 9] and "evenly spaced" in text
+    assert select_pairs(list(range(10)), 4)[0] == chosen
+    assert select_pairs(list(range(3)), 5)[0] == [0, 1, 2]
+    with pytest.raises(ValueError):
+        select_pairs(list(range(3)), 0)
+
+    a = evaluate(ds, "test", map_fn=ground_truth_map, max_pairs=3, progress=False)
+    b = evaluate(ds, "test", map_fn=ground_truth_map, max_pairs=3, progress=False)
+    pairs = [(r.source, r.target) for r in a.results]
+    assert pairs == [(r.source, r.target) for r in b.results]
+    assert pairs == [ds.pairs("test")[i] for i in (0, 2, 5)] and a.n_pairs_split == 6
+
+    _, maps_path = saved
+    out = tmp_path / "sub"
+    main(["--maps", str(maps_path), "--data", str(ds.root), "--out", str(out),
+          "--max-pairs", "3", "--no-progress"])
+    rows = list(csv.DictReader(open(out / "pairs.csv")))
+    assert [(r["source"], r["target"]) for r in rows] == pairs
+    assert "3 of 6" in json.loads((out / "summary.json").read_text())["pair_selection"]
+
+
+def test_missing_geodesics_name_the_command(ds, tmp_path):
+    assert not ds.has_geodesics(ds.names("train")[0])      # the toy data: val and test only
+    with pytest.raises(CacheError, match=r"geodesic.*python -m data_tools\.prepare"):
+        evaluate(ds, "train", map_fn=ground_truth_map, progress=False)
+    x, y = ds.pairs("train")[0]
+    maps = tmp_path / "train.npz"
+    save_maps({(x, y): ground_truth_map(ds.shape(x), ds.shape(y))}, maps)
+    with pytest.raises(SystemExit, match="python -m data_tools.prepare"):
+        main(["--maps", str(maps), "--data", str(ds.root), "--out", str(tmp_path / "r"),
+              "--split", "train", "--no-progress"])
+
+
+def test_maps_that_do_not_fit_the_data_are_rejected(ds, saved, tmp_path):
+    with pytest.raises(ValueError, match=r"map .* has shape"):
+        evaluate(ds, "test", map_fn=lambda x, y: np.zeros(3, np.int64), progress=False)
+    with pytest.raises(ValueError, match="outside"):
+        evaluate(ds, "test", map_fn=lambda x, y: np.full(x.n, y.n), progress=False)
+    with pytest.raises(ValueError, match="exactly one"):
+        evaluate(ds, "test", progress=False)
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, **{"toy_000__toy_001": np.zeros(4, np.int64)})
+    with pytest.raises(ValueError, match="not pairs of split"):
+        rescore_maps(ds, foreign, "test")
+    with pytest.raises(SystemExit, match="no such checkpoint"):
+        main(["--checkpoint", str(tmp_path / "nope.pt"), "--data", str(ds.root),
+              "--out", str(tmp_path / "r"), "--no-progress"])
+
+
+def test_targets_without_symmetry_report_flips_unavailable(ds, tmp_path):
+    # A copy of the dataset whose shapes carry no symmetry.
+    root = tmp_path / "nosym"
+    manifest = json.loads((ds.root / "manifest.json").read_text())
+    for name in ds.names("test"):
+        s = ds.shape(name)
+        plain = type(s)(s.name, s.points, s.faces, s.corr, s.ref_map, None, s.area, s.cls)
+        digest = write_shape(root / "shapes" / f"{name}.npz", plain, "test-copy")
+        # the geodesics still fit (same vertices and faces): record them for the new hash
+        manifest["shapes"][name]["hash"] = manifest["geodesics"]["shapes"][name] = digest
+    shutil.copytree(ds.root / "geodesics", root / "geodesics")
+    atomic_write_json(root / "manifest.json", manifest)
+
+    r = evaluate(root, "test", map_fn=ground_truth_map, keep_maps=True, progress=False)
+    assert np.isnan(r.flip_rate) and r.mean == 0.0
+    assert all(res.flipped is None and np.isnan(res.flip_mean_sym_err) for res in r.results)
+    path = tmp_path / "m.npz"
+    save_maps(r.maps, path)
+    out = tmp_path / "rep"
+    main(["--maps", str(path), "--data", str(root), "--out", str(out), "--no-progress"])
+    assert json.loads((out / "summary.json").read_text())["flip_rate"] is None
+    rows = list(csv.DictReader(open(out / "pairs.csv")))
+    assert all(r["flipped"] == "" and r["flip_mean_sym_err"] == "" for r in rows)
+
+
+def test_cli_with_a_checkpoint(ds, tmp_path):
+    pytest.importorskip("canon.neighbors")
+    api = pytest.importorskip("canon.api")
+    import torch
+
+    from canon.config import Config
+    from canon.model import PointNetSeg
+
+    torch.manual_seed(0)
+    cfg = Config(k=8, width=0.125)
+    model = PointNetSeg(k=8, width=0.125)
+    ckpt = tmp_path / "model.pt"
+    api.save_checkpoint(ckpt, {"config": cfg.to_dict(), "arch": model.arch(),
+                               "model": model.state_dict(), "optimizer": None, "step": 0,
+                               "best_val": float("nan"), "rng": {}})
+    out, maps = tmp_path / "report", tmp_path / "maps.npz"
+    assert main(["--checkpoint", str(ckpt), "--data", str(ds.root), "--out", str(out),
+                 "--save-maps", str(maps), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["checkpoint_sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    assert summary["n_pairs"] == 6 and summary["mean"] > 0
+    loaded = api.load_model(ckpt)
+    x, y = ds.pairs("test")[0]
+    with np.load(maps) as z:
+        np.testing.assert_array_equal(
+            z[pair_key(x, y)], api.match(ds.shape(x).points, ds.shape(y).points, loaded))
+    assert rescore_maps(ds, maps, "test", progress=False).mean == pytest.approx(summary["mean"])
