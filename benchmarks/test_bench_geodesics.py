@@ -1,0 +1,133 @@
+"""Geodesic solvers side by side: time per source and mean relative error against exact.
+
+    PYTHONPATH=. pytest benchmarks/test_bench_geodesics.py --benchmark-group-by=group \
+        --benchmark-columns=min,mean,rounds
+
+Cases: a generated bumpy grid (always runs) and FAUST_r ``tr_reg_080`` (5000 vertices; skipped
+when ``$CANON_DATA/FAUST_r`` / ``/work/shared/datasets/FAUST_r`` is absent). Each record's
+``extra_info`` holds ``per_source_s``, ``mean_rel_err`` (mean of |d - d_exact| / d_exact over
+all pairs with d_exact > 0) and ``speedup_vs_exact``. ``test_exact_all_pairs_2procs``
+extrapolates the exact all-pairs wall time on 2 processes from two partial runs (the slope
+between them removes the pool start-up). Light by default; heavier via the environment:
+
+    GEODESICS_BENCH_SOURCES  reference sources per mesh (default 6)
+    GEODESICS_BENCH_PAR      sources in the larger 2-process exact run (default 32)
+    GEODESICS_BENCH_FULL=1   also time heat all-pairs on FAUST_r into a memmap
+"""
+
+import os
+import time
+import tracemalloc
+
+import igl
+import numpy as np
+import pytest
+
+import geodesics as g
+
+N_SRC = int(os.environ.get("GEODESICS_BENCH_SOURCES", "6"))
+N_PAR = int(os.environ.get("GEODESICS_BENCH_PAR", "32"))
+FULL = os.environ.get("GEODESICS_BENCH_FULL", "") not in ("", "0")
+FAUST = os.path.join(os.environ.get("CANON_DATA", "/work/shared/datasets"),
+                     "FAUST_r", "off", "tr_reg_080.off")
+
+_CACHE = {}
+
+
+def _mesh(name):
+    if name == "grid":
+        V2, F = igl.triangulated_grid(40, 40)
+        z = 0.2 * np.sin(3 * V2[:, 0]) * np.cos(2 * V2[:, 1])
+        return np.c_[V2, z], F.astype(np.int64)
+    if not os.path.exists(FAUST):
+        pytest.skip(f"{FAUST} not found")
+    V, F = igl.read_triangle_mesh(FAUST)
+    return np.ascontiguousarray(V, np.float64), np.ascontiguousarray(F, np.int64)
+
+
+def _reference(name):
+    """(V, F, sources, exact rows, exact seconds per source), computed once per mesh."""
+    if name not in _CACHE:
+        V, F = _mesh(name)
+        src = np.random.default_rng(0).choice(len(V), N_SRC, replace=False)
+        t0 = time.perf_counter()
+        E = g.exact_geodesic(V, F, src)
+        _CACHE[name] = (V, F, src, E, (time.perf_counter() - t0) / N_SRC)
+    return _CACHE[name]
+
+
+def _rel_err(D, E):
+    m = E > 0
+    return float(np.mean(np.abs(D - E)[m] / E[m]))
+
+
+MESHES = ["grid", "faust"]
+METHODS = {
+    "exact": dict(cls=g.ExactSolver, kw={}),
+    "heat": dict(cls=g.HeatSolver, kw={}),
+    "heat_refine1": dict(cls=g.HeatSolver, kw={"refine": 1}),
+    "heat_t1.0": dict(cls=g.HeatSolver, kw={"t_coef": 1.0}),
+    "graph": dict(cls=g.GraphSolver, kw={}),
+}
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("mesh", MESHES)
+def test_per_source(benchmark, mesh, method):
+    V, F, src, E, exact_s = _reference(mesh)
+    spec = METHODS[method]
+    benchmark.group = f"geodesics per {len(src)} sources, {mesh} ({len(V)} vertices)"
+    t0 = time.perf_counter()
+    solver = spec["cls"](V, F, **spec["kw"])
+    precompute = time.perf_counter() - t0
+    if method == "exact":
+        D = benchmark.pedantic(solver.distances, args=(src,), rounds=1, iterations=1)
+    else:
+        D = benchmark(solver.distances, src)
+    per_source = benchmark.stats.stats.min / len(src)
+    benchmark.extra_info.update(
+        n_vertices=len(V), n_sources=len(src), precompute_s=precompute,
+        per_source_s=per_source, mean_rel_err=_rel_err(D, E),
+        speedup_vs_exact=exact_s / per_source, **spec["kw"])
+
+
+def test_exact_all_pairs_2procs(benchmark):
+    """Extrapolated exact all-pairs wall time with n_jobs=2 on FAUST_r (target <= 600 s)."""
+    V, F = _mesh("faust")
+    n, small = len(V), max(2, N_PAR // 4)
+    benchmark.group = "exact all pairs, 2 processes, FAUST_r"
+
+    def run(k):
+        t0 = time.perf_counter()
+        g.distance_matrix(V, F, "exact", sources=np.arange(k), n_jobs=2, chunk_size=2,
+                          progress=False)
+        return time.perf_counter() - t0
+
+    t_small = run(small)
+    t_big = benchmark.pedantic(run, args=(N_PAR,), rounds=1, iterations=1)
+    slope = (t_big - t_small) / (N_PAR - small)  # steady-state seconds per source, 2 procs
+    benchmark.extra_info.update(
+        n_vertices=n, sources_measured=[small, N_PAR], wall_s=[t_small, t_big],
+        per_source_2procs_s=slope, startup_s=t_small - small * slope,
+        extrapolated_all_pairs_s=t_small + slope * (n - small),
+        loadavg_1min=os.getloadavg()[0])
+
+
+@pytest.mark.parametrize("mesh", ["grid"] + (["faust"] if FULL else []))
+def test_heat_all_pairs_memmap(benchmark, mesh, tmp_path):
+    """Heat all-pairs into a memmap; records Python-heap peak against the output size."""
+    V, F = _mesh(mesh)
+    out = tmp_path / "D.npy"
+    benchmark.group = "heat all pairs into a memmap"
+
+    def run():
+        tracemalloc.start()
+        g.distance_matrix(V, F, "heat", out=out, progress=False)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        return peak
+
+    peak = benchmark.pedantic(run, rounds=1, iterations=1)
+    benchmark.extra_info.update(n_vertices=len(V), output_mib=len(V) ** 2 * 4 / 2 ** 20,
+                                peak_alloc_mib=peak / 2 ** 20,
+                                per_source_s=benchmark.stats.stats.min / len(V))

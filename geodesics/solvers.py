@@ -1,0 +1,271 @@
+"""Geodesic distance solvers on triangle meshes and point clouds.
+
+Every solver takes plain arrays (``V`` (n, 3) float64, ``F`` (m, 3) int64; other real/integer
+dtypes are converted), validates them once in ``__init__``, does its precompute, and answers
+``distances(sources) -> (k, n) float64``: row ``r`` holds the distance from vertex
+``sources[r]`` to every vertex. The one-shot functions beside them build a solver and call it.
+
+Disconnected meshes: each connected component (vertices joined by face edges; a vertex that
+no face uses is a component of its own) is solved separately, and distances between vertices
+of different components are ``np.inf`` for every mesh method. The backends would otherwise
+return zeros (libigl's MMP) or finite garbage (the heat method) across components.
+
+Accuracy and cost, measured on FAUST_r ``tr_reg_080`` (5000 vertices), one thread, mean
+relative error against exact over all (source, vertex) pairs with nonzero distance (see
+``benchmarks/test_bench_geodesics.py``):
+
+=========  ==========  =======================================================
+method     per source  mean relative error vs exact
+=========  ==========  =======================================================
+exact      ~0.2 s      0 (MMP, libigl ``exact_geodesic``)
+heat       ~1.0 ms     ~1.8 % (``t_coef=0.5``; 1.4-2.0 % over six FAUST_r shapes)
+heat, r=1  ~5 ms       ~1.25 % (``refine=1``, ``t_coef=1.0``)
+graph      ~0.5 ms     ~5 % (Dijkstra on edge lengths; always overestimates)
+=========  ==========  =======================================================
+"""
+
+from __future__ import annotations
+
+import igl
+import numpy as np
+import potpourri3d as pp3d
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from ._validate import check_mesh, check_points, check_sources
+
+#: ``t_coef`` picked for the heat method: the diffusion time is ``t_coef * h**2`` with ``h``
+#: the mean edge length. A sweep over 0.15-1.0 on six FAUST_r shapes (10 random sources each)
+#: gave mean relative errors 3.0, 2.5, 2.0, 1.8, 1.73, 1.74, 1.9 % at t_coef
+#: 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8; potpourri3d's default of 1.0 gives ~2.1 %.
+HEAT_T_COEF = 0.5
+#: ``t_coef`` for ``refine=1`` (the mesh is split 1 -> 4 first, so h halves); best on FAUST_r.
+HEAT_T_COEF_REFINED = 1.0
+
+_EMPTY = np.zeros(0, dtype=np.int64)
+
+
+def mesh_components(V, F) -> tuple[int, np.ndarray]:
+    """Connected components of a triangle mesh.
+
+    V: (n, 3) float, F: (m, 3) int. Returns (n_components, labels (n,) int64); a vertex that
+    no face uses forms a component of its own.
+    """
+    V, F = check_mesh(V, F)
+    return _components(V.shape[0], F)
+
+
+def _components(n: int, F: np.ndarray) -> tuple[int, np.ndarray]:
+    E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    A = sp.coo_matrix((np.ones(len(E), dtype=np.int8), (E[:, 0], E[:, 1])), shape=(n, n))
+    k, labels = connected_components(A, directed=False)
+    return int(k), labels.astype(np.int64)
+
+
+class _Part:
+    """One connected component: global vertex ids, its sub-mesh and a lazily built backend."""
+
+    __slots__ = ("verts", "V", "F", "backend")
+
+    def __init__(self, verts, V, F):
+        self.verts, self.V, self.F, self.backend = verts, V, F, None
+
+
+class _MeshSolver:
+    """Shared part of the mesh solvers: validation, component split, row assembly."""
+
+    def __init__(self, V, F):
+        self.V, self.F = check_mesh(V, F)
+        self.n = self.V.shape[0]
+        self.n_components, self.labels = _components(self.n, self.F)
+        # Position of each vertex inside its component's sub-mesh.
+        self._local = np.zeros(self.n, dtype=np.int64)
+        self._parts: list[_Part] = []
+        if self.n_components == 1:
+            self._local[:] = np.arange(self.n)
+            self._parts.append(_Part(np.arange(self.n), self.V, self.F))
+            return
+        order = np.argsort(self.labels, kind="stable")
+        bounds = np.searchsorted(self.labels[order], np.arange(self.n_components + 1))
+        face_label = self.labels[self.F[:, 0]]
+        face_order = np.argsort(face_label, kind="stable")
+        face_bounds = np.searchsorted(face_label[face_order],
+                                      np.arange(self.n_components + 1))
+        for c in range(self.n_components):
+            verts = order[bounds[c]:bounds[c + 1]]
+            self._local[verts] = np.arange(len(verts))
+            Fc = self._local[self.F[face_order[face_bounds[c]:face_bounds[c + 1]]]]
+            self._parts.append(_Part(verts, self.V[verts], np.ascontiguousarray(Fc)))
+
+    def distances(self, sources) -> np.ndarray:
+        """sources: int or (k,) int -> (k, n) float64 distances; np.inf across components."""
+        src = check_sources(sources, self.n)
+        out = np.full((len(src), self.n), np.inf)
+        for r, s in enumerate(src):
+            part = self._parts[self.labels[s]]
+            if len(part.F) == 0:  # isolated vertex
+                out[r, s] = 0.0
+                continue
+            if part.backend is None:
+                part.backend = self._build(part.V, part.F)
+            out[r, part.verts] = self._solve(part, int(self._local[s]))
+        return out
+
+    def _build(self, V, F):
+        raise NotImplementedError
+
+    def _solve(self, part: _Part, s: int) -> np.ndarray:
+        raise NotImplementedError
+
+
+class ExactSolver(_MeshSolver):
+    """Exact polyhedral geodesics (MMP, libigl ``exact_geodesic``).
+
+    V: (n, 3) float64, F: (m, 3) int64. ``distances(sources)`` -> (k, n) float64, about
+    0.25 s per source on a 5000-vertex mesh and linear-to-quadratic in n. No precompute; the
+    class exists for a uniform interface and the component split. MMP results are not exactly
+    symmetric (d(i, j) and d(j, i) differ by ~1e-6 relative).
+    """
+
+    def _build(self, V, F):
+        return np.arange(V.shape[0], dtype=np.int64)  # all targets
+
+    def _solve(self, part, s):
+        return igl.exact_geodesic(part.V, part.F, np.array([s], dtype=np.int64), _EMPTY,
+                                  part.backend, _EMPTY)
+
+
+class HeatSolver(_MeshSolver):
+    """Heat-method geodesics (potpourri3d ``MeshHeatMethodDistanceSolver``).
+
+    V: (n, 3) float64, F: (m, 3) int64. ``distances(sources)`` -> (k, n) float64, about
+    1 ms per source at 5000 vertices after a ~30 ms factorisation.
+
+    t_coef: diffusion time as a multiple of the squared mean edge length; ``None`` picks
+        :data:`HEAT_T_COEF` (0.5), or :data:`HEAT_T_COEF_REFINED` (1.0) when ``refine > 0``.
+    use_robust: intrinsic Delaunay triangulation + intrinsic mollification (geometry-central's
+        robust Laplacian); costs little and protects against skinny or non-manifold input.
+    refine: number of 1 -> 4 midpoint subdivisions (libigl ``upsample``) applied before the
+        solve. The surface is unchanged, so exact distances are too, but the heat method's
+        discretisation error shrinks: ``refine=1`` lowers the error from ~1.7 % to ~1.3 % at
+        ~5x the cost per source. Distances are reported on the original vertices only.
+    """
+
+    def __init__(self, V, F, t_coef: float | None = None, use_robust: bool = True,
+                 refine: int = 0):
+        if int(refine) != refine or refine < 0:
+            raise ValueError(f"refine must be a non-negative integer, got {refine!r}")
+        if t_coef is None:
+            t_coef = HEAT_T_COEF if refine == 0 else HEAT_T_COEF_REFINED
+        if not np.isfinite(t_coef) or t_coef <= 0:
+            raise ValueError(f"t_coef must be a positive number, got {t_coef!r}")
+        self.t_coef, self.use_robust, self.refine = float(t_coef), bool(use_robust), int(refine)
+        super().__init__(V, F)
+        # Factor eagerly for the usual single-component mesh, so timing a solve excludes it.
+        if self.n_components == 1:
+            self._parts[0].backend = self._build(self.V, self.F)
+
+    def _build(self, V, F):
+        if self.refine:
+            VU, FU = igl.upsample(V, F, self.refine)
+            # upsample keeps the original vertices first; rows are read at [:n] below.
+            if not np.array_equal(VU[:V.shape[0]], V):
+                raise RuntimeError("igl.upsample reordered vertices; cannot refine")
+            V, F = np.ascontiguousarray(VU), np.ascontiguousarray(FU, dtype=np.int64)
+        return pp3d.MeshHeatMethodDistanceSolver(V, F, t_coef=self.t_coef,
+                                                 use_robust=self.use_robust)
+
+    def _solve(self, part, s):
+        return part.backend.compute_distance(s)[:part.V.shape[0]]
+
+
+class GraphSolver(_MeshSolver):
+    """Graph geodesics: Dijkstra on the mesh edges weighted by their Euclidean length.
+
+    V: (n, 3) float64, F: (m, 3) int64. ``distances(sources)`` -> (k, n) float64. The cheap
+    reference: always >= the exact distance (paths are restricted to edges), ~4-5 % too long
+    on FAUST_r; unreachable vertices are np.inf natively. Symmetric up to rounding.
+    """
+
+    def __init__(self, V, F):
+        super().__init__(V, F)
+        E = np.sort(self.F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        E = np.unique(E, axis=0)
+        w = np.linalg.norm(self.V[E[:, 0]] - self.V[E[:, 1]], axis=1)
+        # Coincident vertices give zero-length edges, which csgraph would drop as "no edge".
+        w = np.maximum(w, np.finfo(np.float64).tiny)
+        self._graph = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(self.n, self.n))
+
+    def distances(self, sources) -> np.ndarray:
+        """sources: int or (k,) int -> (k, n) float64 distances; np.inf across components."""
+        src = check_sources(sources, self.n)
+        if len(src) == 0:
+            return np.zeros((0, self.n))
+        return np.atleast_2d(dijkstra(self._graph, directed=False, indices=src))
+
+
+class PointCloudHeatSolver:
+    """Heat-method geodesics on a point cloud (potpourri3d ``PointCloudHeatSolver``).
+
+    P: (n, 3) float64 with n >= 31 (potpourri3d builds a 30-nearest-neighbour Laplacian).
+    ``distances(sources)`` -> (k, n) float64. For shapes with no mesh; a few % error on
+    well-sampled surfaces. Unlike the mesh solvers there is no component split: clusters
+    far apart are not detected, so distances between them are unreliable rather than inf.
+    """
+
+    def __init__(self, P, t_coef: float = 1.0):
+        self.P = check_points(P, "P")
+        self.n = self.P.shape[0]
+        if self.n < 31:
+            raise ValueError(f"P has {self.n} points; the point-cloud heat method needs "
+                             f"at least 31 (it uses 30 nearest neighbours)")
+        if not np.isfinite(t_coef) or t_coef <= 0:
+            raise ValueError(f"t_coef must be a positive number, got {t_coef!r}")
+        self.t_coef = float(t_coef)
+        self._solver = pp3d.PointCloudHeatSolver(self.P, t_coef=self.t_coef)
+
+    def distances(self, sources) -> np.ndarray:
+        """sources: int or (k,) int -> (k, n) float64 distances."""
+        src = check_sources(sources, self.n)
+        out = np.empty((len(src), self.n))
+        for r, s in enumerate(src):
+            out[r] = self._solver.compute_distance(int(s))
+        return out
+
+
+def exact_geodesic(V, F, sources) -> np.ndarray:
+    """V: (n, 3) float64, F: (m, 3) int64, sources: int or (k,) int -> (k, n) float64.
+
+    Exact polyhedral distances (MMP); np.inf across components. See :class:`ExactSolver`.
+    """
+    return ExactSolver(V, F).distances(sources)
+
+
+def heat_geodesic(V, F, sources, t_coef: float | None = None, use_robust: bool = True,
+                  refine: int = 0) -> np.ndarray:
+    """V: (n, 3) float64, F: (m, 3) int64, sources: int or (k,) int -> (k, n) float64.
+
+    Heat-method distances; np.inf across components. See :class:`HeatSolver`.
+    """
+    return HeatSolver(V, F, t_coef=t_coef, use_robust=use_robust,
+                      refine=refine).distances(sources)
+
+
+def graph_geodesic(V, F, sources) -> np.ndarray:
+    """V: (n, 3) float64, F: (m, 3) int64, sources: int or (k,) int -> (k, n) float64.
+
+    Dijkstra distances along mesh edges; np.inf across components. See :class:`GraphSolver`.
+    """
+    return GraphSolver(V, F).distances(sources)
+
+
+def pointcloud_geodesic(P, sources, t_coef: float = 1.0) -> np.ndarray:
+    """P: (n, 3) float64, sources: int or (k,) int -> (k, n) float64.
+
+    Point-cloud heat-method distances. See :class:`PointCloudHeatSolver`.
+    """
+    return PointCloudHeatSolver(P, t_coef=t_coef).distances(sources)
+
+
+#: Mesh methods accepted by :func:`geodesics.distance_matrix` and the CLI.
+SOLVERS = {"exact": ExactSolver, "heat": HeatSolver, "graph": GraphSolver}
