@@ -1,0 +1,61 @@
+"""Nearest neighbours 6890 x 6890 at k = 50 (float32): canon (numba + BLAS) vs torch
+cdist + argmin vs scipy cKDTree, side by side, results asserted identical.
+
+    PYTHONPATH=. pytest benchmarks/test_bench_neighbors.py --benchmark-group-by=group \
+        --benchmark-columns=min,mean,rounds
+
+torch and numba on 2 threads. ``extra_info["loadavg_1min"]`` records the machine's load at
+the start of each record (the machine is shared).
+"""
+import os
+
+import numba
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import cKDTree
+
+from canon.neighbors import nearest_neighbors
+
+THREADS = 2
+N = M = 6890
+K = 50
+GROUP = f"nearest neighbours {N}x{M} k={K} float32"
+
+
+@pytest.fixture(scope="module")
+def data():
+    torch.set_num_threads(THREADS)
+    numba.set_num_threads(THREADS)
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((N, K)).astype(np.float32)
+    B = rng.standard_normal((M, K)).astype(np.float32)
+    ref = cKDTree(B).query(A)[1]
+    nearest_neighbors(A[:8], B[:8])  # compile / load the numba cache
+    return A, B, ref
+
+
+def _record(benchmark, fn, rounds):
+    benchmark.group = GROUP
+    benchmark.extra_info.update(threads=THREADS, loadavg_1min=os.getloadavg()[0])
+    return benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=1)
+
+
+def test_canon_nearest_neighbors(benchmark, data):
+    A, B, ref = data
+    got = _record(benchmark, lambda: nearest_neighbors(A, B), rounds=5)
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_torch_cdist_argmin(benchmark, data):
+    A, B, ref = data
+    At, Bt = torch.from_numpy(A), torch.from_numpy(B)
+    got = _record(benchmark, lambda: torch.cdist(At, Bt).argmin(1).numpy(), rounds=3)
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_scipy_ckdtree(benchmark, data):
+    A, B, ref = data
+    benchmark.group = GROUP
+    got = _record(benchmark, lambda: cKDTree(B).query(A)[1], rounds=1)
+    np.testing.assert_array_equal(got, ref)

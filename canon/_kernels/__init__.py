@@ -1,0 +1,10 @@
+"""Private numba kernels, grouped by concept, each behind a public wrapper in :mod:`canon`.
+
+- :mod:`canon._kernels.softmap` — streamed soft maps S(A, B) @ F and their gradients
+  (wrapper: :func:`canon.softmap.softmap_apply`).
+- :mod:`canon._kernels.neighbors` — exact nearest neighbours by blocked brute force
+  (wrapper: :func:`canon.neighbors.nearest_neighbors`).
+
+Kernels take contiguous arrays of one float dtype and write into preallocated outputs; they
+do not validate. Flags live in :mod:`canon._kernels._config`.
+"""

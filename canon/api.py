@@ -1,0 +1,168 @@
+"""Public API: load a trained model, embed shapes, match them.
+
+>>> model = load_model("runs/paper_full/best.pt")
+>>> phi_x = embed(model, points_x)              # (n_x, k) float32
+>>> map_xy = match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
+
+Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``::
+
+    {"format": "canon.checkpoint", "version": 1, "config": {...Config fields...},
+     "arch": {"k", "width", "norm"}, "model": state_dict, "optimizer": state_dict or None,
+     "step": int, "best_val": float, "rng": {"torch": ByteTensor, "cuda": [ByteTensor]}}
+"""
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import Config, ConfigError, config_from_dict
+from .data import normalize_points
+from .model import PointNetSeg
+
+CHECKPOINT_FORMAT = "canon.checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, truncated, not canon's, or of a different architecture."""
+
+
+# ----------------------------------------------------------------------------- checkpoint I/O
+
+def save_checkpoint(path, payload: dict) -> None:
+    """Write a checkpoint dict atomically (temporary file in the same folder + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}, buf)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.getvalue())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_checkpoint(path, device="cpu") -> dict:
+    """Load and check a checkpoint dict (``weights_only=True``); raises :class:`CheckpointError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:  # truncated zip, foreign pickle, garbage bytes
+        raise CheckpointError(f"{path}: unreadable, corrupt or truncated checkpoint "
+                              f"({type(e).__name__}: {e})") from e
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a canon checkpoint (no format tag "
+                              f"{CHECKPOINT_FORMAT!r}; a bare state_dict or another project's file?)")
+    if ckpt.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint version {ckpt.get('version')}, this canon "
+                              f"reads {CHECKPOINT_VERSION}")
+    for key in ("config", "arch", "model"):
+        if key not in ckpt:
+            raise CheckpointError(f"{path}: canon checkpoint without {key!r}: truncated or corrupt")
+    try:
+        ckpt["config_obj"] = config_from_dict(ckpt["config"], source=f"{path} (stored config)")
+    except ConfigError as e:
+        raise CheckpointError(f"{path}: stored config is not valid for this canon: {e}") from e
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> PointNetSeg:
+    """Rebuild the network a checkpoint dict describes and load its weights."""
+    arch = ckpt["arch"]
+    try:
+        model = PointNetSeg(**arch)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: unknown architecture {arch!r} ({e})") from e
+    try:
+        model.load_state_dict(ckpt["model"], strict=True)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()
+        raise CheckpointError(
+            f"{path}: weights do not fit the architecture {arch!r} recorded in the checkpoint "
+            f"(a checkpoint of a different architecture or canon version): "
+            f"{' '.join(first[:3])}") from e
+    model.config = ckpt["config_obj"]
+    return model.to(device).eval()
+
+
+# ----------------------------------------------------------------------------- public API
+
+def load_model(path, device="cpu") -> PointNetSeg:
+    """A trained model from a checkpoint, in ``eval()`` mode on ``device``.
+
+    The model carries its training :class:`~canon.config.Config` as ``model.config`` (the
+    input normalisation :func:`embed` applies comes from there). Raises
+    :class:`CheckpointError`, naming the file, for a missing, corrupt or truncated file, a
+    file that is not a canon checkpoint, or weights of a different architecture.
+    """
+    return model_from_checkpoint(read_checkpoint(path, device), path, device)
+
+
+def _config_of(model) -> Config:
+    cfg = getattr(model, "config", None)
+    if cfg is None:
+        module = getattr(model, "module", None)     # a DDP-wrapped model
+        cfg = getattr(module, "config", None)
+    return cfg if cfg is not None else Config()
+
+
+def _as_points(points, name: str) -> np.ndarray:
+    if isinstance(points, torch.Tensor):
+        points = points.detach().cpu().numpy()
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1:
+        raise ValueError(f"{name} must be (n, 3) with n >= 1, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise ValueError(f"{name} contains non-finite coordinates")
+    return points.astype(np.float32)
+
+
+@torch.no_grad()
+def embed(model, points) -> np.ndarray:
+    """Φ = f_θ(points): (n, 3) numpy or torch -> (n, k) np.float32, at full resolution.
+
+    Applies the model's input normalisation (``model.config.normalize``: centring by the mean
+    of ``points``) exactly as in training. Runs in ``eval()`` mode without gradients, on the
+    model's device; the model's train/eval mode is restored afterwards.
+    """
+    p = normalize_points(_as_points(points, "points"), _config_of(model).normalize)
+    param = next(model.parameters())
+    was_training = model.training
+    model.eval()
+    try:
+        phi = model(torch.from_numpy(p).to(param.device, param.dtype)[None])[0]
+    finally:
+        model.train(was_training)
+    return phi.float().cpu().numpy()
+
+
+def _nearest(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    try:
+        from .neighbors import nearest_neighbors
+    except ImportError:  # canon.neighbors not there yet: a blocked exact search
+        a, b = torch.from_numpy(A), torch.from_numpy(B)
+        return torch.cat([torch.cdist(a[s:s + 4096], b).argmin(1)
+                          for s in range(0, a.shape[0], 4096)]).numpy().astype(np.int64)
+    return np.asarray(nearest_neighbors(A, B), dtype=np.int64)
+
+
+def match(points_x, points_y, model) -> np.ndarray:
+    """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
+
+    points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
+    ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}.
+    """
+    return _nearest(embed(model, points_x), embed(model, points_y))

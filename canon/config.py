@@ -1,0 +1,147 @@
+"""Training configurations: one frozen dataclass, one YAML file per experiment.
+
+A configuration is plain data. :func:`load_config` takes a preset name (a file
+``configs/NAME.yaml`` in the repository) or a path to a YAML file, and refuses unknown keys,
+so a typo never silently falls back to a default. Overrides (e.g. ``--steps``) go through
+:func:`dataclasses.replace`; a loaded config is never mutated.
+
+The same dict (:func:`dataclasses.asdict`) is stored in every checkpoint, so a model knows
+its architecture and the input normalisation it was trained with.
+
+Choices the paper leaves open:
+
+- ``rotation``: the paper augments "with random rotations applied to input data" without
+  saying which. The default is a uniform rotation about the up axis (``up_axis``, y for
+  SURREAL / FAUST / the synthetic humans), which keeps upright humans upright as at test
+  time; ``"so3"`` draws uniformly from all rotations. X and Y of a pair get independent
+  rotations; X_f is the mirror of the rotated X (any mirror plane gives the same ground
+  truth, sym, since every reflection reverses orientation).
+- ``normalize``: ``"center"`` subtracts the mean of a shape's points, in training and in
+  :func:`canon.api.embed`; there is no scaling, because a scale computed from the points
+  alone (the area is unknown for a bare cloud) would differ between a partial shape and the
+  full one. Shapes are expected in consistent units (the data tools' job).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+NORMS = ("none", "layer", "batch")
+NORMALIZE = ("none", "center")
+ROTATIONS = ("none", "up", "so3")
+
+
+class ConfigError(ValueError):
+    """A configuration file is missing, malformed, or has unknown / invalid values."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every setting of one training run (defaults: the paper's full-shape setting)."""
+
+    name: str = "paper_full"
+    # -- model (see canon.model.PointNetSeg)
+    k: int = 50                  # embedding dimension
+    width: float = 1.0           # multiplier on every hidden width of the PointNet
+    norm: str = "layer"          # per-point normalisation after each hidden layer: NORMS
+    # -- data
+    n_points: int = 3000         # points per shape per step (symmetric-closed subsample)
+    normalize: str = "center"    # input normalisation, applied in training and in embed()
+    rotation: str = "up"         # augmentation: none | up (about the up axis) | so3
+    up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
+    flip_axis: int = 0           # X_f = (X - centroid) * [-1, 1, 1] for axis 0
+    split: str = "train"
+    # -- loss: L = L_euc + lam * L_lin + gam * L_comm
+    lam: float = 5.0
+    gam: float = 5.0
+    ridge: float = 1e-6          # relative Tikhonov term of the C_XXf least-squares solve
+    # -- optimisation
+    batch_size: int = 20         # pairs per step, over all ranks together
+    lr: float = 1e-4
+    steps: int = 100_000
+    seed: int = 0
+    # -- bookkeeping
+    log_every: int = 10
+    val_every: int = 1000
+    val_pairs: int = 20          # deterministic subset of the val split's pairs
+    ckpt_every: int = 1000
+
+    def __post_init__(self):
+        checks = [
+            (self.norm in NORMS, f"norm must be one of {NORMS}, got {self.norm!r}"),
+            (self.normalize in NORMALIZE, f"normalize must be one of {NORMALIZE}"),
+            (self.rotation in ROTATIONS, f"rotation must be one of {ROTATIONS}"),
+            (self.up_axis in (0, 1, 2) and self.flip_axis in (0, 1, 2), "axes are 0, 1 or 2"),
+            (self.k >= 1 and self.width > 0, "k >= 1 and width > 0"),
+            (self.n_points >= 2 and self.batch_size >= 1, "n_points >= 2, batch_size >= 1"),
+            (self.lam >= 0 and self.gam >= 0 and self.ridge >= 0, "lam, gam, ridge >= 0"),
+            (self.lr > 0 and self.steps >= 0, "lr > 0, steps >= 0"),
+            (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ConfigError(f"config {self.name!r}: {msg}")
+
+    @property
+    def uses_symmetry(self) -> bool:
+        """Whether the losses need X_f / Y_f (False for the "Euc. Emb." ablation)."""
+        return self.lam > 0 or self.gam > 0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Config)}
+
+
+def config_from_dict(d: dict, source: str = "<dict>") -> Config:
+    """Build a :class:`Config` from a plain dict; unknown keys and bad types are errors."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{source}: expected a mapping of settings, got {type(d).__name__}")
+    unknown = sorted(set(d) - set(_FIELDS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {unknown}; known keys are {sorted(_FIELDS)}")
+    values = {}
+    for key, v in d.items():
+        kind = type(_FIELDS[key].default)
+        if kind is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, kind) or isinstance(v, bool) != (kind is bool):
+            raise ConfigError(f"{source}: {key} must be {kind.__name__}, got {v!r}")
+        values[key] = v
+    try:
+        return Config(**values)
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None
+
+
+def presets() -> list[str]:
+    """Names of the YAML presets shipped in ``configs/``."""
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+
+
+def load_config(name_or_path: str) -> Config:
+    """A preset name (``configs/NAME.yaml``) or a path to a YAML file -> :class:`Config`.
+
+    A preset without ``name`` gets its file stem as name.
+    """
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = CONFIG_DIR / f"{name_or_path}.yaml"
+        if not path.is_file():
+            raise ConfigError(f"no preset {name_or_path!r}; presets are {presets()} "
+                              "(or pass a path to a YAML file)")
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such config file")
+    try:
+        d = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from e
+    if isinstance(d, dict):
+        d.setdefault("name", path.stem)
+    return config_from_dict(d, source=str(path))

@@ -1,0 +1,196 @@
+"""Training pairs: symmetric-closed subsamples, augmentation and exact targets.
+
+Everything here is numpy on the host; :meth:`PairSampler.batch` returns torch tensors ready
+for :func:`canon.losses.pair_losses`. Prepared data are read only through
+:class:`data_tools.cache.PreparedDataset`.
+
+Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
+test time (:func:`normalize_points`: minus the mean of the full-resolution points), then
+rotated (augmentation), then subsampled. X_f is the mirror of the network's input cloud
+through its centroid (:func:`canon.losses.flip`); full-resolution coordinates go through the
+same transforms, so targets P_Y[map_xy_gt[i]] and P_Xf[sym_x[i]] are exact even where the
+true image is not in the subsample.
+
+Randomness. The generator of a step is ``np.random.default_rng([seed, rank, step])``: the
+sampler has no state beyond (seed, rank, step), so a resumed run draws exactly the batches
+the uninterrupted run would have, and every rank of a DDP run draws its own pairs.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from data_tools.cache import PreparedDataset
+from data_tools.shape import Shape, ground_truth_map
+
+
+def normalize_points(points: np.ndarray, mode: str) -> np.ndarray:
+    """The model's input normalisation. points (n, 3) -> (n, 3) float32.
+
+    ``"center"``: subtract the mean of the points (no scaling: a scale computed from the
+    points alone would differ between a partial shape and the full one). ``"none"``: as is.
+    """
+    points = np.asarray(points, dtype=np.float32)
+    if mode == "center":
+        return points - points.mean(axis=0, dtype=np.float64).astype(np.float32)
+    if mode == "none":
+        return points
+    raise ValueError(f"unknown normalisation {mode!r} (none, center)")
+
+
+def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1) -> np.ndarray:
+    """A (3, 3) float32 rotation: identity (``"none"``), uniform about the up axis
+    (``"up"``), or uniform on SO(3) (``"so3"``, QR of a Gaussian matrix, sign-fixed)."""
+    if mode == "none":
+        return np.eye(3, dtype=np.float32)
+    if mode == "up":
+        t = rng.uniform(0.0, 2.0 * np.pi)
+        c, s = np.cos(t), np.sin(t)
+        a, b = [ax for ax in range(3) if ax != up_axis]
+        R = np.eye(3)
+        R[a, a], R[a, b], R[b, a], R[b, b] = c, -s, s, c
+        return R.astype(np.float32)
+    if mode == "so3":
+        Q, Rr = np.linalg.qr(rng.standard_normal((3, 3)))
+        Q = Q * np.sign(np.diag(Rr))
+        if np.linalg.det(Q) < 0:
+            Q[:, 0] = -Q[:, 0]
+        return Q.astype(np.float32)
+    raise ValueError(f"unknown rotation {mode!r} (none, up, so3)")
+
+
+def symmetric_subsample(sym: np.ndarray | None, m: int, rng: np.random.Generator,
+                        n: int | None = None) -> np.ndarray:
+    """m point indices closed under the symmetry: (m,) int64.
+
+    sym: (n,) int64 involution, −1 where the counterpart is missing (or None: no symmetry).
+    Orbits {i, sym[i]} (pairs, fixed points, and unpaired points) are drawn in random order
+    and their points taken until m are reached: "draw half, add their counterparts". Only
+    the last orbit can be cut, so at most one point lacks its counterpart. When m exceeds n
+    the orbits are drawn again (points repeat).
+    """
+    if sym is None:
+        if n is None:
+            raise ValueError("n is needed when sym is None")
+        reps = np.arange(n)
+        partner = np.full(n, -1, np.int64)
+    else:
+        sym = np.asarray(sym, np.int64)
+        n = sym.shape[0]
+        ar = np.arange(n)
+        # one representative per orbit: the smaller index of a pair, or a lone point
+        reps = ar[(sym < 0) | (sym >= ar)]
+        partner = np.where(sym[reps] != reps, sym[reps], -1)
+    out, have = [], 0
+    while have < m:
+        order = rng.permutation(reps.shape[0])
+        a, p = reps[order], partner[order]
+        flat = np.stack([a, p], axis=1).reshape(-1)
+        flat = flat[flat >= 0]
+        out.append(flat[: m - have])
+        have += out[-1].shape[0]
+    return np.concatenate(out).astype(np.int64)
+
+
+def restrict_sym(idx: np.ndarray, sym: np.ndarray | None) -> np.ndarray:
+    """The symmetry within a subsample: (m,) int64, ``sym_sub[a] = b`` where
+    ``idx[b] == sym[idx[a]]``, −1 where the counterpart is not in the subsample."""
+    m = idx.shape[0]
+    if sym is None:
+        return np.full(m, -1, np.int64)
+    n = sym.shape[0]
+    pos = np.full(n, -1, np.int64)
+    pos[idx] = np.arange(m)
+    s = sym[idx]
+    return np.where(s >= 0, pos[np.maximum(s, 0)], -1).astype(np.int64)
+
+
+class PairSampler:
+    """Draws batches of training pairs (X, Y) from one split of a prepared dataset.
+
+    Pairs are ordered, x != y, and within a class when the manifest's pairing is
+    ``"class"``. Each rank draws ``cfg.batch_size // world`` pairs per step.
+    """
+
+    def __init__(self, dataset: PreparedDataset, cfg, rank: int = 0, world: int = 1):
+        if cfg.batch_size % world:
+            raise ValueError(f"batch_size {cfg.batch_size} is not divisible by {world} ranks")
+        self.ds, self.cfg, self.rank, self.world = dataset, cfg, rank, world
+        self.per_rank = cfg.batch_size // world
+        self.names = dataset.names(cfg.split)
+        if not self.names:
+            raise ValueError(f"{dataset.root}: split {cfg.split!r} is empty")
+        sym_method = (dataset.manifest.get("symmetry") or {}).get("method")
+        if cfg.uses_symmetry and sym_method == "none":
+            raise ValueError(f"{dataset.root}: no symmetry maps (symmetry method 'none'); "
+                             "train the 'euc' ablation or prepare with symmetry")
+        by_class = dataset.manifest.get("pairing", "all") == "class"
+        groups: dict[str, list[int]] = {}
+        for i, name in enumerate(self.names):
+            groups.setdefault(dataset.shape_class(name) if by_class else "", []).append(i)
+        self._group_of = [groups[dataset.shape_class(nm) if by_class else ""] for nm in self.names]
+
+    def draw_pairs(self, rng: np.random.Generator) -> list[tuple[str, str]]:
+        """``per_rank`` random ordered pairs (x, y), y != x unless x is alone in its class."""
+        pairs = []
+        for _ in range(self.per_rank):
+            i = int(rng.integers(len(self.names)))
+            group = self._group_of[i]
+            if len(group) == 1:
+                j = i
+            else:
+                j = group[int(rng.integers(len(group) - 1))]
+                if j == i:
+                    j = group[-1]
+            pairs.append((self.names[i], self.names[j]))
+        return pairs
+
+    def _shape_input(self, s: Shape, rng: np.random.Generator, need_sym: bool):
+        cfg = self.cfg
+        if need_sym and s.sym is None:
+            raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
+        full = normalize_points(s.points, cfg.normalize) @ random_rotation(
+            rng, cfg.rotation, cfg.up_axis).T
+        idx = symmetric_subsample(s.sym, cfg.n_points, rng, n=s.n)
+        return full.astype(np.float32), idx
+
+    def pair(self, x: Shape, y: Shape, rng: np.random.Generator) -> dict:
+        """One pair's arrays (numpy, unbatched); see :meth:`batch` for the keys."""
+        need_sym = self.cfg.uses_symmetry
+        qx, idx_x = self._shape_input(x, rng, need_sym)
+        qy, idx_y = self._shape_input(y, rng, need_sym)
+        map_xy = ground_truth_map(x, y)[idx_x]
+        pos_y = qy[idx_y]
+        out = {
+            "p_x": qx[idx_x], "p_y": pos_y,
+            "euc_target": qy[np.maximum(map_xy, 0)], "euc_mask": map_xy >= 0,
+        }
+        if need_sym:
+            axis = self.cfg.flip_axis
+            for key, s, q, idx in (("x", x, qx, idx_x), ("y", y, qy, idx_y)):
+                sub = q[idx]
+                c = sub.mean(axis=0, keepdims=True)
+                qf = q - c
+                qf[:, axis] *= -1                   # == canon.losses.flip, full resolution
+                sym_full = s.sym[idx]
+                out[f"p_{key}f"] = qf[idx]
+                out[f"sym_{key}"] = restrict_sym(idx, s.sym)
+                out[f"lin_target_{key}"] = qf[np.maximum(sym_full, 0)]
+                out[f"lin_mask_{key}"] = sym_full >= 0
+        return out
+
+    def batch(self, step: int) -> dict:
+        """This rank's batch of step ``step``: a dict of torch tensors, b = per-rank pairs.
+
+        ``p_x``, ``p_y`` (b, n, 3) network inputs; ``euc_target`` (b, n, 3) =
+        P_Y[map_xy_gt[i]], ``euc_mask`` (b, n) bool; with symmetry losses, for s in x, y:
+        ``p_sf`` (b, n, 3) X_f's input, ``sym_s`` (b, n) int64 symmetry within the
+        subsample (−1 = none), ``lin_target_s`` (b, n, 3) = P_Xf[sym_x[i]],
+        ``lin_mask_s`` (b, n) bool. Also ``names``: the list of (x, y).
+        """
+        rng = np.random.default_rng([self.cfg.seed, self.rank, int(step)])
+        names = self.draw_pairs(rng)
+        items = [self.pair(self.ds.shape(a), self.ds.shape(b), rng) for a, b in names]
+        out = {k: torch.from_numpy(np.stack([it[k] for it in items])) for k in items[0]}
+        out["names"] = names
+        return out

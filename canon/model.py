@@ -1,0 +1,126 @@
+"""The embedding network f_θ: a PointNet segmentation backbone, points -> R^k per point.
+
+Architecture (``../shared/docs/METHOD.md``; widths before the multiplier)::
+
+    P (b, n, 3) ─ 64 ─ 64 ──────────────────────┬─ local (b, n, 64)
+                         └─ 64 ─ 128 ─ 1024 ─ max over n ─ global (b, 1024)
+    [local | global] (b, n, 1088) ─ 512 ─ 256 ─ 128 ─ k   (last layer linear)
+
+Every hidden layer is Linear -> norm -> ReLU, applied per point (a shared MLP).
+
+Choices, and why:
+
+- **No T-Nets.** The input T-Net of PointNet predicts a rotation to canonicalise the cloud;
+  here the training data are augmented with rotations and both shapes of a pair are seen in
+  the same frame at test time, and the paper (like the works it follows) uses the plain
+  segmentation network. The feature T-Net needs an extra orthogonality regulariser for little
+  gain on dense correspondence.
+- **Normalisation: per-point LayerNorm by default** (``norm="layer"``). BatchNorm pools
+  statistics over the points of every cloud in the batch; the channels after the max-pool
+  are constant within a cloud, so their statistics come from only 4 × (pairs per step)
+  clouds, two of each pair being mirror images: noisy with small batches. It also makes Φ_X
+  depend on the other shapes of the batch, differ between training and ``eval()``, and
+  needs SyncBatchNorm under DDP. LayerNorm over each point's channels has none of these
+  issues. Measured on the toy dataset (2 pairs × 256 points, width 0.5, lr 1e-3), the
+  validation error after 40 steps is 5.5 with LayerNorm, 5.9 with BatchNorm and 24 with no
+  normalisation (which sits on a plateau for ~100 steps). ``"none"`` and ``"batch"`` stay
+  available.
+- **The concatenation is never formed.** [local | global] W = local W_l + global W_g, and
+  global W_g is computed once per cloud instead of once per point: the same function, ~10x
+  fewer multiply-adds in the 1088 -> 512 layer.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+LOCAL = (64, 64)
+GLOBAL = (64, 128, 1024)
+HEAD = (512, 256, 128)
+
+
+def _width(c: int, width: float) -> int:
+    return max(1, int(round(c * width)))
+
+
+class _PointNorm(nn.Module):
+    """A normalisation over the channels of (b, n, c) per-point features."""
+
+    def __init__(self, kind: str, c: int):
+        super().__init__()
+        self.kind = kind
+        if kind == "layer":
+            self.norm = nn.LayerNorm(c)
+        elif kind == "batch":
+            self.norm = nn.BatchNorm1d(c)
+        elif kind != "none":
+            raise ValueError(f"unknown norm {kind!r} (none, layer, batch)")
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        if self.kind == "none":
+            return h
+        if self.kind == "batch":
+            return self.norm(h.reshape(-1, h.shape[-1])).reshape(h.shape)
+        return self.norm(h)
+
+
+class _Block(nn.Module):
+    """Linear -> norm -> ReLU on the last axis."""
+
+    def __init__(self, c_in: int, c_out: int, norm: str):
+        super().__init__()
+        self.linear = nn.Linear(c_in, c_out)
+        self.norm = _PointNorm(norm, c_out)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return torch.relu(self.norm(self.linear(h)))
+
+
+class PointNetSeg(nn.Module):
+    """PointNet segmentation network mapping each point to a k-dimensional embedding.
+
+    Args:
+        k: output dimension (the paper: 50).
+        width: multiplier on every hidden width (1.0 = the paper's network).
+        norm: ``"none"``, ``"layer"`` or ``"batch"``, after every hidden linear layer.
+
+    ``forward(points)``: points (b, n, 3) float32 -> Φ (b, n, k) float32; (n, 3) -> (n, k).
+    One module embeds X, X_f, Y and Y_f alike (Siamese weights).
+    """
+
+    def __init__(self, k: int = 50, width: float = 1.0, norm: str = "layer"):
+        super().__init__()
+        self.k, self.width, self.norm_kind = int(k), float(width), norm
+        loc = [_width(c, width) for c in LOCAL]
+        glo = [_width(c, width) for c in GLOBAL]
+        head = [_width(c, width) for c in HEAD]
+        self.local = nn.Sequential(*[_Block(a, b, norm) for a, b in zip([3] + loc[:-1], loc)])
+        self.glob = nn.Sequential(*[_Block(a, b, norm) for a, b in zip([loc[-1]] + glo[:-1], glo)])
+        # The first head layer acts on [local | global]; held as two linears (see module doc).
+        self.head_local = nn.Linear(loc[-1], head[0])
+        self.head_global = nn.Linear(glo[-1], head[0], bias=False)
+        self.head_norm = _PointNorm(norm, head[0])
+        self.head = nn.Sequential(*[_Block(a, b, norm) for a, b in zip(head[:-1], head[1:])])
+        self.out = nn.Linear(head[-1], self.k)
+
+    def arch(self) -> dict:
+        """The constructor arguments (stored in checkpoints)."""
+        return {"k": self.k, "width": self.width, "norm": self.norm_kind}
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        squeeze = points.dim() == 2
+        if squeeze:
+            points = points.unsqueeze(0)
+        if points.dim() != 3 or points.shape[-1] != 3:
+            raise ValueError(f"points must be (b, n, 3) or (n, 3), got {tuple(points.shape)}")
+        local = self.local(points)                              # (b, n, 64w)
+        glob = self.glob(local).amax(dim=1, keepdim=True)       # (b, 1, 1024w)
+        h = self.head_local(local) + self.head_global(glob)     # == Linear([local | global])
+        h = self.head(torch.relu(self.head_norm(h)))
+        phi = self.out(h)                                       # (b, n, k)
+        return phi.squeeze(0) if squeeze else phi
+
+
+def build_model(k: int = 50, width: float = 1.0, norm: str = "layer") -> PointNetSeg:
+    """A fresh :class:`PointNetSeg` (seed torch beforehand for reproducible weights)."""
+    return PointNetSeg(k=k, width=width, norm=norm)

@@ -1,0 +1,364 @@
+"""Train the canonical embedding on a prepared dataset.
+
+    python -m canon.train --config paper_full --data prepared/surreal --out runs/full
+    python -m canon.train --config configs/cpu_small.yaml --data DIR --out RUN --steps 2000
+    python -m canon.train --out RUN --data DIR --resume            # continues bit for bit
+    torchrun --nproc_per_node 4 -m canon.train --config paper_full --data DIR --out RUN
+
+``--config`` is a preset name (``configs/NAME.yaml``) or a YAML path. ``--steps`` sets the
+total number of steps (the run stops there; a resumed run can be given more).
+
+The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
+``best.pt`` (lowest validation error), ``log.csv`` (every term every ``log_every`` steps, and
+``val_err`` at validation steps), ``train.log`` and, when ``torch.utils.tensorboard``
+imports, TensorBoard events. Checkpoints are written atomically and load with
+``torch.load(weights_only=True)`` (:func:`canon.api.load_model`).
+
+Validation: mean geodesic error ×100 / sqrt(area(Y)) on the reference samples of a fixed,
+evenly spaced subset of the ``val`` split's pairs, maps by nearest neighbours at full
+resolution; Euclidean distances where a val shape has no geodesic matrix (the log says so).
+
+Distributed: under ``torchrun`` (``WORLD_SIZE`` > 1) the model is wrapped in
+DistributedDataParallel (gloo on CPU, nccl on CUDA); each rank draws its own
+``batch_size / world`` pairs from (seed, rank, step); rank 0 logs, validates and saves.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import logging
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from tqdm import tqdm
+
+from data_tools.cache import PreparedDataset
+from data_tools.shape import sample_ground_truth
+
+from .api import CheckpointError, _nearest, embed, read_checkpoint, save_checkpoint
+from .config import Config, ConfigError, load_config
+from .data import PairSampler
+from .losses import pair_losses
+from .metrics import geodesic_errors
+from .model import PointNetSeg
+
+LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err")
+log = logging.getLogger("canon.train")
+
+
+# ----------------------------------------------------------------------------- one step
+
+def forward_losses(model, batch: dict, cfg: Config, device) -> dict:
+    """Embed a batch's clouds in one forward pass and compute every loss term.
+
+    X, (X_f,) Y, (Y_f) are stacked into one (4b, n, 3) batch (2b for the "euc" ablation) so
+    that the Siamese weights see them in a single call (which DDP also needs).
+    """
+    keys = ("p_x", "p_xf", "p_y", "p_yf") if cfg.uses_symmetry else ("p_x", "p_y")
+    b = batch["p_x"].shape[0]
+    phi = model(torch.cat([batch[k] for k in keys]).to(device, non_blocking=True))
+    parts = dict(zip(keys, phi.split(b)))
+    t = {k: v.to(device, non_blocking=True) for k, v in batch.items() if k != "names"}
+    return pair_losses(parts["p_x"], parts.get("p_xf"), parts["p_y"], parts.get("p_yf"),
+                       t, cfg.lam, cfg.gam, cfg.ridge)
+
+
+# ----------------------------------------------------------------------------- validation
+
+def val_pairs(ds: PreparedDataset, n: int, split: str = "val") -> list[tuple[str, str]]:
+    """A deterministic, evenly spaced subset of ``n`` of a split's evaluated pairs."""
+    if split not in ds.splits:
+        return []
+    pairs = ds.pairs(split)
+    if len(pairs) <= n:
+        return pairs
+    return [pairs[i] for i in np.linspace(0, len(pairs) - 1, n).round().astype(int)]
+
+
+def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = None) -> float:
+    """Mean over ``pairs`` of the mean error ×100 / sqrt(area(Y)) on the reference samples.
+
+    Geodesic where ``ds`` has Y's geodesic matrix; Euclidean otherwise (logged once per shape
+    in ``warned``). Maps are nearest neighbours in embedding space at full resolution.
+    """
+    warned = set() if warned is None else warned
+    cache: dict[str, np.ndarray] = {}
+
+    def phi(name):
+        if name not in cache:
+            cache[name] = embed(model, ds.shape(name).points)
+        return cache[name]
+
+    errs, euclidean = [], []
+    for xn, yn in pairs:
+        x, y = ds.shape(xn), ds.shape(yn)
+        map_xy = _nearest(phi(xn), phi(yn))
+        src, dst = sample_ground_truth(x, y)
+        if ds.has_geodesics(yn):
+            e = geodesic_errors(ds.geodesics(yn), map_xy, src, dst, y.area)
+        else:
+            if yn not in warned and yn not in euclidean:
+                euclidean.append(yn)
+            d = np.linalg.norm(y.points[map_xy[src]] - y.points[dst], axis=1)
+            e = d * 100.0 / math.sqrt(y.area)
+        errs.append(float(np.mean(e)) if len(e) else float("nan"))
+    if euclidean:
+        warned.update(euclidean)
+        log.warning("no geodesic matrix for val shape(s) %s: validation uses EUCLIDEAN "
+                    "distances for them", ", ".join(sorted(euclidean)))
+    return float(np.nanmean(errs)) if errs else float("nan")
+
+
+# ----------------------------------------------------------------------------- run folder
+
+def _rng_state() -> dict:
+    state = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"].cpu())
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Keep the rows of ``log.csv`` up to ``step`` (those after the checkpoint are redone)."""
+    if not path.is_file():
+        return
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _setup_logging(out: Path, rank: int) -> None:
+    log.setLevel(logging.INFO)
+    for h in list(log.handlers):
+        log.removeHandler(h)
+        h.close()
+    if rank != 0:
+        log.addHandler(logging.NullHandler())
+        return
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(message)s")
+    fh = logging.FileHandler(out / "train.log")
+    fh.setFormatter(fmt)
+
+    class _TqdmHandler(logging.Handler):
+        def emit(self, record):
+            tqdm.write(self.format(record), file=sys.stderr)
+
+    th = _TqdmHandler()
+    th.setFormatter(fmt)
+    log.addHandler(fh)
+    log.addHandler(th)
+
+
+def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
+    """The run's config and, when resuming, the checkpoint to continue from."""
+    last = out / "last.pt"
+    ckpt = None
+    if args.resume and last.is_file():
+        ckpt = read_checkpoint(last)
+        cfg = ckpt["config_obj"]
+        if args.config is not None:
+            asked = load_config(args.config)
+            diff = [f.name for f in dataclasses.fields(Config)
+                    if f.name != "steps" and getattr(asked, f.name) != getattr(cfg, f.name)]
+            if diff:
+                raise ConfigError(f"--config {args.config} differs from the run in {out} "
+                                  f"in {diff}; resume without --config or start a new --out")
+    else:
+        if args.config is None:
+            raise ConfigError("--config is required (a preset name or a YAML path)")
+        if last.is_file():
+            raise FileExistsError(f"{last} exists: pass --resume to continue that run, "
+                                  "or choose another --out")
+        cfg = load_config(args.config)
+    if args.steps is not None:
+        cfg = dataclasses.replace(cfg, steps=args.steps)
+    return cfg, ckpt
+
+
+# ----------------------------------------------------------------------------- training
+
+def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
+          device: str | None = None, progress: bool = True) -> PointNetSeg:
+    """Run (or continue) training; returns the trained, unwrapped model (every rank).
+
+    Arguments as the command line's. Under ``torchrun`` (``WORLD_SIZE`` > 1 in the
+    environment) it joins the process group and trains with DDP.
+    """
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    if device is None:
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and world > 1:
+        torch.cuda.set_device(local_rank)
+        device = f"cuda:{local_rank}"
+    device = torch.device(device)
+    ddp = world > 1
+    if ddp and not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _setup_logging(out, rank)
+    args = argparse.Namespace(config=config, resume=resume, steps=steps)
+    cfg, ckpt = _resolve_config(args, out)
+    ds = PreparedDataset(data)
+
+    torch.manual_seed(cfg.seed)
+    model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm).to(device)
+    model.config = cfg
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    start, best = 0, float("inf")
+    if ckpt is not None:
+        try:
+            model.load_state_dict(ckpt["model"])
+            opt.load_state_dict(ckpt["optimizer"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as e:
+            raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({e})") from e
+        start, best = int(ckpt["step"]), float(ckpt["best_val"])
+        _set_rng_state(ckpt["rng"])
+        if rank == 0:
+            _truncate_log(out / "log.csv", start)
+        log.info("resumed %s at step %d (best val %.3f)", out / "last.pt", start, best)
+    elif resume:
+        log.info("--resume: no %s yet, starting a new run", out / "last.pt")
+    net = (torch.nn.parallel.DistributedDataParallel(
+        model, device_ids=[device.index] if device.type == "cuda" else None) if ddp else model)
+
+    sampler = PairSampler(ds, cfg, rank=rank, world=world)
+    vpairs = val_pairs(ds, cfg.val_pairs)
+    warned: set = set()
+    if rank == 0:
+        log.info("config %s: %s", cfg.name, cfg.to_dict())
+        log.info("data %s: %d %s shapes, %d val pairs; %d rank(s) on %s",
+                 data, len(sampler.names), cfg.split, len(vpairs), world, device)
+        if not vpairs:
+            log.warning("no val split: best.pt follows the training loss")
+
+    writer = None
+    if rank == 0:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
+        except ImportError:
+            log.info("torch.utils.tensorboard unavailable: logging to log.csv only")
+    csv_path = out / "log.csv"
+    csv_file = None
+    if rank == 0:
+        new = not csv_path.is_file()
+        csv_file = open(csv_path, "a", newline="")
+        csv_writer = csv.DictWriter(csv_file, fieldnames=LOG_FIELDS)
+        if new:
+            csv_writer.writeheader()
+
+    def save(name: str, step: int) -> None:
+        save_checkpoint(out / name, {
+            "config": cfg.to_dict(), "arch": model.arch(), "model": model.state_dict(),
+            "optimizer": opt.state_dict(), "step": step, "best_val": best, "rng": _rng_state()})
+
+    bar = tqdm(total=cfg.steps, initial=start, disable=(rank != 0 or not progress),
+               dynamic_ncols=True, desc=cfg.name)
+    sums = torch.zeros(4, dtype=torch.float64)
+    n_sum, t0 = 0, time.perf_counter()
+    net.train()
+    try:
+        for step in range(start + 1, cfg.steps + 1):
+            batch = sampler.batch(step)
+            terms = forward_losses(net, batch, cfg, device)
+            opt.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            opt.step()
+            sums += torch.tensor([float(terms[k].detach()) for k in ("loss", "euc", "lin", "comm")],
+                                 dtype=torch.float64)
+            n_sum += 1
+            bar.update(1)
+            do_log = step % cfg.log_every == 0 or step == cfg.steps
+            do_val = step % cfg.val_every == 0 or step == cfg.steps
+            if not (do_log or do_val):
+                continue
+            mean = sums / n_sum
+            if ddp:  # nccl reduces CUDA tensors only
+                mean = mean.to(device)
+                dist.all_reduce(mean)
+                mean = mean.cpu() / world
+            pps = n_sum * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
+            row = {"step": step, "pairs_per_s": f"{pps:.3f}", "val_err": ""}
+            row.update({k: f"{float(v):.6g}" for k, v in zip(("loss", "euc", "lin", "comm"), mean)})
+            if rank == 0:
+                if do_val:
+                    if vpairs:
+                        val = validation_error(model, ds, vpairs, warned)
+                    else:
+                        val = float(mean[0])
+                    row["val_err"] = f"{val:.4f}"
+                    if val < best:
+                        best = val
+                        save("best.pt", step)
+                    log.info("step %d: val error %.3f (best %.3f)", step, val, best)
+                csv_writer.writerow(row)
+                csv_file.flush()
+                if writer is not None:
+                    for k in ("loss", "euc", "lin", "comm", "pairs_per_s", "val_err"):
+                        if row[k] != "":
+                            writer.add_scalar(k, float(row[k]), step)
+                bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
+                                comm=row["comm"], pairs_s=f"{pps:.2f}")
+            if rank == 0 and (step % cfg.ckpt_every == 0 or step == cfg.steps):
+                save("last.pt", step)
+            sums.zero_()
+            n_sum, t0 = 0, time.perf_counter()
+    finally:
+        bar.close()
+        if csv_file is not None:
+            csv_file.close()
+        if writer is not None:
+            writer.close()
+    if ddp:
+        dist.barrier()
+    return model
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m canon.train", description=__doc__.split("\n")[0])
+    p.add_argument("--config", help="preset name (configs/NAME.yaml) or path to a YAML file")
+    p.add_argument("--data", required=True, help="prepared dataset folder (data_tools.prepare)")
+    p.add_argument("--out", required=True, help="run folder (checkpoints, logs)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--steps", type=int, help="total number of steps (overrides the config)")
+    p.add_argument("--device", choices=("cpu", "cuda"), help="default: cuda if available")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        train(args.config, args.data, args.out, resume=args.resume, steps=args.steps,
+              device=args.device, progress=not args.no_progress)
+    except (ConfigError, CheckpointError, FileExistsError) as e:
+        print(f"canon.train: error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

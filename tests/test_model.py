@@ -1,0 +1,63 @@
+"""The PointNet backbone: shapes, widths, the un-formed concatenation, equivariance."""
+import pytest
+import torch
+
+from canon.model import PointNetSeg, build_model
+
+
+@pytest.fixture(scope="module")
+def small():
+    torch.manual_seed(0)
+    return build_model(k=7, width=0.25)
+
+
+def test_output_shapes(small):
+    P = torch.randn(3, 50, 3)
+    assert small(P).shape == (3, 50, 7)
+    assert small(P[0]).shape == (50, 7)                     # unbatched (n, 3) -> (n, k)
+    with pytest.raises(ValueError, match=r"\(b, n, 3\)"):
+        small(torch.randn(2, 50, 2))
+
+
+def test_width_and_k_change_the_network():
+    full = PointNetSeg()
+    half = PointNetSeg(width=0.5, k=40)
+    count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+    assert full.arch() == {"k": 50, "width": 1.0, "norm": "layer"}
+    assert full.out.out_features == 50 and half.out.out_features == 40
+    assert full.glob[-1].linear.out_features == 1024 and half.glob[-1].linear.out_features == 512
+    assert 3.5 < count(full) / count(half) < 4.5            # widths halve -> ~1/4 weights
+    with pytest.raises(ValueError, match="unknown norm"):
+        PointNetSeg(norm="group")
+
+
+def test_head_equals_linear_on_concatenation(small):
+    """local W_l + global W_g is the PointNet head Linear([local | global])."""
+    P = torch.randn(2, 30, 3)
+    local = small.local(P)
+    glob = small.glob(local).amax(1, keepdim=True)
+    cat = torch.cat([local, glob.expand(-1, P.shape[1], -1)], dim=-1)
+    W = torch.cat([small.head_local.weight, small.head_global.weight], dim=1)
+    ref = cat @ W.T + small.head_local.bias
+    got = small.head_local(local) + small.head_global(glob)
+    assert torch.allclose(got, ref, atol=1e-5)
+
+
+@pytest.mark.parametrize("norm", ["none", "layer", "batch"])
+def test_permutation_equivariant_and_batch_independent(norm):
+    torch.manual_seed(1)
+    model = PointNetSeg(k=5, width=0.25, norm=norm).eval()
+    P = torch.randn(2, 40, 3)
+    perm = torch.randperm(40)
+    with torch.no_grad():
+        out = model(P)
+        assert torch.allclose(model(P[:, perm]), out[:, perm], atol=1e-5)
+        # Siamese use: a cloud's embedding does not depend on the others of the batch
+        assert torch.allclose(model(P[1:]), out[1:], atol=1e-5)
+
+
+def test_gradients_reach_every_parameter(small):
+    P = torch.randn(2, 20, 3)
+    small.zero_grad()
+    small(P).square().sum().backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in small.parameters())

@@ -1,0 +1,236 @@
+"""Training, resuming, DDP, configs, checkpoints and the public API on the tiny dataset."""
+import csv
+import os
+import socket
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from canon.api import CheckpointError, embed, load_model, match, read_checkpoint
+from canon.config import Config, ConfigError, config_from_dict, load_config, presets
+from canon.data import PairSampler
+from canon.model import PointNetSeg
+from canon.train import main, train, val_pairs, validation_error
+from data_tools.cache import PreparedDataset
+
+# Small enough for a CPU test: every run below takes seconds.
+QUICK = {"n_points": 96, "batch_size": 2, "width": 0.25, "k": 16, "lr": 1e-3,
+         "rotation": "none", "log_every": 1, "val_every": 100, "val_pairs": 3, "ckpt_every": 2}
+# Measured: validation error 7.2 (initial network) -> 6.8, 6.5, 6.2, 6.3, 6.1 every 10 steps.
+TINY_RUN = {"k": 50, "n_points": 128, "steps": 50, "val_every": 10, "ckpt_every": 50}
+
+
+def write_config(tmp_path, name="quick", **kw):
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump({"name": name, **QUICK, **kw}))
+    return str(path)
+
+
+def read_log(run):
+    with open(run / "log.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def weights(path):
+    return torch.load(path, weights_only=True)["model"]
+
+
+# ----------------------------------------------------------------------------- configs
+
+def test_presets_load_and_match_the_paper():
+    assert {"paper_full", "partial", "euc", "euc_comm", "cpu_small"} <= set(presets())
+    full, part = load_config("paper_full"), load_config("partial")
+    assert (full.lam, full.gam, full.n_points, full.batch_size, full.lr, full.k) == \
+        (5.0, 5.0, 3000, 20, 1e-4, 50)
+    assert (part.lam, part.gam) == (1.0, 0.1)
+    assert not load_config("euc").uses_symmetry
+    assert (load_config("euc_comm").lam, load_config("euc_comm").gam) == (0.0, 5.0)
+    for name in presets():
+        assert config_from_dict(load_config(name).to_dict()) == load_config(name)
+
+
+def test_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config(write_config(tmp_path, learning_rate=1e-3))
+    with pytest.raises(ConfigError, match="lr must be float"):
+        load_config(write_config(tmp_path, lr="fast"))
+    with pytest.raises(ConfigError, match="norm must be one of"):
+        config_from_dict({"norm": "group"})
+    with pytest.raises(ConfigError, match="no preset"):
+        load_config("paper_ful")
+    with pytest.raises(Exception):
+        Config().lr = 1.0                                   # frozen
+
+
+# ----------------------------------------------------------------------------- sampler
+
+def test_sampler_targets_are_exact(tiny_dataset):
+    cfg = config_from_dict({**QUICK, "rotation": "up"})
+    ds = PreparedDataset(tiny_dataset)
+    s = PairSampler(ds, cfg)
+    b1, b2 = s.batch(5), s.batch(5)
+    assert b1["names"] == b2["names"] and torch.equal(b1["p_x"], b2["p_x"])  # (seed, step)
+    assert b1["p_x"].shape == (2, 96, 3) and b1["sym_x"].dtype == torch.int64
+    # the toy shapes share a topology: in the subsample, sym within it maps X to X_f's mirror
+    for i in range(2):
+        sym = b1["sym_x"][i]
+        ok = sym >= 0
+        assert ok.sum() >= 95
+        mirror = b1["p_xf"][i][sym[ok]]
+        assert torch.allclose(mirror, b1["lin_target_x"][i][ok])
+        # X_f is X reflected through its centroid along x
+        c = b1["p_x"][i].mean(0)
+        assert torch.allclose(b1["p_xf"][i][:, 0], -(b1["p_x"][i][:, 0] - c[0]), atol=1e-5)
+    assert b1["euc_mask"].all()
+
+
+# ----------------------------------------------------------------------------- training
+
+def test_tiny_run_learns(tiny_dataset, tmp_path):
+    """A few dozen steps lower the training loss and the validation error."""
+    cfg_path = write_config(tmp_path, **TINY_RUN)
+    run = tmp_path / "run"
+    ds = PreparedDataset(tiny_dataset)
+    torch.manual_seed(0)
+    cfg = load_config(cfg_path)
+    init = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm)
+    init.config = cfg
+    pairs = val_pairs(ds, cfg.val_pairs)
+    err0 = validation_error(init, ds, pairs)
+    assert main(["--config", cfg_path, "--data", str(tiny_dataset), "--out", str(run),
+                 "--no-progress"]) == 0
+    rows = read_log(run)
+    losses = [float(r["loss"]) for r in rows]
+    assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
+    best = load_model(run / "best.pt")
+    err = validation_error(best, ds, pairs)
+    assert err < 0.9 * err0, (err0, err)
+    assert (run / "last.pt").is_file() and (run / "train.log").is_file()
+
+
+def test_resume_is_exact(tiny_dataset, tmp_path):
+    cfg = write_config(tmp_path, steps=4)
+    data = str(tiny_dataset)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["--config", cfg, "--data", data, "--out", str(a), "--no-progress"]) == 0
+    assert main(["--config", cfg, "--data", data, "--out", str(b), "--steps", "2",
+                 "--no-progress"]) == 0
+    assert main(["--data", data, "--out", str(b), "--resume", "--steps", "4",
+                 "--no-progress"]) == 0
+    wa, wb = weights(a / "last.pt"), weights(b / "last.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    oa = torch.load(a / "last.pt", weights_only=True)["optimizer"]["state"]
+    ob = torch.load(b / "last.pt", weights_only=True)["optimizer"]["state"]
+    assert all(torch.equal(oa[i]["exp_avg_sq"], ob[i]["exp_avg_sq"]) for i in oa)
+    assert [int(r["step"]) for r in read_log(b)] == [1, 2, 3, 4]
+    assert [r["loss"] for r in read_log(a)] == [r["loss"] for r in read_log(b)]
+
+
+def test_run_folder_guards(tiny_dataset, tmp_path):
+    cfg = write_config(tmp_path, steps=1)
+    run, data = str(tmp_path / "r"), str(tiny_dataset)
+    assert main(["--config", cfg, "--data", data, "--out", run, "--no-progress"]) == 0
+    assert main(["--config", cfg, "--data", data, "--out", run, "--no-progress"]) == 2
+    other = write_config(tmp_path, name="other", lr=0.5, steps=1)
+    assert main(["--config", other, "--data", data, "--out", run, "--resume"]) == 2
+    assert main(["--config", "no_such_preset", "--data", data, "--out", str(tmp_path / "s")]) == 2
+
+
+def _ddp_worker(rank, world, port, cfg, data, out):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    try:
+        model = train(cfg, data, out, device="cpu", progress=False)
+        torch.save(model.state_dict(), os.path.join(out, f"rank{rank}.pt"))
+    finally:
+        torch.distributed.destroy_process_group()
+
+
+def test_ddp_ranks_stay_in_sync(tiny_dataset, tmp_path):
+    """Two gloo ranks, each drawing its own pairs, end with identical weights."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = write_config(tmp_path, steps=3, ckpt_every=3)
+    out = tmp_path / "ddp"
+    out.mkdir()
+    torch.multiprocessing.spawn(_ddp_worker, args=(2, port, cfg, str(tiny_dataset), str(out)),
+                                nprocs=2, join=True)
+    w0, w1 = (torch.load(out / f"rank{r}.pt", weights_only=True) for r in range(2))
+    assert all(torch.equal(w0[k], w1[k]) for k in w0)
+    assert all(torch.equal(w0[k], v) for k, v in weights(out / "last.pt").items())
+    init = PointNetSeg(k=16, width=0.25)
+    assert not torch.equal(init.state_dict()["out.weight"], w0["out.weight"])
+    # the ranks drew different pairs
+    ds = PreparedDataset(tiny_dataset)
+    c = load_config(cfg)
+    assert PairSampler(ds, c, 0, 2).batch(1)["names"] != PairSampler(ds, c, 1, 2).batch(1)["names"]
+
+
+# ----------------------------------------------------------------------------- checkpoints, API
+
+@pytest.fixture(scope="module")
+def checkpoint(tiny_dataset, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ckpt")
+    cfg = write_config(tmp, steps=1)
+    assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(tmp / "run"),
+                 "--no-progress"]) == 0
+    return tmp / "run" / "last.pt"
+
+
+def test_checkpoint_errors_name_the_file(checkpoint, tmp_path):
+    good = checkpoint.read_bytes()
+    cases = {}
+    cases["truncated.pt"] = good[: len(good) // 2]
+    cases["garbage.pt"] = b"not a checkpoint at all" * 10
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    torch.save(PointNetSeg(k=16, width=0.25).state_dict(), tmp_path / "bare.pt")
+    ckpt = torch.load(checkpoint, weights_only=True)
+    torch.save({**ckpt, "arch": {"k": 16, "width": 0.5, "norm": "none"}}, tmp_path / "arch.pt")
+    torch.save({**ckpt, "arch": {"k": 16, "depth": 3}}, tmp_path / "unknown.pt")
+    expect = {"truncated.pt": "corrupt or truncated", "garbage.pt": "corrupt or truncated",
+              "bare.pt": "not a canon checkpoint", "arch.pt": "different architecture",
+              "unknown.pt": "unknown architecture", "missing.pt": "no such checkpoint"}
+    for name, msg in expect.items():
+        with pytest.raises(CheckpointError, match=msg) as e:
+            load_model(tmp_path / name)
+        assert name in str(e.value)
+
+
+def test_checkpoint_loads_weights_only(checkpoint):
+    ckpt = read_checkpoint(checkpoint)
+    assert ckpt["step"] == 1 and ckpt["config"]["k"] == 16
+    model = load_model(checkpoint)
+    assert not model.training and model.config.normalize == "center"
+
+
+def test_embed_and_match(checkpoint, tiny_dataset):
+    model = load_model(checkpoint)
+    ds = PreparedDataset(tiny_dataset)
+    x, y = (ds.shape(n) for n in ds.names("test")[:2])
+    phi = embed(model, x.points)
+    assert phi.shape == (x.n, 16) and phi.dtype == np.float32
+    # centring: translating the input does not change the embedding
+    assert np.allclose(embed(model, x.points + [3.0, -1.0, 2.0]), phi, atol=1e-4)
+    assert np.allclose(embed(model, torch.from_numpy(x.points)), phi)
+    map_xy = match(x.points, y.points, model)
+    assert map_xy.shape == (x.n,) and map_xy.dtype == np.int64
+    d = np.linalg.norm(phi[:, None] - embed(model, y.points)[None], axis=-1)
+    assert np.array_equal(map_xy, d.argmin(1))
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        embed(model, x.points[:, :2])
+
+
+def test_validation_falls_back_to_euclidean_with_a_warning(checkpoint, tiny_dataset, caplog):
+    model = load_model(checkpoint)
+    ds = PreparedDataset(tiny_dataset)
+    train_pairs = ds.pairs("train")[:2]                     # train shapes have no geodesics
+    assert not ds.has_geodesics(train_pairs[0][1])
+    with caplog.at_level("WARNING", logger="canon.train"):
+        err = validation_error(model, ds, train_pairs)
+    assert np.isfinite(err) and "EUCLIDEAN" in caplog.text
+    assert np.isfinite(validation_error(model, ds, val_pairs(ds, 2)))
