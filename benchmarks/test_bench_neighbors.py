@@ -4,10 +4,12 @@ cdist + argmin vs scipy cKDTree, side by side, results asserted identical.
     PYTHONPATH=. pytest benchmarks/test_bench_neighbors.py --benchmark-group-by=group \
         --benchmark-columns=min,mean,rounds
 
-torch and numba on 2 threads. ``extra_info["loadavg_1min"]`` records the machine's load at
-the start of each record (the machine is shared).
+torch and numba on 2 threads. ``extra_info`` records ``loadavg_1min`` at the start of each
+record (the machine is shared) and ``cpu_s_min``, the smallest process CPU time of one call
+(all threads).
 """
 import os
+import time
 
 import numba
 import numpy as np
@@ -35,10 +37,21 @@ def data():
     return A, B, ref
 
 
-def _record(benchmark, fn, rounds):
+def _record(benchmark, fn, rounds, warmup=1):
     benchmark.group = GROUP
     benchmark.extra_info.update(threads=THREADS, loadavg_1min=os.getloadavg()[0])
-    return benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=1)
+    cpu = []
+
+    def timed():
+        c = time.process_time()
+        res = fn()
+        cpu.append(time.process_time() - c)
+        return res
+
+    res = benchmark.pedantic(timed, rounds=rounds, iterations=1,
+                             warmup_rounds=warmup)
+    benchmark.extra_info["cpu_s_min"] = min(cpu)
+    return res
 
 
 def test_canon_nearest_neighbors(benchmark, data):
@@ -56,6 +69,5 @@ def test_torch_cdist_argmin(benchmark, data):
 
 def test_scipy_ckdtree(benchmark, data):
     A, B, ref = data
-    benchmark.group = GROUP
-    got = _record(benchmark, lambda: cKDTree(B).query(A)[1], rounds=1)
+    got = _record(benchmark, lambda: cKDTree(B).query(A)[1], rounds=1, warmup=0)
     np.testing.assert_array_equal(got, ref)

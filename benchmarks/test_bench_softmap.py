@@ -6,11 +6,13 @@
 n = m in {1000, 3000, 6890, 13718}, k = 50, d = 3, float32, torch and numba on 2 threads;
 one timed call is forward + backward for all of A, B, F. Each record's ``extra_info`` holds
 - ``peak_rss_mb``: how far one forward + backward raises the peak resident set of a fresh
-  child process above its baseline after imports and a small warm-up
-  (``resource.getrusage(RUSAGE_SELF).ru_maxrss``; includes inputs and gradients, about
-  3 n k 4 bytes each; torch allocations are invisible to tracemalloc, so RSS it is);
+  child process above its baseline after imports and a small warm-up (``VmHWM`` from
+  ``/proc/self/status``, Linux; includes inputs and gradients, about 3 n k 4 bytes each;
+  torch allocations are invisible to tracemalloc, so RSS it is);
 - ``dense_matrix_mb``: n m 4 bytes, the size of S alone;
 - ``speedup_vs_dense``: dense min / numba min from this run (numba records only);
+- ``cpu_s_min``: the smallest process CPU time of one call (all threads), a figure that a
+  busy machine disturbs less than wall time;
 - ``loadavg_1min`` at the start of the record: the machine is shared, so read times with it.
 Dense at n = 13718 is skipped unless ``SOFTMAP_BENCH_DENSE_BIG=1`` (S alone is 750 MB and
 the cdist backward needs several times that). ``SOFTMAP_BENCH_NO_MEMORY=1`` skips the child
@@ -20,6 +22,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numba
 import pytest
@@ -36,8 +39,11 @@ NO_MEMORY = os.environ.get("SOFTMAP_BENCH_NO_MEMORY", "") not in ("", "0")
 _MIN_TIME = {}
 
 _CHILD = r"""
-import json, resource, sys
+import json, sys
 import numba, torch
+def hwm_kb():  # peak RSS of this process image (ru_maxrss would include the forking parent's)
+    with open("/proc/self/status") as f:
+        return int(next(l for l in f if l.startswith("VmHWM")).split()[1])
 from canon.softmap import softmap_apply, softmap_dense
 torch.set_num_threads({threads}); numba.set_num_threads({threads})
 fn = softmap_apply if "{backend}" == "numba" else softmap_dense
@@ -48,9 +54,9 @@ def run(n):
     out = fn(A, B, F)
     torch.autograd.grad(out, (A, B, F), torch.ones_like(out))
 run(64)
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+base = hwm_kb()
 run({n})
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak = hwm_kb()
 print(json.dumps({{"peak_rss_mb": (peak - base) / 1024.0}}))
 """
 
@@ -89,15 +95,21 @@ def test_softmap_fwd_bwd(benchmark, backend, n):
     G = torch.ones(n, D)
     fn(A[:64], B[:64], F[:64]).sum().backward()  # compile / load the numba cache
 
+    cpu = []
+
     def step():
+        c = time.process_time()
         out = fn(A, B, F)
-        return torch.autograd.grad(out, (A, B, F), G)
+        grads = torch.autograd.grad(out, (A, B, F), G)
+        cpu.append(time.process_time() - c)
+        return grads
 
     benchmark.group = f"softmap fwd+bwd n=m={n} k={K} d={D} float32"
     benchmark.extra_info.update(n=n, k=K, d=D, threads=THREADS,
                                 loadavg_1min=os.getloadavg()[0],
                                 dense_matrix_mb=n * n * 4 / 2**20)
     benchmark.pedantic(step, rounds=ROUNDS[n], iterations=1, warmup_rounds=0)
+    benchmark.extra_info["cpu_s_min"] = min(cpu)
     _MIN_TIME[backend, n] = benchmark.stats.stats.min
     if backend == "numba" and ("dense", n) in _MIN_TIME:
         benchmark.extra_info["speedup_vs_dense"] = _MIN_TIME["dense", n] / _MIN_TIME["numba", n]

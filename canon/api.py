@@ -23,6 +23,7 @@ import torch
 from .config import Config, ConfigError, config_from_dict
 from .data import normalize_points
 from .model import PointNetSeg
+from .neighbors import nearest_neighbors
 
 CHECKPOINT_FORMAT = "canon.checkpoint"
 CHECKPOINT_VERSION = 1
@@ -149,20 +150,10 @@ def embed(model, points) -> np.ndarray:
     return phi.float().cpu().numpy()
 
 
-def _nearest(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    try:
-        from .neighbors import nearest_neighbors
-    except ImportError:  # canon.neighbors not there yet: a blocked exact search
-        a, b = torch.from_numpy(A), torch.from_numpy(B)
-        return torch.cat([torch.cdist(a[s:s + 4096], b).argmin(1)
-                          for s in range(0, a.shape[0], 4096)]).numpy().astype(np.int64)
-    return np.asarray(nearest_neighbors(A, B), dtype=np.int64)
-
-
 def match(points_x, points_y, model) -> np.ndarray:
     """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
 
     points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
     ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}.
     """
-    return _nearest(embed(model, points_x), embed(model, points_y))
+    return nearest_neighbors(embed(model, points_x), embed(model, points_y))

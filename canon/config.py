@@ -1,7 +1,7 @@
 """Training configurations: one frozen dataclass, one YAML file per experiment.
 
 A configuration is plain data. :func:`load_config` takes a preset name (a file
-``configs/NAME.yaml`` in the repository) or a path to a YAML file, and refuses unknown keys,
+``canon/configs/NAME.yaml``, shipped as package data) or a path to a YAML file, and refuses unknown keys,
 so a typo never silently falls back to a default. Overrides (e.g. ``--steps``) go through
 :func:`dataclasses.replace`; a loaded config is never mutated.
 
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 NORMS = ("none", "layer", "batch")
 NORMALIZE = ("none", "center")
@@ -121,12 +121,12 @@ def config_from_dict(d: dict, source: str = "<dict>") -> Config:
 
 
 def presets() -> list[str]:
-    """Names of the YAML presets shipped in ``configs/``."""
+    """Names of the YAML presets shipped in ``canon/configs/``."""
     return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
 
 
 def load_config(name_or_path: str) -> Config:
-    """A preset name (``configs/NAME.yaml``) or a path to a YAML file -> :class:`Config`.
+    """A preset name (``canon/configs/NAME.yaml``) or a path to a YAML file -> :class:`Config`.
 
     A preset without ``name`` gets its file stem as name.
     """

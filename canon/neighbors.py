@@ -39,9 +39,9 @@ def nearest_neighbors(A, B):
 
     n, m = A.shape[0], B.shape[0]
     k = A.shape[1]
-    # Centre on B's mean and scale by a power of two (both exact in float64 and neither
-    # changes the ranking), so that the float32 products neither lose digits to a common
-    # offset nor over/underflow.
+    # Centre on B's mean and scale by a power of two (neither changes the ranking, and the
+    # float64 re-check uses the original coordinates), so that the float32 products neither
+    # lose digits to a common offset nor over/underflow.
     c = B.mean(axis=0, dtype=np.float64)
     Ac = A - c
     Bc = B - c

@@ -1,12 +1,14 @@
 """Train the canonical embedding on a prepared dataset.
 
     python -m canon.train --config paper_full --data prepared/surreal --out runs/full
-    python -m canon.train --config configs/cpu_small.yaml --data DIR --out RUN --steps 2000
+    python -m canon.train --config canon/configs/cpu_small.yaml --data DIR --out RUN --steps 2000
     python -m canon.train --out RUN --data DIR --resume            # continues bit for bit
     torchrun --nproc_per_node 4 -m canon.train --config paper_full --data DIR --out RUN
 
-``--config`` is a preset name (``configs/NAME.yaml``) or a YAML path. ``--steps`` sets the
-total number of steps (the run stops there; a resumed run can be given more).
+``--config`` is a preset name (``canon/configs/NAME.yaml``) or a YAML path. ``--steps`` sets the
+total number of steps (the run stops there; a resumed run can be given more); ``--seed``
+replaces the config's seed (not on resume). A resumed run takes its config from
+``last.pt``; a ``--config`` given with ``--resume`` must agree with it.
 
 The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
 ``best.pt`` (lowest validation error), ``log.csv`` (every term every ``log_every`` steps, and
@@ -42,12 +44,13 @@ from tqdm import tqdm
 from data_tools.cache import PreparedDataset
 from data_tools.shape import sample_ground_truth
 
-from .api import CheckpointError, _nearest, embed, read_checkpoint, save_checkpoint
+from .api import CheckpointError, embed, read_checkpoint, save_checkpoint
 from .config import Config, ConfigError, load_config
 from .data import PairSampler
 from .losses import pair_losses
 from .metrics import geodesic_errors
 from .model import PointNetSeg
+from .neighbors import nearest_neighbors
 
 LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err")
 log = logging.getLogger("canon.train")
@@ -99,7 +102,7 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
     errs, euclidean = [], []
     for xn, yn in pairs:
         x, y = ds.shape(xn), ds.shape(yn)
-        map_xy = _nearest(phi(xn), phi(yn))
+        map_xy = nearest_neighbors(phi(xn), phi(yn))
         src, dst = sample_ground_truth(x, y)
         if ds.has_geodesics(yn):
             e = geodesic_errors(ds.geodesics(yn), map_xy, src, dst, y.area)
@@ -175,7 +178,8 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
         if args.config is not None:
             asked = load_config(args.config)
             diff = [f.name for f in dataclasses.fields(Config)
-                    if f.name != "steps" and getattr(asked, f.name) != getattr(cfg, f.name)]
+                    if f.name not in ("steps", "seed")
+                    and getattr(asked, f.name) != getattr(cfg, f.name)]
             if diff:
                 raise ConfigError(f"--config {args.config} differs from the run in {out} "
                                   f"in {diff}; resume without --config or start a new --out")
@@ -186,6 +190,11 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
             raise FileExistsError(f"{last} exists: pass --resume to continue that run, "
                                   "or choose another --out")
         cfg = load_config(args.config)
+    if args.seed is not None and args.seed != cfg.seed:
+        if ckpt is not None:
+            raise ConfigError(f"--seed {args.seed}: the run in {out} uses seed {cfg.seed}; "
+                              "a resumed run keeps its seed")
+        cfg = dataclasses.replace(cfg, seed=args.seed)
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, steps=args.steps)
     return cfg, ckpt
@@ -194,7 +203,8 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
 # ----------------------------------------------------------------------------- training
 
 def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
-          device: str | None = None, progress: bool = True) -> PointNetSeg:
+          device: str | None = None, progress: bool = True,
+          seed: int | None = None) -> PointNetSeg:
     """Run (or continue) training; returns the trained, unwrapped model (every rank).
 
     Arguments as the command line's. Under ``torchrun`` (``WORLD_SIZE`` > 1 in the
@@ -216,7 +226,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _setup_logging(out, rank)
-    args = argparse.Namespace(config=config, resume=resume, steps=steps)
+    args = argparse.Namespace(config=config, resume=resume, steps=steps, seed=seed)
     cfg, ckpt = _resolve_config(args, out)
     ds = PreparedDataset(data)
 
@@ -336,11 +346,12 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m canon.train", description=__doc__.split("\n")[0])
-    p.add_argument("--config", help="preset name (configs/NAME.yaml) or path to a YAML file")
+    p.add_argument("--config", help="preset name (canon/configs/NAME.yaml) or path to a YAML file")
     p.add_argument("--data", required=True, help="prepared dataset folder (data_tools.prepare)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--steps", type=int, help="total number of steps (overrides the config)")
+    p.add_argument("--seed", type=int, help="random seed (overrides the config's)")
     p.add_argument("--device", choices=("cpu", "cuda"), help="default: cuda if available")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -350,7 +361,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         train(args.config, args.data, args.out, resume=args.resume, steps=args.steps,
-              device=args.device, progress=not args.no_progress)
+              device=args.device, progress=not args.no_progress, seed=args.seed)
     except (ConfigError, CheckpointError, FileExistsError) as e:
         print(f"canon.train: error: {e}", file=sys.stderr)
         return 2

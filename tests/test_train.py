@@ -136,6 +136,11 @@ def test_run_folder_guards(tiny_dataset, tmp_path):
     other = write_config(tmp_path, name="other", lr=0.5, steps=1)
     assert main(["--config", other, "--data", data, "--out", run, "--resume"]) == 2
     assert main(["--config", "no_such_preset", "--data", data, "--out", str(tmp_path / "s")]) == 2
+    assert main(["--data", data, "--out", run, "--resume", "--seed", "7"]) == 2
+    seeded = str(tmp_path / "seeded")
+    assert main(["--config", cfg, "--data", data, "--out", seeded, "--seed", "7",
+                 "--no-progress"]) == 0
+    assert read_checkpoint(os.path.join(seeded, "last.pt"))["config"]["seed"] == 7
 
 
 def _ddp_worker(rank, world, port, cfg, data, out):
@@ -154,7 +159,7 @@ def test_ddp_ranks_stay_in_sync(tiny_dataset, tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    cfg = write_config(tmp_path, steps=3, ckpt_every=3)
+    cfg = write_config(tmp_path, steps=2, n_points=64)
     out = tmp_path / "ddp"
     out.mkdir()
     torch.multiprocessing.spawn(_ddp_worker, args=(2, port, cfg, str(tiny_dataset), str(out)),

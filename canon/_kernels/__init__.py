@@ -6,5 +6,7 @@
   (wrapper: :func:`canon.neighbors.nearest_neighbors`).
 
 Kernels take contiguous arrays of one float dtype and write into preallocated outputs; they
-do not validate. Flags live in :mod:`canon._kernels._config`.
+do not validate. Flags live in :mod:`canon._kernels._config`; :mod:`._intrinsics` holds the
+LLVM intrinsics that make the row loops vectorise, and :mod:`._blas` keeps scipy's BLAS
+single-threaded while numba's threads call it (one BLAS product per thread and block).
 """

@@ -1,0 +1,16 @@
+"""The README's main job, end to end on its tiny configuration."""
+import json
+
+from canon.quickstart import main
+
+
+def test_quickstart_tiny_runs_end_to_end(tmp_path, capsys):
+    assert main(["--tiny", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "quickstart finished" in out and "synthetic" in out
+    summary = json.loads((tmp_path / "report_synthetic" / "summary.json").read_text())
+    assert summary["n_pairs"] == 2 and summary["mean"] >= 0
+    assert (tmp_path / "report_synthetic" / "pck.png").stat().st_size > 0
+    assert (tmp_path / "run" / "best.pt").is_file()
+    # a rerun resumes: nothing is prepared or trained again, the report is rewritten
+    assert main(["--tiny", "--out", str(tmp_path), "--no-progress"]) == 0
