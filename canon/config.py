@@ -145,3 +145,19 @@ def load_config(name_or_path: str) -> Config:
     if isinstance(d, dict):
         d.setdefault("name", path.stem)
     return config_from_dict(d, source=str(path))
+
+
+def apply_overrides(cfg: Config, items) -> Config:
+    """``cfg`` with ``KEY=VALUE`` overrides (values parsed as YAML, checked like a file's).
+
+    >>> apply_overrides(load_config("cpu_small"), ["lam=0", "gam=0", "name=cpu_small_euc"])
+    """
+    d = dataclasses.asdict(cfg)
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
+        if key not in d:
+            raise ConfigError(f"--set {item!r}: unknown key {key!r}; keys are {sorted(d)}")
+        d[key] = yaml.safe_load(value)
+    return config_from_dict(d, source="--set") if items else cfg

@@ -45,7 +45,7 @@ from data_tools.cache import PreparedDataset
 from data_tools.shape import sample_ground_truth
 
 from .api import CheckpointError, embed, read_checkpoint, save_checkpoint
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, apply_overrides, load_config
 from .data import PairSampler
 from .losses import pair_losses
 from .metrics import geodesic_errors
@@ -189,7 +189,12 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
         if last.is_file():
             raise FileExistsError(f"{last} exists: pass --resume to continue that run, "
                                   "or choose another --out")
-        cfg = load_config(args.config)
+        cfg = apply_overrides(load_config(args.config), args.overrides)
+    if ckpt is not None and args.overrides:
+        asked = apply_overrides(cfg, args.overrides)
+        if asked != cfg:
+            raise ConfigError(f"--set {args.overrides} differs from the run in {out}; "
+                              "a resumed run keeps its config")
     if args.seed is not None and args.seed != cfg.seed:
         if ckpt is not None:
             raise ConfigError(f"--seed {args.seed}: the run in {out} uses seed {cfg.seed}; "
@@ -204,7 +209,7 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
 
 def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
           device: str | None = None, progress: bool = True,
-          seed: int | None = None) -> PointNetSeg:
+          seed: int | None = None, overrides=()) -> PointNetSeg:
     """Run (or continue) training; returns the trained, unwrapped model (every rank).
 
     Arguments as the command line's. Under ``torchrun`` (``WORLD_SIZE`` > 1 in the
@@ -226,7 +231,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _setup_logging(out, rank)
-    args = argparse.Namespace(config=config, resume=resume, steps=steps, seed=seed)
+    args = argparse.Namespace(config=config, resume=resume, steps=steps, seed=seed,
+                              overrides=list(overrides or ()))
     cfg, ckpt = _resolve_config(args, out)
     ds = PreparedDataset(data)
 
@@ -352,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--steps", type=int, help="total number of steps (overrides the config)")
     p.add_argument("--seed", type=int, help="random seed (overrides the config's)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value, e.g. --set lam=0 --set gam=0 (repeatable)")
     p.add_argument("--device", choices=("cpu", "cuda"), help="default: cuda if available")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -361,7 +369,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         train(args.config, args.data, args.out, resume=args.resume, steps=args.steps,
-              device=args.device, progress=not args.no_progress, seed=args.seed)
+              device=args.device, progress=not args.no_progress, seed=args.seed,
+              overrides=args.overrides)
     except (ConfigError, CheckpointError, FileExistsError) as e:
         print(f"canon.train: error: {e}", file=sys.stderr)
         return 2

@@ -239,3 +239,14 @@ def test_validation_falls_back_to_euclidean_with_a_warning(checkpoint, tiny_data
         err = validation_error(model, ds, train_pairs)
     assert np.isfinite(err) and "EUCLIDEAN" in caplog.text
     assert np.isfinite(validation_error(model, ds, val_pairs(ds, 2)))
+
+
+def test_config_overrides():
+    from canon.config import ConfigError, apply_overrides, load_config
+
+    cfg = apply_overrides(load_config("cpu_small"), ["lam=0", "gam=0.5", "name=abl"])
+    assert (cfg.lam, cfg.gam, cfg.name) == (0.0, 0.5, "abl")
+    with pytest.raises(ConfigError, match="unknown key"):
+        apply_overrides(cfg, ["lamda=1"])
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        apply_overrides(cfg, ["lam"])
