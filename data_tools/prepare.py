@@ -92,9 +92,13 @@ def prepare_shapes(plan, out: Path, jobs: int = 1, progress: bool = True) -> dic
         bar.update()
 
     if jobs > 1 and len(todo) > 1:
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        # spawn, not fork: a forked child of a process whose torch / warp / OpenMP threads are
+        # running can deadlock (anny's model is built in the parent for the preview)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
             for name, shape in pool.map(_build, todo, chunksize=max(1, len(todo) // (8 * jobs))):
                 store(name, shape)
     else:

@@ -1,17 +1,755 @@
-"""Ground-truth self-symmetry maps (left-right), as vertex involutions."""
+"""Left-right self-symmetry maps, as vertex involutions.
+
+A symmetry map ``sym``: (n,) int64 over a shape's vertices, ``sym[v]`` the vertex that is the
+left-right counterpart of ``v``; an involution (``sym[sym[v]] == v``) wherever both ends exist,
+``-1`` where the counterpart is missing (partial shapes). Every prepared shape carries one,
+computed in one of three ways, recorded in the manifest's ``symmetry`` dict:
+
+1. ``"template-reflection"`` (synthetic humans): :func:`template_reflection` reflects a
+   mirror-symmetric rest template through its sagittal plane and matches vertices. On anny's
+   template it is an exact permutation involution (largest mismatch 0.0); the same permutation
+   holds for every posed and reshaped body, since they share the template's connectivity.
+2. ``"given"`` (FAUST_r, TOSCA_r ``*.sym.vts``): :func:`symmetry_from_samples` extends the
+   symmetry given on the reference samples to every vertex through the vertex's nearest sample.
+   Not an involution in general; :func:`involution_stats` measures how far from one it is.
+3. ``"intrinsic"`` (no ground truth): :func:`intrinsic_symmetry` computes it from the mesh
+   alone, in the Laplace-Beltrami eigenbasis (see its docstring).
+
+Command line::
+
+    python -m data_tools.symmetry MESH -o sym.txt          # one 0-based index per line
+    python -m data_tools.symmetry --benchmark /path/FAUST_r /path/TOSCA_r
+
+The second scores the intrinsic method against the ``*.sym.vts`` ground truth (mean geodesic
+error x100 on the samples, normalised by sqrt(area); graph (Dijkstra) geodesics).
+"""
 from __future__ import annotations
 
-import numpy as np
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
 
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = [
+    "template_reflection", "symmetry_from_samples", "intrinsic_symmetry", "make_involution",
+    "involution_stats", "symmetry_quality", "laplace_beltrami", "main",
+]
+
+
+# ----------------------------------------------------------------------------- 1. template
+
+def template_reflection(points: np.ndarray, axis: int = 0, center: float | None = None,
+                        tol: float | None = None) -> tuple[np.ndarray, float]:
+    """Symmetry of a mirror-symmetric template by reflection and vertex matching.
+
+    points: (n, 3) rest template; axis: the coordinate that the reflection negates (0 = x,
+    anny's left-right axis); center: the plane's position on that axis (default: the mean of
+    the coordinate's min and max). Returns ``(sym, mismatch)``: sym (n,) int64 with
+    ``points[sym[v]]`` the vertex nearest to the mirror image of ``v``, and the largest distance
+    between a mirrored vertex and its match. Raises ``ValueError`` when ``sym`` is not an
+    involution or, with ``tol``, when the mismatch exceeds it (the template is not symmetric).
+    """
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points, np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise ValueError(f"points must be (n, 3), got {P.shape}")
+    c = 0.5 * (P[:, axis].min() + P[:, axis].max()) if center is None else float(center)
+    Q = P.copy()
+    Q[:, axis] = 2 * c - Q[:, axis]
+    dist, sym = cKDTree(P).query(Q)
+    sym = sym.astype(np.int64)
+    mismatch = float(dist.max())
+    if not np.array_equal(sym[sym], np.arange(len(P))):
+        bad = int((sym[sym] != np.arange(len(P))).sum())
+        raise ValueError(f"reflection matching is not an involution ({bad} vertices): the "
+                         f"template is not mirror-symmetric about axis {axis}")
+    if tol is not None and mismatch > tol:
+        raise ValueError(f"template is not mirror-symmetric: largest mismatch {mismatch:.3g} "
+                         f"> tol {tol:.3g}")
+    return sym, mismatch
+
+
+# ----------------------------------------------------------------------------- 2. given
 
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
                           ref_map: np.ndarray) -> np.ndarray:
     """Extend a symmetry given on reference samples to every vertex.
 
-    n: number of vertices; corr: (s,) vertex of each sample; sym_samples: (s,) vertex that is
-    the counterpart of sample i (FAUST_r ``*.sym.vts`` minus one); ref_map: (n,) sample of each
-    vertex. Returns sym: (n,) int64, ``sym[v] = sym_samples[ref_map[v]]`` (the counterpart of
-    the vertex's nearest sample).
+    n: number of vertices; corr: (s,) vertex of each sample (``-1`` = missing); sym_samples:
+    (s,) vertex that is the counterpart of sample i (FAUST_r ``*.sym.vts`` minus one; ``-1`` =
+    missing); ref_map: (n,) sample of each vertex (:func:`data_tools.shape.nearest_sample_map`).
+    Returns sym: (n,) int64, ``sym[v] = sym_samples[ref_map[v]]``: the counterpart of the
+    vertex's nearest sample, ``-1`` where that is missing.
+
+    This is exact on the sample vertices and off by at most the sample spacing elsewhere. It
+    is *not* an involution in general (a vertex that is nobody's nearest sample is never an
+    image); on FAUST_r (5000 samples on ~5000 vertices) ``sym[sym[v]] == v`` holds for about
+    92% of the vertices, and ``sym[sym[v]]`` is within 1.2e-2 sqrt(area) of ``v`` on average
+    (``python -m data_tools.symmetry --given-stats DIR`` measures it).
     """
-    sym = np.asarray(sym_samples, np.int64)[np.asarray(ref_map)]
-    return sym.astype(np.int64)
+    corr = np.asarray(corr, np.int64)
+    sym_samples = np.asarray(sym_samples, np.int64)
+    ref_map = np.asarray(ref_map, np.int64)
+    if sym_samples.shape != corr.shape:
+        raise ValueError(f"sym_samples has {sym_samples.shape[0]} entries, corr {corr.shape[0]}")
+    if ref_map.shape != (n,):
+        raise ValueError(f"ref_map has shape {ref_map.shape}, expected ({n},)")
+    if ref_map.size and (ref_map.min() < 0 or ref_map.max() >= len(corr)):
+        raise ValueError("ref_map holds sample indices out of range")
+    if sym_samples.size and sym_samples.max() >= n:
+        raise ValueError(f"sym_samples holds vertex {sym_samples.max()} >= n = {n}")
+    return sym_samples[ref_map].astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def involution_stats(sym: np.ndarray, points: np.ndarray | None = None) -> dict:
+    """How far ``sym`` (n,) is from an involution.
+
+    Returns ``{"fraction": share of vertices v (with sym[v] >= 0 and sym[sym[v]] >= 0) where
+    sym[sym[v]] == v, "mean_dist", "max_dist": Euclidean |P[sym[sym[v]]] - P[v]| over those
+    vertices, divided by sqrt(area) if the caller passes normalised points}`` (the distances
+    only when ``points`` is given).
+    """
+    sym = np.asarray(sym, np.int64)
+    ok = sym >= 0
+    ok[ok] = sym[sym[ok]] >= 0
+    v = np.flatnonzero(ok)
+    back = sym[sym[v]]
+    out = {"fraction": float((back == v).mean()) if len(v) else 1.0}
+    if points is not None and len(v):
+        d = np.linalg.norm(np.asarray(points)[back] - np.asarray(points)[v], axis=1)
+        out.update(mean_dist=float(d.mean()), max_dist=float(d.max()))
+    return out
+
+
+def _edge_graph(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    E = np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    G = sp.csr_matrix((w, (E[:, 0], E[:, 1])), shape=(len(V), len(V)))
+    return G.maximum(G.T).tocsr()
+
+
+def _nn(query: np.ndarray, base: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Index of the nearest row of ``base`` for each row of ``query`` (brute force, float32)."""
+    q = np.ascontiguousarray(query, np.float32)
+    b = np.ascontiguousarray(base, np.float32)
+    if b.shape[1] <= 6:
+        from scipy.spatial import cKDTree
+        return cKDTree(b).query(q)[1].astype(np.int64)
+    bb = (b * b).sum(1)
+    out = np.empty(len(q), np.int64)
+    for s in range(0, len(q), chunk):
+        out[s:s + chunk] = np.argmin(bb[None, :] - 2.0 * (q[s:s + chunk] @ b.T), axis=1)
+    return out
+
+
+def _knn(query: np.ndarray, base: np.ndarray, k: int, chunk: int = 1024) -> np.ndarray:
+    """(n, k) indices of the k nearest rows of ``base`` for each row of ``query``."""
+    q = np.ascontiguousarray(query, np.float32)
+    b = np.ascontiguousarray(base, np.float32)
+    k = min(k, len(b))
+    bb = (b * b).sum(1)
+    out = np.empty((len(q), k), np.int64)
+    for s in range(0, len(q), chunk):
+        d = bb[None, :] - 2.0 * (q[s:s + chunk] @ b.T)
+        out[s:s + chunk] = np.argpartition(d, k - 1, axis=1)[:, :k]
+    return out
+
+
+def _greedy_pairs(q, b, k):
+    n = len(q)
+    sym = np.full(n, -1, np.int64)
+    free = np.arange(n)
+    kk = k
+    while len(free):
+        m = len(free)
+        J = free[_knn(q[free], b[free], min(kk, m))]
+        kq = J.shape[1]
+        I = np.repeat(free, kq)
+        J = J.ravel()
+        cost = ((q[I] - b[J]) ** 2).sum(1) + ((q[J] - b[I]) ** 2).sum(1)
+        for t in np.argsort(cost, kind="stable"):
+            i, j = I[t], J[t]
+            if sym[i] < 0 and sym[j] < 0:
+                sym[i] = j
+                sym[j] = i
+        left = free[sym[free] < 0]
+        if len(left) == len(free) or kq == m:
+            sym[left] = left
+            break
+        free = left
+        kk *= 2
+    return sym
+
+
+def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
+                    keep_mutual: bool = True, method: str = "matching") -> np.ndarray:
+    """An involution (a permutation with sym[sym] == arange) from a map given as embeddings.
+
+    query, base: (n, d); the map sends v to the vertex whose ``base`` row is nearest to
+    ``query[v]``. Mutual pairs of that map (i -> j and j -> i) are kept. The other vertices
+    are matched among themselves: the pair {i, j} costs ``c_ij = |query_i - base_j|^2 +
+    |query_j - base_i|^2`` (symmetric; a fixed point i costs ``c_ii``); over each vertex's k
+    nearest candidates (both ways) and the fixed points, a minimum-cost permutation is found
+    (``scipy.sparse.csgraph.min_weight_full_bipartite_matching``); as the costs are symmetric
+    its 2-cycles are pairs, and each longer cycle is cut into consecutive pairs (the cheaper of
+    the two ways), an odd one leaving one fixed point. Returns sym: (n,) int64.
+    """
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    q = np.asarray(query, np.float64)
+    b = np.asarray(base, np.float64)
+    n = len(q)
+    sym = np.full(n, -1, np.int64)
+    if n == 0:
+        return sym
+    if method == "greedy":
+        return _greedy_pairs(q, b, k)
+    T = _nn(q, b)
+    mutual = (T[T] == np.arange(n)) & keep_mutual
+    sym[mutual] = T[mutual]
+    rest = np.flatnonzero(~mutual)
+    m = len(rest)
+    if m == 0:
+        return sym
+    qr, br = q[rest], b[rest]
+    J = _knn(qr, br, k)
+    kk = J.shape[1]
+    I = np.repeat(np.arange(m), kk)
+    J = J.ravel()
+    ar = np.arange(m)
+    key = np.unique(np.concatenate([I * m + J, J * m + I, ar * m + ar]))
+    I, J = key // m, key % m
+
+    def pair_cost(i, j):
+        return ((qr[i] - br[j]) ** 2).sum(-1) + ((qr[j] - br[i]) ** 2).sum(-1)
+
+    w = pair_cost(I, J)
+    w = w + 1e-9 * max(float(w.max()), 1e-30) + 1e-300  # explicit zeros would drop edges
+    r, c = min_weight_full_bipartite_matching(sp.csr_matrix((w, (I, J)), shape=(m, m)))
+    perm = np.empty(m, np.int64)
+    perm[r] = c
+    out = np.full(m, -1, np.int64)
+    seen = np.zeros(m, bool)
+    for s0 in range(m):
+        if seen[s0]:
+            continue
+        cyc = [s0]
+        seen[s0] = True
+        j = perm[s0]
+        while j != s0:
+            cyc.append(j)
+            seen[j] = True
+            j = perm[j]
+        cyc = np.asarray(cyc)
+        L = len(cyc)
+        if L == 1:
+            out[s0] = s0
+            continue
+        best = None
+        for off in ((0,) if L == 2 else (0, 1)):
+            c2 = np.roll(cyc, -off)
+            a_, b_ = c2[0:L - 1:2], c2[1:L:2]
+            tot = pair_cost(a_, b_).sum()
+            if best is None or tot < best[0]:
+                best = (tot, a_, b_, c2[-1] if L % 2 else None)
+        _, a_, b_, odd = best
+        out[a_] = b_
+        out[b_] = a_
+        if odd is not None:
+            out[odd] = odd
+    sym[rest] = rest[out]
+    return sym
+
+
+def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
+    """First k eigenpairs of the cotangent Laplacian: ``L phi = lambda M phi``.
+
+    V: (n, 3) float64, F: (m, 3) int64. Returns ``(evals (k,), evecs (n, k) M-orthonormal,
+    M (n, n) sparse Voronoi mass matrix)``, eigenvalues ascending (shift-invert Lanczos).
+    """
+    import igl
+    from scipy.sparse.linalg import eigsh
+
+    L = -igl.cotmatrix(V, F)
+    M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+    k = min(k, len(V) - 2)
+    evals, evecs = eigsh(L, k, M, sigma=-1e-8, which="LM", v0=np.ones(len(V)))
+    order = np.argsort(evals)
+    return np.maximum(evals[order], 0.0), evecs[:, order], M
+
+
+def _hks(evals, evecs, n):
+    lam = evals[1:]
+    ts = np.geomspace(4 * np.log(10) / lam[-1], 4 * np.log(10) / lam[0], n)
+    return (evecs[:, 1:] ** 2) @ np.exp(-np.outer(lam, ts))
+
+
+def _wks(evals, evecs, n):
+    lam = np.log(np.maximum(evals[1:], 1e-12))
+    e = np.linspace(lam[0], lam[-1], n + 2)[1:-1]
+    sig = 7 * (e[1] - e[0])
+    W = np.exp(-(e[None, :] - lam[:, None]) ** 2 / (2 * sig ** 2))
+    return (evecs[:, 1:] ** 2) @ W / W.sum(0)
+
+
+def _project_involution(C: np.ndarray) -> np.ndarray:
+    """Nearest symmetric orthogonal involution (eigenvalues +-1) to a square matrix."""
+    w, Q = np.linalg.eigh((C + C.T) / 2)
+    return (Q * np.where(w >= 0, 1.0, -1.0)) @ Q.T
+
+
+def _zoomout(T, evecs, M, k_from, k_to, step):
+    """Symmetric ZoomOut: spectral upsampling of a self-map, C kept an involution."""
+    C = None
+    for k in list(range(k_from, k_to, step)) + [k_to]:
+        P = evecs[:, :k]
+        C = _project_involution(P.T @ (M @ P[T]))
+        T = _nn(P @ C, P)
+    return T, C
+
+
+def _two_class_threshold(x, y):
+    """Split points (x, y) by a line: two linear trends fitted alternately, threshold midway."""
+    thr = np.polyval(np.polyfit(x, y, 1), x)
+    for _ in range(20):
+        lab = y > thr
+        if lab.all() or not lab.any():
+            break
+        pe = np.polyfit(x[lab], y[lab], 1) if lab.sum() > 2 else [0.0, y[lab].mean()]
+        po = np.polyfit(x[~lab], y[~lab], 1) if (~lab).sum() > 2 else [0.0, y[~lab].mean()]
+        new = (np.polyval(pe, x) + np.polyval(po, x)) / 2
+        if np.allclose(new, thr):
+            break
+        thr = new
+    return y > thr, np.abs(y - thr)
+
+
+class _Geometry:
+    """Per-mesh quantities the intrinsic method reuses (mesh scaled to unit area)."""
+
+    def __init__(self, V, F, k):
+        import igl
+
+        self.area = float(igl.doublearea(V, F).sum() / 2)
+        if not self.area > 0:
+            raise ValueError("mesh has zero area")
+        self.V = V / np.sqrt(self.area)
+        self.F = F
+        self.evals, self.evecs, self.M = laplace_beltrami(self.V, F, k)
+        self.mass = self.M.diagonal()
+        self.G = igl.grad(self.V, F)
+        self.N = igl.per_face_normals(self.V, F, np.array([0.0, 0.0, 1.0]))
+        self.VN = igl.per_vertex_normals(self.V, F)
+        self.dA = igl.doublearea(self.V, F) / 2
+        self.graph = _edge_graph(self.V, F)
+
+    def grad(self, X):
+        m = len(self.F)
+        return (self.G @ X).reshape(3, m, -1).transpose(1, 0, 2)  # (m, 3, d)
+
+
+def _parity_evidence(geo: _Geometry, k0: int, n_desc: int = 8):
+    """Evidence per mode 1..k0-1 that the eigenfunction is even under the symmetry.
+
+    An intrinsic symmetry T commutes with the Laplacian, so each (non-repeated) eigenfunction
+    is even or odd: phi o T = s phi. Descriptors that T preserves (HKS, WKS) have no component
+    on odd modes; the triple products w = n . (grad f x grad g) of two of them change sign
+    under an orientation-reversing T, so they have no component on even modes. The log-ratio
+    of the two energies, against a trend in log(lambda), says even or odd. Returns
+    ``(even (k0-1,) bool, margin (k0-1,))``.
+    """
+    evals, evecs, M = geo.evals, geo.evecs, geo.M
+    D = np.hstack([_hks(evals, evecs, n_desc), _wks(evals, evecs, n_desc)])
+    D = D - (M @ D).sum(0) / geo.mass.sum()
+    D = D / np.sqrt((M @ D ** 2).sum(0))
+    Gd = geo.grad(D)
+    H = np.cross(geo.N[:, :, None], Gd, axisa=1, axisb=1, axisc=1)
+    iu = np.triu_indices(D.shape[1], 1)
+    Wf = np.einsum("mci,mcj->mij", H, Gd)[:, iu[0], iu[1]]  # per face
+    # faces -> vertices, area-weighted
+    m = len(geo.F)
+    A = sp.csr_matrix((np.repeat(geo.dA, 3), (geo.F.ravel(), np.repeat(np.arange(m), 3))),
+                      shape=(len(geo.V), m))
+    A = sp.diags(1 / np.maximum(np.asarray(A.sum(1)).ravel(), 1e-30)) @ A
+    W = A @ Wf
+    W = W / np.sqrt(np.maximum((M @ W ** 2).sum(0), 1e-30))
+    e = ((evecs[:, :k0].T @ (M @ D)) ** 2).sum(1)
+    o = ((evecs[:, :k0].T @ (M @ W)) ** 2).sum(1)
+    z = np.log10(np.maximum(e, 1e-300)) - np.log10(np.maximum(o, 1e-300))
+    return _two_class_threshold(np.log(np.maximum(evals[1:k0], 1e-12)), z[1:k0])
+
+
+def _orientation_score(geo: _Geometry, T: np.ndarray, k: int = 30) -> float:
+    """Area-weighted mean sign of how T maps triangles: -1 orientation-reversing, +1 preserving.
+
+    The image positions are low-pass filtered (first k eigenfunctions) so a noisy vertex map
+    still has well-defined image triangles.
+    """
+    P = geo.evecs[:, :k]
+    Y = P @ (P.T @ (geo.M @ geo.V[T]))
+    F = geo.F
+    n_img = np.cross(Y[F[:, 1]] - Y[F[:, 0]], Y[F[:, 2]] - Y[F[:, 0]])
+    n_at = geo.VN[T[F]].sum(1)
+    return float((np.sign((n_img * n_at).sum(1)) * geo.dA).sum() / geo.dA.sum())
+
+
+def _distortion(geo: _Geometry, T: np.ndarray, sources: np.ndarray) -> float:
+    """Mean |d(s, v) - d(T s, T v)| over the sources s and all vertices v (graph geodesics)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    D1 = dijkstra(geo.graph, indices=sources)
+    D2 = dijkstra(geo.graph, indices=T[sources])[:, T]
+    ok = np.isfinite(D1) & np.isfinite(D2)
+    return float(np.abs(D1 - D2)[ok].mean())
+
+
+# ----------------------------------------------------------------------------- 3. intrinsic
+
+def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 60, k0: int = 8,
+                       k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
+                       involution: bool = True,
+                       seed: int = 0, return_info: bool = False):
+    """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
+
+    V: (n, 3) float64, F: (m, 3) int64, a connected triangle mesh (orientation consistent).
+    Returns sym: (n,) int64, an involution when ``involution`` (default); with
+    ``return_info``, ``(sym, info)`` where info holds the chosen sign pattern, the scores and
+    the timings.
+
+    Method (functional maps in the Laplace-Beltrami basis, mesh scaled to unit area):
+
+    1. the first ``k`` eigenpairs of the cotangent Laplacian (libigl cotmatrix / Voronoi
+       massmatrix, scipy eigsh shift-invert);
+    2. an intrinsic symmetry commutes with the Laplacian, so on the first ``k0`` modes its
+       functional map is (nearly) diagonal with entries +-1: even or odd eigenfunctions. The
+       sign of each mode is read from descriptors: HKS/WKS (invariant under the symmetry) have
+       energy only on even modes, their triple products ``n . (grad f x grad g)`` (which an
+       orientation-reversing map negates) only on odd modes (:func:`_parity_evidence`);
+    3. the least certain signs are flipped to make up to ``n_candidates`` candidate sign
+       patterns (never the identity); each is upsampled by a symmetric ZoomOut (functional
+       map projected onto the nearest orthogonal involution at every step) to ``k_coarse``
+       modes and scored by orientation (image triangles must flip: score near -1) and
+       isometric distortion (graph geodesics from 32 sources);
+    4. the best candidate is upsampled to ``k`` modes and turned into an involution by
+       greedy symmetric matching in the spectral embedding (:func:`make_involution`).
+    """
+    import time as _time
+
+    t0 = _time.time()
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"V must be (n, 3) and F (m, 3), got {V.shape} and {F.shape}")
+    from scipy.sparse.csgraph import connected_components
+
+    n_comp, _ = connected_components(_edge_graph(V, F), directed=False)
+    if n_comp != 1:
+        raise ValueError(f"mesh has {n_comp} connected components; intrinsic symmetry needs a "
+                         "connected mesh")
+    if len(V) < 3 * k:
+        k = max(10, len(V) // 3)
+    k0 = min(k0, k // 2)
+    k_coarse = min(k_coarse, k)
+    geo = _Geometry(V, F, k)
+    t1 = _time.time()
+    even, margin = _parity_evidence(geo, k0)
+    base = np.where(even, 1.0, -1.0)
+
+    # candidate sign patterns: the evidence, then flips of its least certain modes
+    order = np.argsort(margin)
+    flips = [()]
+    weak = order[:4]
+    for r in (1, 2):
+        flips += sorted(itertools.combinations(weak, r), key=lambda c: margin[list(c)].sum())
+    patterns = []
+    for fl in flips:
+        s = base.copy()
+        s[list(fl)] *= -1
+        if (s > 0).all():
+            continue  # the identity is never a candidate
+        patterns.append((fl, s))
+        if len(patterns) >= n_candidates:
+            break
+    rng = np.random.default_rng(seed)
+    sources = rng.choice(len(V), size=min(32, len(V)), replace=False)
+    sub = np.sort(rng.choice(len(V), size=min(n_sub, len(V)), replace=False))
+    evecs = geo.evecs
+    Ps = evecs[sub]
+    cands = []
+    for fl, s in patterns:
+        s_full = np.concatenate([[1.0], s])
+        # coarse symmetric ZoomOut on a vertex subsample, then extended to every vertex
+        Ts = _nn(Ps[:, :k0] * s_full, Ps[:, :k0])
+        C = None
+        for kk in list(range(k0 + 4, k_coarse, 4)) + [k_coarse]:
+            A = Ps[:, :kk]
+            C = _project_involution(np.linalg.solve(A.T @ A, A.T @ A[Ts]))
+            Ts = _nn(A @ C, A)
+        T = sub[_nn(evecs[:, :k_coarse] @ C, Ps[:, :k_coarse])]
+        ori = _orientation_score(geo, T)
+        dist = _distortion(geo, T, sources)
+        cands.append({"flipped": [int(i) + 1 for i in fl], "orientation": ori,
+                      "distortion": dist, "T": T})
+    # orientation-reversing candidates first, then the least distorted among them
+    good = [c for c in cands if c["orientation"] < -0.3]
+    pool = good if good else cands
+    best = min(pool, key=(lambda c: c["distortion"]) if good else (lambda c: c["orientation"]))
+    t2 = _time.time()
+    T, C = _zoomout(best["T"], evecs, geo.M, k_coarse, k, 4)
+    if involution:
+        P = evecs[:, :k]
+        T = make_involution(P @ C, P)
+    t3 = _time.time()
+    if not return_info:
+        return T
+    info = {
+        "signs": [1] + [int(x) for x in base],
+        "flipped": best["flipped"],
+        "candidates": [{k_: v for k_, v in c.items() if k_ != "T"} for c in cands],
+        "orientation": _orientation_score(geo, T),
+        "time": {"eigen": t1 - t0, "candidates": t2 - t1, "refine": t3 - t2},
+        "k": k, "k0": k0,
+    }
+    return T, info
+
+
+# ----------------------------------------------------------------------------- quality
+
+def symmetry_quality(V: np.ndarray, F: np.ndarray, sym: np.ndarray, n_sources: int = 32,
+                     seed: int = 0) -> dict:
+    """How good a symmetry map is, from the mesh alone (graph geodesics, unit-area scale).
+
+    Returns ``{"involution": fraction with sym[sym[v]] == v, "involution_dist": mean
+    |P[sym[sym[v]]] - P[v]| / sqrt(area), "distortion": mean |d(s, v) - d(sym s, sym v)| /
+    sqrt(area) over n_sources random s and all v, "displacement": mean |P[sym v] - P[v]| /
+    sqrt(area) (near 0 for the identity), "fixed": fraction of fixed points}``.
+    """
+    import igl
+
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    sym = np.asarray(sym, np.int64)
+    Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
+    inv = involution_stats(sym, Vn)
+    ok = np.flatnonzero(sym >= 0)
+    rng = np.random.default_rng(seed)
+    src = rng.choice(ok, size=min(n_sources, len(ok)), replace=False)
+    from scipy.sparse.csgraph import dijkstra
+
+    G = _edge_graph(Vn, F)
+    D1 = dijkstra(G, indices=src)[:, ok]
+    D2 = dijkstra(G, indices=sym[src])[:, sym[ok]]
+    fin = np.isfinite(D1) & np.isfinite(D2)
+    return {
+        "involution": inv["fraction"],
+        "involution_dist": inv.get("mean_dist", 0.0),
+        "distortion": float(np.abs(D1 - D2)[fin].mean()),
+        "displacement": float(np.linalg.norm(Vn[sym[ok]] - Vn[ok], axis=1).mean()),
+        "fixed": float((sym[ok] == ok).mean()),
+    }
+
+
+# ----------------------------------------------------------------------------- benchmark
+
+def _geodesic_pairs(G: sp.csr_matrix, a: np.ndarray, b: np.ndarray, limit: float) -> np.ndarray:
+    """d(a_i, b_i) on graph G: Dijkstra from the distinct a's, bounded by ``limit`` first and
+    rerun unbounded for the pairs farther than that."""
+    from scipy.sparse.csgraph import dijkstra
+
+    out = np.zeros(len(a))
+    diff = a != b
+    ua, inv = np.unique(a[diff], return_inverse=True)
+    if len(ua) == 0:
+        return out
+    D = dijkstra(G, indices=ua, limit=limit)
+    d = D[inv, b[diff]]
+    far = ~np.isfinite(d)
+    if far.any():
+        ua2, inv2 = np.unique(a[diff][far], return_inverse=True)
+        D2 = dijkstra(G, indices=ua2)
+        d[far] = D2[inv2, b[diff][far]]
+    out[diff] = d
+    return out
+
+
+def benchmark_shape(off_path: Path, vts_path: Path, sym_vts_path: Path, **kw) -> dict:
+    """Score :func:`intrinsic_symmetry` on one shape against its ``*.sym.vts``.
+
+    Returns {"name", "n", "error" (mean geodesic error x100 over the samples, normalised by
+    sqrt(area)), "median", "near_identity" (bool), "orientation", "time"}.
+    """
+    from .io import read_mesh, read_vts
+
+    V, F = read_mesh(off_path)
+    corr = read_vts(vts_path, n_vertices=len(V))
+    sym_gt = read_vts(sym_vts_path, n_vertices=len(V), length=len(corr))
+    t = time.time()
+    sym, info = intrinsic_symmetry(V, F, return_info=True, **kw)
+    elapsed = time.time() - t
+    import igl
+
+    Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
+    G = _edge_graph(Vn, F)
+    err = _geodesic_pairs(G, sym[corr], sym_gt, limit=0.15)
+    # near-identity: the predicted counterparts are much closer to the points themselves than
+    # the true counterparts are
+    d_pred = np.linalg.norm(Vn[sym[corr]] - Vn[corr], axis=1).mean()
+    d_true = np.linalg.norm(Vn[sym_gt] - Vn[corr], axis=1).mean()
+    return {"name": Path(off_path).stem, "n": len(V), "error": 100 * float(err.mean()),
+            "median": 100 * float(np.median(err)), "near_identity": bool(d_pred < 0.5 * d_true),
+            "orientation": info["orientation"], "time": elapsed}
+
+
+def _dataset_shapes(root: Path):
+    root = Path(root)
+    offs = sorted((root / "off").glob("*.off"))
+    if not offs:
+        raise FileNotFoundError(f"{root}: no off/*.off meshes")
+    for off in offs:
+        vts = root / "corres" / f"{off.stem}.vts"
+        sym = root / "corres" / f"{off.stem}.sym.vts"
+        if vts.is_file() and sym.is_file():
+            yield off, vts, sym
+
+
+def run_benchmark(roots, limit: int | None = None, out=sys.stdout) -> list[dict]:
+    """Benchmark the intrinsic method on dataset folders (``off/``, ``corres/*.sym.vts``);
+    prints one line per shape and a table; returns the table rows."""
+    rows = []
+    for root in roots:
+        root = Path(root)
+        res = []
+        for i, (off, vts, sym) in enumerate(_dataset_shapes(root)):
+            if limit is not None and i >= limit:
+                break
+            r = benchmark_shape(off, vts, sym)
+            res.append(r)
+            print(f"  {root.name}/{r['name']}: error {r['error']:.2f} median {r['median']:.2f} "
+                  f"orientation {r['orientation']:+.2f}{' NEAR-IDENTITY' if r['near_identity'] else ''} "
+                  f"({r['time']:.1f} s)", file=out, flush=True)
+        errs = np.array([r["error"] for r in res])
+        worst = max(res, key=lambda r: r["error"])
+        rows.append({"dataset": root.name, "shapes": len(res), "mean": float(errs.mean()),
+                     "median": float(np.median(errs)), "worst": worst["name"],
+                     "worst_error": worst["error"],
+                     "near_identity": int(sum(r["near_identity"] for r in res)),
+                     "time": float(sum(r["time"] for r in res))})
+    print("", file=out)
+    print("intrinsic symmetry vs *.sym.vts: mean geodesic error x100 on the samples "
+          "(graph geodesics, / sqrt(area))", file=out)
+    print(f"{'dataset':<10} {'shapes':>6} {'mean':>6} {'median':>7} {'worst shape':>22} "
+          f"{'#near-identity':>15} {'time':>8}", file=out)
+    for r in rows:
+        worst = "{} ({:.1f})".format(r["worst"], r["worst_error"])
+        print(f"{r['dataset']:<10} {r['shapes']:>6} {r['mean']:>6.2f} {r['median']:>7.2f} "
+              f"{worst:>22} {r['near_identity']:>15} {r['time']:>7.0f}s", file=out, flush=True)
+    return rows
+
+
+def given_stats(root: Path, out=sys.stdout) -> dict:
+    """How far the given-symmetry extension (:func:`symmetry_from_samples`) is from an
+    involution on a dataset folder; prints and returns the averages."""
+    import igl
+
+    from .io import read_mesh, read_vts
+    from .shape import nearest_sample_map
+
+    fr, md = [], []
+    for off, vts, symf in _dataset_shapes(root):
+        V, F = read_mesh(off)
+        corr = read_vts(vts, n_vertices=len(V))
+        symv = read_vts(symf, n_vertices=len(V), length=len(corr))
+        sym = symmetry_from_samples(len(V), corr, symv, nearest_sample_map(V, corr))
+        st = involution_stats(sym, V / np.sqrt(igl.doublearea(V, F).sum() / 2))
+        fr.append(st["fraction"])
+        md.append(st["mean_dist"])
+    res = {"shapes": len(fr), "fraction": float(np.mean(fr)), "min_fraction": float(np.min(fr)),
+           "mean_dist": float(np.mean(md))}
+    print(f"{Path(root).name}: given symmetry extended to all vertices: sym[sym[v]] == v for "
+          f"{100 * res['fraction']:.1f}% of vertices on average (worst shape "
+          f"{100 * res['min_fraction']:.1f}%), mean |P[sym[sym[v]]] - P[v]| = "
+          f"{res['mean_dist']:.2e} sqrt(area)", file=out)
+    return res
+
+
+# ----------------------------------------------------------------------------- CLI
+
+def _write_indices(path: Path, sym: np.ndarray) -> None:
+    from .cache import atomic_write_bytes
+
+    atomic_write_bytes(Path(path), ("\n".join(str(int(i)) for i in sym) + "\n").encode())
+
+
+def _read_any_mesh(path: Path):
+    try:
+        from .io import read_mesh
+    except ImportError:  # pragma: no cover - io is part of data_tools
+        read_mesh = None
+    if read_mesh is not None:
+        return read_mesh(path)
+    import igl
+    V, F = igl.read_triangle_mesh(str(path))
+    return np.asarray(V, np.float64), np.asarray(F, np.int64)
+
+
+def main(argv=None) -> int:
+    """``python -m data_tools.symmetry MESH -o sym.txt`` / ``--benchmark DIR [DIR ...]``."""
+    p = argparse.ArgumentParser(
+        prog="python -m data_tools.symmetry",
+        description="Intrinsic left-right self-symmetry of a mesh (OFF/PLY/OBJ): writes one "
+                    "0-based vertex index per line (line i: the counterpart of vertex i) and "
+                    "prints how good it is. --benchmark scores the method against the "
+                    "*.sym.vts ground truth of FAUST_r / TOSCA_r style folders.")
+    p.add_argument("mesh", nargs="?", type=Path, help="the mesh")
+    p.add_argument("-o", "--out", type=Path, help="output file (default: MESH.sym.txt)")
+    p.add_argument("--benchmark", nargs="+", type=Path, metavar="DIR",
+                   help="dataset folders with off/*.off and corres/*.vts, *.sym.vts")
+    p.add_argument("--limit", type=int, default=None, help="benchmark: first N shapes each")
+    p.add_argument("--given-stats", nargs="+", type=Path, metavar="DIR",
+                   help="how far the given symmetry, extended to every vertex, is from an "
+                        "involution")
+    p.add_argument("--k", type=int, default=60, help="eigenfunctions (default 60)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if args.benchmark:
+        for d in args.benchmark:
+            if not d.is_dir():
+                p.error(f"{d}: not a folder")
+        run_benchmark(args.benchmark, limit=args.limit)
+        return 0
+    if args.given_stats:
+        for d in args.given_stats:
+            given_stats(d)
+        return 0
+    if args.mesh is None:
+        p.error("give a MESH, --benchmark DIR or --given-stats DIR")
+    if not args.mesh.is_file():
+        p.error(f"{args.mesh}: no such file")
+    V, F = _read_any_mesh(args.mesh)
+    t = time.time()
+    try:
+        sym, info = intrinsic_symmetry(V, F, k=args.k, seed=args.seed, return_info=True)
+    except ValueError as e:
+        raise SystemExit(f"error: {args.mesh}: {e}")
+    out = args.out or args.mesh.with_suffix(".sym.txt")
+    _write_indices(out, sym)
+    q = symmetry_quality(V, F, sym)
+    print(f"{args.mesh}: {len(V)} vertices, symmetry in {time.time() - t:.1f} s -> {out}")
+    print(f"  involution: sym[sym[v]] == v for {100 * q['involution']:.1f}% of vertices; "
+          f"fixed points {100 * q['fixed']:.1f}%")
+    print(f"  isometric distortion (graph geodesics, / sqrt(area)): {q['distortion']:.4f}")
+    print(f"  mean displacement |P[sym v] - P[v]| / sqrt(area): {q['displacement']:.3f} "
+          f"(near 0 = identity)")
+    print(f"  orientation score {info['orientation']:+.2f} (-1 = reverses every triangle)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
