@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--val-count", type=int, default=8)
     p.add_argument("--test-count", type=int, default=8)
     p.add_argument("--config", default="cpu_small", help="training preset or YAML")
-    p.add_argument("--steps", type=int, default=None, help="training steps (default: preset's)")
+    p.add_argument("--steps", type=int, default=1000,
+                   help="training steps (1000 fit the 15-minute budget on 2 cores)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2, help="processes for data preparation")
     p.add_argument("--faust-r", type=Path, default=None, metavar="PATH",
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
                   "--seed", str(args.seed), *quiet]
     if args.tiny:
         train_args += ["--steps", "6"]
-    elif args.steps is not None:
+    else:
         train_args += ["--steps", str(args.steps)]
     if (run / "last.pt").is_file():
         train_args.append("--resume")

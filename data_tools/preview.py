@@ -1,62 +1,117 @@
-"""Contact sheets of prepared shapes, for a person to look at."""
+"""Contact sheets of meshes: a quick look at generated or prepared shapes (matplotlib only).
+
+Each mesh is drawn as flat-shaded projected triangles (orthographic camera, back faces culled,
+painter's algorithm), which is fast and looks like a render, unlike ``plot_trisurf``.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
+__all__ = ["render_mesh", "contact_sheet"]
 
-def _draw(ax, P: np.ndarray, F: np.ndarray | None, color_axis: int = 1) -> None:
-    """Front view (x right, y up) of one shape, triangles painter-sorted and shaded."""
+# (screen right, screen up, towards the viewer) in shape coordinates
+FRONT_Y_UP = (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+"""canon's frame (FAUST's, and the anny source's): y up, facing +z."""
+FRONT_Z_UP = (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0]))
+"""anny's own frame: z up, facing -y."""
+
+
+def _rotate_view(right, up, toward, yaw_deg):
+    """Turn the camera about the ``up`` axis by ``yaw_deg`` degrees."""
+    a = np.deg2rad(yaw_deg)
+    r = np.cos(a) * right + np.sin(a) * toward
+    t = -np.sin(a) * right + np.cos(a) * toward
+    return r, up, t
+
+
+def render_mesh(ax, V: np.ndarray, F: np.ndarray, view=FRONT_Y_UP, yaw: float = 20.0,
+                color=(0.62, 0.72, 0.86), title: str | None = None) -> None:
+    """Draw mesh (V (n, 3), F (m, 3)) into a matplotlib Axes, shaded by a headlight."""
     from matplotlib.collections import PolyCollection
-    import matplotlib.pyplot as plt
 
-    P = np.asarray(P, np.float64)
-    if F is None or len(F) == 0:
-        ax.scatter(P[:, 0], P[:, 1], s=0.5, c=P[:, 2], cmap="viridis")
-    else:
-        T = P[F]
-        order = np.argsort(T[:, :, 2].mean(1))  # far (small z) first
-        T = T[order]
-        n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
-        n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
-        light = np.clip(n @ np.array([0.3, 0.4, 0.87]), 0, 1) * 0.75 + 0.25
-        h = (T[:, :, color_axis].mean(1) - P[:, color_axis].min()) / (np.ptp(P[:, color_axis]) + 1e-12)
-        rgb = plt.get_cmap("viridis")(h)[:, :3] * light[:, None]
-        ax.add_collection(PolyCollection(T[:, :, :2], facecolors=rgb, edgecolors="none"))
-    ax.set_xlim(P[:, 0].min() - 0.05, P[:, 0].max() + 0.05)
-    ax.set_ylim(P[:, 1].min() - 0.05, P[:, 1].max() + 0.05)
+    right, up, toward = _rotate_view(*[np.asarray(v, float) for v in view], yaw)
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    P = np.stack([V @ right, V @ up], 1)
+    depth = V @ toward
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    facing = n @ toward
+    keep = facing > 0
+    light = np.array([0.35, 0.55, 0.75])
+    light /= np.linalg.norm(light)
+    ldir = light[0] * right + light[1] * up + light[2] * toward
+    shade = 0.25 + 0.75 * np.clip(n[keep] @ ldir, 0, 1)
+    spec = np.clip(n[keep] @ ldir, 0, 1) ** 24 * 0.25
+    rgb = np.clip(np.asarray(color)[None, :] * shade[:, None] + spec[:, None], 0, 1)
+    Fk = F[keep]
+    order = np.argsort(depth[Fk].mean(1))  # far first
+    polys = P[Fk[order]]
+    pc = PolyCollection(polys, facecolors=rgb[order], edgecolors=rgb[order], linewidths=0.15,
+                        antialiased=True)
+    ax.add_collection(pc)
+    lo, hi = P.min(0), P.max(0)
+    c, h = (lo + hi) / 2, (hi - lo).max() / 2 * 1.05
+    ax.set_xlim(c[0] - h, c[0] + h)
+    ax.set_ylim(c[1] - h, c[1] + h)
     ax.set_aspect("equal")
-    ax.axis("off")
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=7, pad=2)
 
 
-def contact_sheet(shapes, path, title: str = "", columns: int = 8) -> Path:
-    """Write a PNG grid of up to 16 shapes (front views); returns the path.
+def contact_sheet(meshes, path, title: str | None = None, columns: int = 8,
+                  panel: float = 1.5, dpi: int = 100, view=FRONT_Y_UP, yaw: float = 20.0,
+                  limit: int = 16) -> Path:
+    """Render a grid of up to ``limit`` meshes to a PNG; returns the path.
 
-    shapes: objects with ``points`` (n, 3), ``faces`` (m, 3) or None, and ``name``.
+    meshes: :class:`~data_tools.shape.Shape` objects (``points``, ``faces``, ``name``) or
+    tuples ``(V, F)`` / ``(V, F, label)``; a point cloud (no faces) is drawn as dots. path:
+    the PNG (its folder is created; written atomically). view: (right, up, toward-viewer)
+    axes, canon's y-up frame by default; yaw turns the camera about ``up`` (degrees).
     """
     import matplotlib
 
-    matplotlib.use("Agg")
+    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    shapes = list(shapes)[:16]
-    if not shapes:
-        raise ValueError("contact_sheet: no shapes")
-    rows = int(np.ceil(len(shapes) / columns))
-    fig, axes = plt.subplots(rows, columns, figsize=(1.6 * columns, 3.0 * rows), squeeze=False)
+    from .cache import atomic_write_bytes
+
+    items = []
+    for m in list(meshes)[:limit]:
+        if hasattr(m, "points"):
+            items.append((m.points, m.faces, getattr(m, "name", None)))
+        else:
+            items.append((m[0], m[1], m[2] if len(m) > 2 else None))
+    if not items:
+        raise ValueError("contact_sheet: no meshes to draw")
+    ncols = min(columns, len(items))
+    nrows = int(np.ceil(len(items) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(panel * ncols, panel * 1.6 * nrows),
+                             squeeze=False)
     for ax in axes.ravel():
-        ax.axis("off")
-    for ax, s in zip(axes.ravel(), shapes):
-        _draw(ax, s.points, s.faces)
-        ax.set_title(s.name, fontsize=7)
+        ax.set_axis_off()
+    for ax, (V, F, label) in zip(axes.ravel(), items):
+        if F is None or len(F) == 0:
+            right, up, _ = _rotate_view(*[np.asarray(v, float) for v in view], yaw)
+            P = np.asarray(V, np.float64)
+            ax.scatter(P @ right, P @ up, s=0.3, c=P @ up, cmap="viridis")
+            ax.set_aspect("equal")
+            ax.set_axis_off()
+            if label:
+                ax.set_title(label, fontsize=7, pad=2)
+        else:
+            render_mesh(ax, V, F, view=view, yaw=yaw, title=label)
     if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout(pad=0.3)
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
     plt.close(fig)
-    tmp.replace(path)
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
     return path

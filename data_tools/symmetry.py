@@ -412,7 +412,7 @@ def _distortion(geo: _Geometry, T: np.ndarray, sources: np.ndarray) -> float:
 
 # ----------------------------------------------------------------------------- 3. intrinsic
 
-def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 60, k0: int = 8,
+def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 8,
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
                        involution: bool = True,
                        seed: int = 0, return_info: bool = False):
@@ -439,6 +439,14 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 60, k0: int = 8
        isometric distortion (graph geodesics from 32 sources);
     4. the best candidate is upsampled to ``k`` modes and turned into an involution by
        greedy symmetric matching in the spectral embedding (:func:`make_involution`).
+
+    Runs in about 5 s on a 5000-vertex mesh with single-threaded BLAS (set
+    ``OPENBLAS_NUM_THREADS=1`` on a loaded machine: multi-threaded OpenBLAS can be 10-100x
+    slower on these small problems when the cores are busy). Known limits (measured on
+    FAUST_r): on strongly asymmetric poses it can settle on a partial symmetry (legs swapped,
+    an outstretched arm mapped to itself) that is as isometric and as orientation-reversing
+    as the true one by every intrinsic measure used here; the head and forearms (near-
+    cylindrical, little spectral detail) carry most of the residual error.
     """
     import time as _time
 
@@ -503,9 +511,10 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 60, k0: int = 8
     best = min(pool, key=(lambda c: c["distortion"]) if good else (lambda c: c["orientation"]))
     t2 = _time.time()
     T, C = _zoomout(best["T"], evecs, geo.M, k_coarse, k, 4)
+    T_raw = T
     if involution:
         P = evecs[:, :k]
-        T = make_involution(P @ C, P)
+        T = make_involution(P @ C, P, method="greedy")
     t3 = _time.time()
     if not return_info:
         return T
@@ -516,6 +525,7 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 60, k0: int = 8
         "orientation": _orientation_score(geo, T),
         "time": {"eigen": t1 - t0, "candidates": t2 - t1, "refine": t3 - t2},
         "k": k, "k0": k0,
+        "map_raw": T_raw,
     }
     return T, info
 
@@ -598,11 +608,13 @@ def benchmark_shape(off_path: Path, vts_path: Path, sym_vts_path: Path, **kw) ->
     Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
     G = _edge_graph(Vn, F)
     err = _geodesic_pairs(G, sym[corr], sym_gt, limit=0.15)
+    err_raw = _geodesic_pairs(G, info["map_raw"][corr], sym_gt, limit=0.15)
     # near-identity: the predicted counterparts are much closer to the points themselves than
     # the true counterparts are
     d_pred = np.linalg.norm(Vn[sym[corr]] - Vn[corr], axis=1).mean()
     d_true = np.linalg.norm(Vn[sym_gt] - Vn[corr], axis=1).mean()
     return {"name": Path(off_path).stem, "n": len(V), "error": 100 * float(err.mean()),
+            "error_raw": 100 * float(err_raw.mean()),
             "median": 100 * float(np.median(err)), "near_identity": bool(d_pred < 0.5 * d_true),
             "orientation": info["orientation"], "time": elapsed}
 
@@ -619,24 +631,40 @@ def _dataset_shapes(root: Path):
             yield off, vts, sym
 
 
-def run_benchmark(roots, limit: int | None = None, out=sys.stdout) -> list[dict]:
+def _benchmark_task(paths):
+    return benchmark_shape(*paths)
+
+
+def run_benchmark(roots, limit: int | None = None, jobs: int = 1, out=sys.stdout) -> list[dict]:
     """Benchmark the intrinsic method on dataset folders (``off/``, ``corres/*.sym.vts``);
-    prints one line per shape and a table; returns the table rows."""
+    prints one line per shape and a table; returns the table rows. ``jobs`` > 1 runs shapes
+    in that many processes (each with single-threaded BLAS)."""
+    import os
+
     rows = []
+    pool = None
+    if jobs > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
+        os.environ["OMP_NUM_THREADS"] = "1"
+        pool = ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"))
     for root in roots:
         root = Path(root)
         res = []
-        for i, (off, vts, sym) in enumerate(_dataset_shapes(root)):
-            if limit is not None and i >= limit:
-                break
-            r = benchmark_shape(off, vts, sym)
+        tasks = list(_dataset_shapes(root))[:limit]
+        results = pool.map(_benchmark_task, tasks) if pool else map(_benchmark_task, tasks)
+        for r in results:
             res.append(r)
-            print(f"  {root.name}/{r['name']}: error {r['error']:.2f} median {r['median']:.2f} "
+            print(f"  {root.name}/{r['name']}: error {r['error']:.2f} (before involution "
+                  f"{r['error_raw']:.2f}) median {r['median']:.2f} "
                   f"orientation {r['orientation']:+.2f}{' NEAR-IDENTITY' if r['near_identity'] else ''} "
                   f"({r['time']:.1f} s)", file=out, flush=True)
         errs = np.array([r["error"] for r in res])
         worst = max(res, key=lambda r: r["error"])
         rows.append({"dataset": root.name, "shapes": len(res), "mean": float(errs.mean()),
+                     "mean_raw": float(np.mean([r["error_raw"] for r in res])),
                      "median": float(np.median(errs)), "worst": worst["name"],
                      "worst_error": worst["error"],
                      "near_identity": int(sum(r["near_identity"] for r in res)),
@@ -645,11 +673,14 @@ def run_benchmark(roots, limit: int | None = None, out=sys.stdout) -> list[dict]
     print("intrinsic symmetry vs *.sym.vts: mean geodesic error x100 on the samples "
           "(graph geodesics, / sqrt(area))", file=out)
     print(f"{'dataset':<10} {'shapes':>6} {'mean':>6} {'median':>7} {'worst shape':>22} "
-          f"{'#near-identity':>15} {'time':>8}", file=out)
+          f"{'#near-identity':>15} {'time':>8} {'mean before involution':>23}", file=out)
     for r in rows:
         worst = "{} ({:.1f})".format(r["worst"], r["worst_error"])
         print(f"{r['dataset']:<10} {r['shapes']:>6} {r['mean']:>6.2f} {r['median']:>7.2f} "
-              f"{worst:>22} {r['near_identity']:>15} {r['time']:>7.0f}s", file=out, flush=True)
+              f"{worst:>22} {r['near_identity']:>15} {r['time']:>7.0f}s {r['mean_raw']:>23.2f}",
+              file=out, flush=True)
+    if pool:
+        pool.shutdown()
     return rows
 
 
@@ -712,17 +743,18 @@ def main(argv=None) -> int:
     p.add_argument("--benchmark", nargs="+", type=Path, metavar="DIR",
                    help="dataset folders with off/*.off and corres/*.vts, *.sym.vts")
     p.add_argument("--limit", type=int, default=None, help="benchmark: first N shapes each")
+    p.add_argument("--jobs", type=int, default=1, help="benchmark: processes")
     p.add_argument("--given-stats", nargs="+", type=Path, metavar="DIR",
                    help="how far the given symmetry, extended to every vertex, is from an "
                         "involution")
-    p.add_argument("--k", type=int, default=60, help="eigenfunctions (default 60)")
+    p.add_argument("--k", type=int, default=100, help="eigenfunctions (default 100)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     if args.benchmark:
         for d in args.benchmark:
             if not d.is_dir():
                 p.error(f"{d}: not a folder")
-        run_benchmark(args.benchmark, limit=args.limit)
+        run_benchmark(args.benchmark, limit=args.limit, jobs=args.jobs)
         return 0
     if args.given_stats:
         for d in args.given_stats:

@@ -1,33 +1,50 @@
 """Synthetic humans from ``anny`` (Apache-2.0 parametric body model): canon's embedded default.
 
-``python -m data_tools.prepare anny --out DIR --count N --seed S``
+``python -m data_tools.prepare anny --out DIR --count N --seed S [--val-count V --test-count T]
+[--cache-dir DIR] [--preview PNG]``
 
 - **Bodies**: every phenotype parameter of anny (gender, age, muscle, weight, height,
-  proportions) drawn uniformly in [0, 1] (``--fix NAME=VALUE`` pins one).
-- **Poses**: the major joints (spine, neck, clavicles, shoulders, elbows, wrists, hips,
-  knees, ankles) rotated by a random axis-angle within a per-joint bound, left and right
-  independently, so the pose breaks left-right symmetry. Fingers, toes and face stay at rest.
-  A sample whose self-intersection (anny's collision module) exceeds ``--max-intersect`` of
-  the faces is redrawn (up to 8 tries; the last try is kept and counted in the manifest).
-- **Topology**: anny's ``anny-noeyes-notongue`` mesh (13348 vertices, one connected
-  component: the eyeballs and tongue of the default 13718-vertex mesh are separate components
-  that would make geodesics infinite). Training shapes keep it; validation and test shapes are
-  each remeshed independently (isotropic remeshing to about ``--remesh-vertices``) with the
-  correspondence transferred by closest point, so no test connectivity is seen in training.
-- **Frame**: metres, y up, facing +z, x left-right (as FAUST): anny's (x, y, z) -> (x, z, -y).
-- **Reference sampling**: every template vertex. Template-topology shapes have
-  ``corr = ref_map = arange`` (exact identity correspondence); a remeshed shape has
-  ``corr[i]`` = its vertex nearest to posed template vertex i and ``ref_map[v]`` = the template
-  vertex nearest to v.
-- **Symmetry** (method "template-reflection"): the rest template reflected through its sagittal
-  plane x = 0 and matched vertex to vertex; an exact involution on anny, the same permutation
-  for every posed shape; carried to remeshed shapes through ``ref_map`` and ``corr``.
+  proportions) drawn uniformly in [0, 1], except age in [0.5, 1] (teenager to old adult;
+  anny's age anchors are newborn -1/3, baby 0, child 1/3, young 2/3, old 1); ``--fix
+  NAME=VALUE`` pins one.
+- **Poses**: the major joints (spine, neck, head, clavicles, shoulders, elbows, wrists, hips,
+  knees, ankles) rotated within anatomical per-axis ranges (:data:`JOINT_LIMITS`: flexion /
+  extension, ab- / adduction, twist, in degrees), left and right drawn independently, so the
+  pose breaks left-right symmetry. Fingers, toes and face stay at rest. A sample whose
+  self-intersection (anny's collision module: triangle pairs of different bones that cross)
+  exceeds ``--max-intersect`` of the faces is redrawn with a smaller pose amplitude (x0.8 per
+  try, up to 8 tries; the tries are recorded in the shape's meta).
+- **Topology**: anny's ``anny-noeyes-notongue`` mesh: 13348 vertices, 26692 triangles, one
+  closed connected component (genus 0). The default 13718-vertex mesh carries the eyeballs
+  and the tongue as three separate components, which would make geodesics infinite and the
+  Laplacian degenerate. Training shapes keep this topology; validation and test shapes are
+  each remeshed independently (isotropic remeshing to about ``--remesh-vertices``, 5000 by
+  default, :mod:`data_tools.remesh`) with the ground truth transferred by closest point, so no
+  test connectivity is seen in training.
+- **Frame and units**: metres; y up, facing +z, x left-right (FAUST's frame): anny's
+  (x, y, z) -> (x, z, -y); feet on y = 0, centred in x and z.
+- **Reference sampling**: every template vertex (s = 13348), so training targets are exact.
+  A template-topology shape has ``corr = ref_map = arange``. A remeshed shape has ``corr[i]``
+  = its vertex nearest to posed template vertex i, and ``ref_map[v]`` = the template vertex of
+  largest barycentric weight at v's closest point on the posed template surface.
+- **Symmetry** (method ``"template-reflection"``): the rest template reflected through its
+  sagittal plane and matched vertex to vertex (:func:`data_tools.symmetry.template_reflection`);
+  on anny an exact involution (largest mismatch 0.0 m), the same permutation for every posed
+  shape. On a remeshed shape: the closest point of v on the posed template, carried through
+  the template symmetry (same barycentrics on the mirrored triangle), gives v's counterpart
+  on the surface; the vertices are then paired into an exact involution by greedy symmetric
+  matching (:func:`data_tools.symmetry.make_involution`).
 
-Every shape is seeded from ``(seed, index)``, so the set is the same whatever ``--jobs``.
-anny's model data is cached under ``--cache-dir`` (default ``~/.cache/canon/anny``).
+Every shape is seeded from ``(seed, index)`` (index running over train, then val, then
+test), so the set is the same whatever ``--jobs``. anny's model is built once per process (a
+module-level cache); its data is cached under ``--cache-dir`` (default
+``~/.cache/canon/anny``, or ``$CANON_CACHE/anny``): the first build takes about a minute.
+Throughput: about 0.15 s per training shape on one core (pose, skinning, collision check,
+correspondences), i.e. 5000 training shapes in about 6-7 minutes with ``--jobs 2``.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 from functools import lru_cache, partial
 from pathlib import Path
@@ -41,31 +58,57 @@ from . import Plan, ShapeTask
 HELP = "synthetic humans from the anny body model (no download; the embedded default)"
 TOPOLOGY = "anny-noeyes-notongue"
 PHENOTYPES = ("gender", "age", "muscle", "weight", "height", "proportions")
+#: sampling range of each phenotype (anny's parameters are all in [0, 1])
+PHENOTYPE_RANGES = {"gender": (0.0, 1.0), "age": (0.5, 1.0), "muscle": (0.0, 1.0),
+                    "weight": (0.0, 1.0), "height": (0.0, 1.0), "proportions": (0.0, 1.0)}
+#: bump when the generator changes what it makes (part of every shape's input key)
+GENERATOR_VERSION = 2
 
-#: joint -> largest rotation angle (degrees) of a random pose; both sides independently
+#: Joint -> per-axis rotation ranges in degrees, for the LEFT side (bones ``*.L``; a
+#: ``*.R`` bone uses the mirrored ranges). Rotations are anny's "local-ref" deltas: a rotation
+#: vector in world-aligned axes of the rest pose (anny frame: x to the body's left, y to its
+#: back, z up). Measured signs: +x flexes the spine and neck forward, extends hip and shoulder
+#: (moves thigh / upper arm backwards), flexes the knee, plantar-flexes the ankle; +y adducts
+#: a left hip or shoulder (towards the body); z twists about the vertical. The elbow is a
+#: hinge about its rest axis (upper arm x forearm), ``"hinge"``; +hinge flexes.
+#: Spine and neck ranges are for the whole chain, split evenly over its bones.
 JOINT_LIMITS = {
-    "spine01": 15, "spine02": 15, "spine03": 15, "spine04": 10, "spine05": 10,
-    "neck01": 20, "neck02": 15, "head": 20,
-    "clavicle.L": 10, "clavicle.R": 10,
-    "upperarm01.L": 60, "upperarm01.R": 60,
-    "lowerarm01.L": 60, "lowerarm01.R": 60,
-    "wrist.L": 30, "wrist.R": 30,
-    "upperleg01.L": 40, "upperleg01.R": 40,
-    "lowerleg01.L": 45, "lowerleg01.R": 45,
-    "foot.L": 20, "foot.R": 20,
+    "spine04": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
+    "spine03": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
+    "spine02": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
+    "spine01": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
+    "neck01": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
+    "neck02": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
+    "head": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
+    "clavicle.L": {"x": (-10, 10), "y": (-15, 5), "z": (-10, 10)},
+    "clavicle.R": {"x": (-10, 10), "y": (-15, 5), "z": (-10, 10)},
+    "upperarm01.L": {"x": (-100, 40), "y": (-100, 30), "z": (-35, 35)},
+    "upperarm01.R": {"x": (-100, 40), "y": (-100, 30), "z": (-35, 35)},
+    "lowerarm01.L": {"hinge": (-35, 100)},
+    "lowerarm01.R": {"hinge": (-35, 100)},
+    "wrist.L": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
+    "wrist.R": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
+    "upperleg01.L": {"x": (-90, 20), "y": (-40, 15), "z": (-30, 30)},
+    "upperleg01.R": {"x": (-90, 20), "y": (-40, 15), "z": (-30, 30)},
+    "lowerleg01.L": {"x": (0, 120), "z": (-8, 8)},
+    "lowerleg01.R": {"x": (0, 120), "z": (-8, 8)},
+    "foot.L": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},
+    "foot.R": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},
 }
 #: anny (x right-left, y back-front, z up) -> canon's frame (x, y up, z front)
 TO_CANON = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+MAX_TRIES = 8
 
 
 def add_arguments(parser) -> None:
     """Options of the anny source."""
-    parser.add_argument("--count", type=int, default=200, help="training shapes")
-    parser.add_argument("--val-count", type=int, default=8, help="validation shapes")
-    parser.add_argument("--test-count", type=int, default=8, help="test shapes")
+    parser.add_argument("--count", type=int, default=200, help="training shapes (paper: 5000)")
+    parser.add_argument("--val-count", type=int, default=8,
+                        help="validation shapes, remeshed (paper: 500)")
+    parser.add_argument("--test-count", type=int, default=8, help="test shapes, remeshed")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pose-scale", type=float, default=1.0,
-                        help="multiplier on every joint limit (0: rest pose)")
+                        help="multiplier on every joint range (0: rest pose)")
     parser.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                         help=f"pin a phenotype ({', '.join(PHENOTYPES)}) to a value in [0, 1]")
     parser.add_argument("--max-intersect", type=float, default=0.002,
@@ -75,7 +118,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--cache-dir", type=Path, default=None,
                         help="anny's model cache (default ~/.cache/canon/anny)")
     parser.add_argument("--preview", type=Path, default=None, metavar="PNG",
-                        help="write a contact sheet of 16 training samples")
+                        help="write a contact sheet of the first 16 training shapes")
 
 
 def _parse_fix(items) -> dict:
@@ -87,7 +130,10 @@ def _parse_fix(items) -> dict:
         if name not in PHENOTYPES:
             raise ValueError(f"--fix {item!r}: unknown phenotype {name!r}; phenotypes are "
                              f"{', '.join(PHENOTYPES)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"--fix {item!r}: {value!r} is not a number") from None
         if not 0.0 <= v <= 1.0:
             raise ValueError(f"--fix {item!r}: value must be in [0, 1]")
         fixed[name] = v
@@ -96,23 +142,69 @@ def _parse_fix(items) -> dict:
 
 # ----------------------------------------------------------------------------- the model
 
-def _quiet_warp() -> None:
-    os.environ.setdefault("WARP_LOG_LEVEL", "warning")
+@contextlib.contextmanager
+def _stderr_silenced():
+    """Silence file descriptor 2 (C-level prints such as warp's "no CUDA driver" banner)."""
+    import sys
+
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real fd 2 (e.g. captured): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _init_warp(cache_dir: str) -> None:
+    """Initialise NVIDIA warp quietly, its kernel cache inside ``cache_dir``."""
     import warp
 
-    warp.config.quiet = True  # no "CUDA not available" banner on CPU machines
+    if getattr(warp, "_canon_initialised", False):
+        return
+    warp.config.log_level = getattr(warp, "LOG_WARNING", 30)
+    warp.config.quiet = True
+    if warp.config.kernel_cache_dir is None and "WARP_CACHE_PATH" not in os.environ:
+        warp.config.kernel_cache_dir = str(Path(cache_dir) / "warp")
+    with _stderr_silenced():
+        warp.init()
+    warp._canon_initialised = True
+
+
+def _prune_cache(cache_dir: str) -> None:
+    """Drop anny's intermediate cache files once the compact model data is cached (they
+    take ~770 MB; only ``build_compact_model_data_*`` is read back)."""
+    for vdir in Path(cache_dir).glob("v*"):
+        if any(vdir.glob("build_compact_model_data_*.safetensors")):
+            for pattern in ("load_data_*.safetensors", "build_model_data_*.safetensors"):
+                for f in vdir.glob(pattern):
+                    with contextlib.suppress(OSError):
+                        f.unlink()
 
 
 @lru_cache(maxsize=2)
 def body_model(cache_dir: str):
     """anny's model (built once per process; its data cached in ``cache_dir``)."""
-    _quiet_warp()
+    try:
+        Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"--cache-dir {cache_dir}: cannot create it ({e})") from e
+    if not os.access(cache_dir, os.W_OK):
+        raise ValueError(f"--cache-dir {cache_dir}: not writable")
+    _init_warp(cache_dir)
     import anny
     import anny.paths
 
-    Path(cache_dir).mkdir(parents=True, exist_ok=True)
     anny.paths.set_anny_cache_path(cache_dir)
-    model = anny.Anny(topology=TOPOLOGY)
+    with _stderr_silenced():
+        model = anny.Anny(topology=TOPOLOGY)
+    _prune_cache(cache_dir)
     missing = [j for j in JOINT_LIMITS if j not in model.bone_labels]
     if missing:
         raise RuntimeError(f"anny {anny.__version__}: joints {missing} not in its rig")
@@ -123,86 +215,152 @@ def body_model(cache_dir: str):
 def template(cache_dir: str):
     """Rest template in canon's frame: V (n, 3) float64, F (m, 3) int64, sym (n,) int64, and
     the largest reflection mismatch (metres)."""
-    from scipy.spatial import cKDTree
+    from ..symmetry import template_reflection
 
     model = body_model(cache_dir)
     V = model.template_vertices.detach().cpu().numpy().astype(np.float64) @ TO_CANON.T
     F = model.faces.detach().cpu().numpy().astype(np.int64)
-    W = V * [-1.0, 1.0, 1.0]
-    dist, sym = cKDTree(V).query(W)
-    sym = sym.astype(np.int64)
-    if not np.array_equal(sym[sym], np.arange(len(V))):
-        raise RuntimeError("anny's template is not mirror-symmetric: no exact involution")
-    return V, F, sym, float(dist.max())
+    sym, mismatch = template_reflection(V, axis=0, center=0.0)
+    return V, F, sym, mismatch
 
 
 @lru_cache(maxsize=2)
 def _collisions(cache_dir: str):
-    from anny.utils.collision import SelfInterpenetrationModule
+    body_model(cache_dir)
+    with _stderr_silenced():
+        from anny.utils.collision import SelfInterpenetrationModule
 
-    return SelfInterpenetrationModule(body_model(cache_dir))
+        return SelfInterpenetrationModule(body_model(cache_dir))
 
 
-def _random_pose(rng, model, pose_scale: float):
+@lru_cache(maxsize=2)
+def _elbow_axes(cache_dir: str) -> dict:
+    """Rest hinge axis (upper arm x forearm, anny frame) of each elbow, unit vectors."""
+    model = body_model(cache_dir)
+    import torch
+
+    with torch.no_grad():
+        H = model()["bone_poses"][0, :, :3, 3].cpu().numpy().astype(np.float64)
+    lab = model.bone_labels
+    axes = {}
+    for side in ("L", "R"):
+        s, e, w = (lab.index(f"{b}.{side}") for b in ("upperarm01", "lowerarm01", "wrist"))
+        a = np.cross(H[e] - H[s], H[w] - H[e])
+        axes[f"lowerarm01.{side}"] = a / np.linalg.norm(a)
+    return axes
+
+
+def random_pose(rng: np.random.Generator, amplitude: float, cache_dir: str) -> dict:
+    """A random pose: {joint: (3,) rotation vector in radians (anny's local-ref axes)}.
+
+    Each axis angle is uniform in its :data:`JOINT_LIMITS` range times ``amplitude``; chain
+    joints (spine, neck) take an even share; right-side joints mirror the left ranges
+    ((x, y, z) -> (x, -y, -z)).
+    """
+    hinge_axes = _elbow_axes(cache_dir)
+    pose = {}
+    for joint, lim in JOINT_LIMITS.items():
+        share = 1.0 / lim.get("chain", 1)
+        rv = np.zeros(3)
+        for k, axis in (("x", 0), ("y", 1), ("z", 2)):
+            if k in lim:
+                lo, hi = lim[k]
+                rv[axis] = np.deg2rad(rng.uniform(lo, hi)) * amplitude * share
+        if "hinge" in lim:
+            lo, hi = lim["hinge"]
+            rv = rv + np.deg2rad(rng.uniform(lo, hi)) * amplitude * hinge_axes[joint]
+        elif joint.endswith(".R"):
+            rv = rv * [1.0, -1.0, -1.0]
+        pose[joint] = rv
+    return pose
+
+
+def _pose_tensors(pose: dict):
     import torch
     from scipy.spatial.transform import Rotation
 
-    pose = {}
-    for joint, limit in JOINT_LIMITS.items():
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        angle = np.deg2rad(limit * pose_scale) * rng.uniform(0, 1)
+    out = {}
+    for joint, rv in pose.items():
         T = np.eye(4)
-        T[:3, :3] = Rotation.from_rotvec(axis * angle).as_matrix()
-        pose[joint] = torch.from_numpy(T[None])
-    return pose
+        T[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
+        out[joint] = torch.from_numpy(T[None])
+    return out
 
 
 def posed_body(index: int, seed: int, pose_scale: float, fixed: dict, max_intersect: float,
                cache_dir: str):
-    """Shape ``index``: vertices (n, 3) float64 in canon's frame, the phenotype, the
-    self-intersecting fraction of faces and the number of tries."""
+    """Shape ``index``: vertices (n, 3) float64 in canon's frame (metres), and a meta dict
+    (phenotype, pose, self-intersecting fraction of faces, tries)."""
     import torch
 
     model = body_model(cache_dir)
+    collide = _collisions(cache_dir)
     rng = np.random.default_rng([seed, index])
-    pheno = {k: fixed.get(k, float(rng.uniform())) for k in PHENOTYPES}
+    pheno = {k: fixed.get(k, float(rng.uniform(*PHENOTYPE_RANGES[k]))) for k in PHENOTYPES}
     coeffs = torch.tensor([[pheno[k] for k in model.phenotype_labels]], dtype=torch.float64)
-    with torch.no_grad():
-        for attempt in range(1, 9):
-            pose = _random_pose(rng, model, pose_scale)
-            out = model(pose_parameters=pose, phenotype_kwargs=coeffs)
-            V = out["vertices"][0].detach().cpu().numpy().astype(np.float64)
-            hit = _collisions(cache_dir).detect_self_intersections(out["vertices"][0])
-            frac = float((hit >= 0).float().mean())
-            if frac <= max_intersect:
-                break
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny problems: threads only contend (and prepare has --jobs)
+    try:
+        with torch.no_grad():
+            amplitude = pose_scale
+            for attempt in range(1, MAX_TRIES + 1):
+                pose = random_pose(rng, amplitude, cache_dir)
+                out = model(pose_parameters=_pose_tensors(pose), phenotype_kwargs=coeffs)
+                verts = out["vertices"][0]
+                hit = collide.detect_self_intersections(verts)
+                frac = float((hit >= 0).float().mean())
+                if frac <= max_intersect:
+                    break
+                amplitude *= 0.8
+            V = verts.detach().cpu().numpy().astype(np.float64)
+    finally:
+        torch.set_num_threads(threads)
     V = V @ TO_CANON.T
     V -= [V[:, 0].mean(), V[:, 1].min(), V[:, 2].mean()]  # feet on y = 0, centred in x, z
-    return V, pheno, frac, attempt
+    meta = {"phenotype": pheno, "intersecting_faces": frac, "tries": attempt,
+            "amplitude": amplitude, "pose_deg": {j: np.rad2deg(r).round(2).tolist()
+                                                 for j, r in pose.items()}}
+    return V, meta
+
+
+def transfer_to_remeshed(V: np.ndarray, F: np.ndarray, sym_t: np.ndarray, R: np.ndarray):
+    """Ground truth of a remeshing R (k, 3) of the posed template (V, F), by closest point.
+
+    Returns ``(corr (n,), ref_map (k,), sym (k,))``, int64: ``corr[i]`` the vertex of R
+    nearest to template vertex i; ``ref_map[v]`` the template vertex of largest barycentric
+    weight at v's closest point on (V, F); ``sym`` an involution on R's vertices pairing each
+    v with the vertex nearest to the mirror (through the template symmetry ``sym_t``) of its
+    closest point.
+    """
+    from scipy.spatial import cKDTree
+
+    from ..remesh import closest_points
+    from ..symmetry import make_involution
+
+    corr = cKDTree(R).query(V)[1].astype(np.int64)
+    face, bary, _ = closest_points(V, F, R)
+    tri = F[face]
+    ref_map = tri[np.arange(len(R)), np.argmax(bary, 1)].astype(np.int64)
+    mirror = (bary[:, :, None] * V[sym_t[tri]]).sum(1)  # counterpart of each v on the surface
+    sym = make_involution(mirror, R, k=8, method="greedy")
+    return corr, ref_map, sym
 
 
 def build_shape(index: int, name: str, split: str, seed: int, pose_scale: float,
                 fixed: tuple, max_intersect: float, remesh_vertices: int,
                 cache_dir: str) -> Shape:
     """One synthetic human; remeshed (and its correspondence transferred) unless ``train``."""
-    from scipy.spatial import cKDTree
-
     from ..remesh import isotropic_remesh
 
-    Vt, F, sym_t, _ = template(cache_dir)
-    V, pheno, frac, tries = posed_body(index, seed, pose_scale, dict(fixed), max_intersect,
-                                       cache_dir)
+    _, F, sym_t, _ = template(cache_dir)
+    V, meta = posed_body(index, seed, pose_scale, dict(fixed), max_intersect, cache_dir)
     n = len(V)
-    meta = {"phenotype": pheno, "intersecting_faces": frac, "tries": tries}
     if split == "train":
         ids = np.arange(n, dtype=np.int64)
         return Shape(name=name, points=V.astype(np.float32), faces=F, corr=ids, ref_map=ids,
-                     sym=sym_t, area=mesh_area(V, F), cls="", meta=meta)
+                     sym=sym_t.copy(), area=mesh_area(V, F), cls="", meta=meta)
     R, G = isotropic_remesh(V, F, remesh_vertices)
-    corr = cKDTree(R).query(V)[1].astype(np.int64)      # template vertex i -> remeshed vertex
-    ref_map = cKDTree(V).query(R)[1].astype(np.int64)   # remeshed vertex -> template vertex
-    sym = corr[sym_t[ref_map]]
+    corr, ref_map, sym = transfer_to_remeshed(V, F, sym_t, R)
     return Shape(name=name, points=R.astype(np.float32), faces=G, corr=corr, ref_map=ref_map,
                  sym=sym, area=mesh_area(R, G), cls="", meta=meta)
 
@@ -221,23 +379,32 @@ def plan(args) -> Plan:
         raise ValueError("--val-count and --test-count must be >= 0")
     if args.remesh_vertices < 100:
         raise ValueError(f"--remesh-vertices {args.remesh_vertices}: too few (>= 100)")
+    if not 0.0 <= args.pose_scale <= 2.0:
+        raise ValueError(f"--pose-scale {args.pose_scale}: must be in [0, 2]")
+    if not 0.0 <= args.max_intersect <= 1.0:
+        raise ValueError(f"--max-intersect {args.max_intersect}: must be in [0, 1]")
     fixed = _parse_fix(args.fix)
     cache_dir = str(Path(args.cache_dir or default_cache_dir()).expanduser().resolve())
-    _, _, _, mismatch = template(cache_dir)
+    _, F, _, mismatch = template(cache_dir)
     import anny
 
-    params = {"anny_version": anny.__version__, "topology": TOPOLOGY, "count": args.count,
-              "val_count": args.val_count, "test_count": args.test_count, "seed": args.seed,
-              "pose_scale": args.pose_scale, "fixed": fixed, "joint_limits_deg": JOINT_LIMITS,
+    params = {"anny_version": anny.__version__, "generator_version": GENERATOR_VERSION,
+              "topology": TOPOLOGY, "template_vertices": int(F.max() + 1),
+              "count": args.count, "val_count": args.val_count, "test_count": args.test_count,
+              "seed": args.seed, "pose_scale": args.pose_scale, "fixed": fixed,
+              "phenotype_ranges": PHENOTYPE_RANGES, "joint_limits_deg": JOINT_LIMITS,
               "max_intersect": args.max_intersect, "remesh_vertices": args.remesh_vertices,
+              "reference_sampling": "every template vertex",
               "units": "metres", "frame": "y up, facing +z, x left-right"}
+    key_params = {k: v for k, v in params.items()
+                  if k not in ("count", "val_count", "test_count")}
     tasks, splits, index = [], {}, 0
     for split, count in (("train", args.count), ("val", args.val_count),
                          ("test", args.test_count)):
         splits[split] = []
         for _ in range(count):
             name = f"anny_{index:05d}"
-            key = input_key("anny", index, split, {k: v for k, v in params.items()})
+            key = input_key("anny", index, split, key_params)
             tasks.append(ShapeTask(name=name, split=split, key=key, build=partial(
                 build_shape, index, name, split, args.seed, args.pose_scale,
                 tuple(sorted(fixed.items())), args.max_intersect, args.remesh_vertices,
@@ -250,7 +417,9 @@ def plan(args) -> Plan:
         contact_sheet([t.build() for t in tasks[:16]], args.preview,
                       title=f"anny synthetic humans (seed {args.seed})")
     return Plan(tasks=tasks, splits=splits, pairing="all", params=params,
-                symmetry={"method": "template-reflection", "plane": "x = 0 of the rest template",
+                symmetry={"method": "template-reflection",
+                          "plane": "x = 0 of the rest template (anny's sagittal plane)",
                           "max_mismatch_m": mismatch,
-                          "remeshed": "sym = corr[sym_template[ref_map]]"},
+                          "remeshed": "closest point on the posed template, mirrored through "
+                                      "the template symmetry, paired into an involution"},
                 eval_splits=("val", "test"))
