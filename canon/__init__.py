@@ -8,7 +8,13 @@ Public API (imported lazily, so ``import canon`` is cheap)::
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
     canon.nearest_neighbors(A, B)                     # (n,) int64
 """
+import os
 from importlib import import_module
+
+# OpenMP threads that spin while waiting starve the numba kernels and data work running beside
+# torch on small CPUs (measured: a 64x64 matmul 2.4 ms spinning vs 0.016 ms passive under
+# load). Must be set before torch loads OpenMP; a user's own setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __version__ = "0.1.0"
 
