@@ -77,7 +77,7 @@ def template_reflection(points: np.ndarray, axis: int = 0, center: float | None 
 # ----------------------------------------------------------------------------- 2. given
 
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
-                          ref_map: np.ndarray) -> np.ndarray:
+                          ref_map: np.ndarray, points: np.ndarray | None = None) -> np.ndarray:
     """Extend a symmetry given on reference samples to every vertex.
 
     n: number of vertices; corr: (s,) vertex of each sample (``-1`` = missing); sym_samples:
@@ -86,11 +86,17 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     Returns sym: (n,) int64, ``sym[v] = sym_samples[ref_map[v]]``: the counterpart of the
     vertex's nearest sample, ``-1`` where that is missing.
 
-    This is exact on the sample vertices and off by at most the sample spacing elsewhere. It
-    is *not* an involution in general (a vertex that is nobody's nearest sample is never an
-    image); on FAUST_r (5000 samples on ~5000 vertices) ``sym[sym[v]] == v`` holds for about
-    92% of the vertices, and ``sym[sym[v]]`` is within 1.2e-2 sqrt(area) of ``v`` on average
-    (``python -m data_tools.symmetry --given-stats DIR`` measures it).
+    This is exact on the sample vertices and off by about the sample spacing elsewhere. It
+    is *not* an involution: the samples map to vertices with repeats (5000 samples on ~5000
+    vertices), so on FAUST_r ``sym[sym[v]] == v`` holds for only 33% of the vertices (worst
+    shape 29%), though ``sym[sym[v]]`` is within 1.2e-2 sqrt(area) of ``v`` on average (about
+    half an edge); on TOSCA_r 54% and 5.9e-3 (``python -m data_tools.symmetry --given-stats
+    DIR`` measures it).
+
+    With ``points`` (n, 3), the result is made an exact involution instead: vertices are
+    paired greedily so that each one's partner stays near its given counterpart
+    (:func:`make_involution` on positions; ``-1`` entries stay ``-1``). That moves the
+    counterpart of some sample vertices by about an edge.
     """
     corr = np.asarray(corr, np.int64)
     sym_samples = np.asarray(sym_samples, np.int64)
@@ -103,7 +109,20 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
         raise ValueError("ref_map holds sample indices out of range")
     if sym_samples.size and sym_samples.max() >= n:
         raise ValueError(f"sym_samples holds vertex {sym_samples.max()} >= n = {n}")
-    return sym_samples[ref_map].astype(np.int64)
+    sym = sym_samples[ref_map].astype(np.int64)
+    if points is None:
+        return sym
+    P = np.asarray(points, np.float64)
+    if P.shape != (n, 3):
+        raise ValueError(f"points has shape {P.shape}, expected ({n}, 3)")
+    ok = np.flatnonzero(sym >= 0)
+    # pair only among vertices whose counterpart exists (both ends)
+    ok = ok[sym[ok] >= 0]
+    out = np.full(n, -1, np.int64)
+    if len(ok):
+        local = make_involution(P[sym[ok]], P[ok], k=8, method="greedy")
+        out[ok] = ok[local]
+    return out
 
 
 # ----------------------------------------------------------------------------- helpers

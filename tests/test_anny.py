@@ -18,7 +18,7 @@ def cache_dir():
 def test_template_symmetry_is_an_exact_involution(cache_dir):
     V, F, sym, mismatch = template(cache_dir)
     n = len(V)
-    assert n == 13348 and mismatch == 0.0
+    assert n == 13348 and mismatch == 0.0 and F.shape == (26692, 3)
     assert np.array_equal(sym[sym], np.arange(n))
     assert (sym != np.arange(n)).sum() > 0.9 * n  # only the midline maps to itself
     np.testing.assert_allclose(V[sym] * [-1, 1, 1], V, atol=1e-12)
@@ -48,6 +48,25 @@ def test_generation_is_deterministic(cache_dir):
     assert a.points.shape == (13348, 3) and np.isfinite(a.points).all()
 
 
+def test_same_shapes_with_one_or_two_processes(tmp_path, cache_dir):
+    names = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}"
+        prepare.main(["anny", "--out", str(out), "--count", "2", "--val-count", "0",
+                      "--test-count", "0", "--seed", "3", "--cache-dir", cache_dir,
+                      "--jobs", str(jobs), "--no-progress"])
+        ds = PreparedDataset(out)
+        names[jobs] = {n: ds.manifest["shapes"][n]["hash"] for n in ds.names()}
+    assert names[1] == names[2]
+
+
+def test_unwritable_cache_dir(tmp_path):
+    (tmp_path / "f").write_text("not a folder")
+    with pytest.raises(SystemExit, match="cache-dir"):
+        prepare.main(["anny", "--out", str(tmp_path / "d"), "--cache-dir",
+                      str(tmp_path / "f" / "cache")])
+
+
 def test_prepare_anny_with_a_remeshed_test_shape(tmp_path, cache_dir):
     prepare.main(["anny", "--out", str(tmp_path / "d"), "--count", "2", "--val-count", "0",
                   "--test-count", "1", "--remesh-vertices", "2000", "--cache-dir", cache_dir,
@@ -59,8 +78,14 @@ def test_prepare_anny_with_a_remeshed_test_shape(tmp_path, cache_dir):
     assert t.corr.max() < t.n and t.ref_map.max() < 13348
     x = ds.shape("anny_00000")
     np.testing.assert_array_equal(x.corr, np.arange(13348))
-    # the remeshed symmetry stays close to an involution
-    assert np.mean(t.sym[t.sym] == np.arange(t.n)) > 0.5
+    # the remeshed symmetry is an involution, close to the template's carried over
+    assert np.array_equal(t.sym[t.sym], np.arange(t.n))
+    assert (t.sym == np.arange(t.n)).mean() < 0.1
+    _, _, sym_t, _ = template(cache_dir)
+    P = t.points.astype(np.float64)
+    d = np.linalg.norm(P[t.sym] - P[t.corr[sym_t[t.ref_map]]], axis=1)
+    edge = np.linalg.norm(P[t.faces[:, 0]] - P[t.faces[:, 1]], axis=1).mean()
+    assert np.median(d) < 1.5 * edge
     assert (tmp_path / "p.png").stat().st_size > 10_000
     assert ds.manifest["symmetry"]["method"] == "template-reflection"
 
@@ -69,6 +94,8 @@ def test_prepare_anny_with_a_remeshed_test_shape(tmp_path, cache_dir):
     (["--count", "0"], "--count must be positive"),
     (["--fix", "wingspan=0.5"], "unknown phenotype 'wingspan'"),
     (["--fix", "age=2"], "must be in \\[0, 1\\]"),
+    (["--val-count", "-1"], "must be >= 0"),
+    (["--fix", "age"], "expected NAME=VALUE"),
 ])
 def test_bad_parameters(tmp_path, argv, message, capsys):
     with pytest.raises(SystemExit, match=message):

@@ -39,8 +39,10 @@ Every shape is seeded from ``(seed, index)`` (index running over train, then val
 test), so the set is the same whatever ``--jobs``. anny's model is built once per process (a
 module-level cache); its data is cached under ``--cache-dir`` (default
 ``~/.cache/canon/anny``, or ``$CANON_CACHE/anny``): the first build takes about a minute.
-Throughput: about 0.15 s per training shape on one core (pose, skinning, collision check,
-correspondences), i.e. 5000 training shapes in about 6-7 minutes with ``--jobs 2``.
+Throughput (measured on the 2-core dev machine while it was shared, load ~8): 0.11 s per
+training shape in one process (pose, skinning, collision check); ``--jobs 2 --count 100``
+took 63 s end to end (model loads, 16-shape preview included), so 5000 training shapes take
+about 5-10 minutes with ``--jobs 2``. A remeshed val/test shape takes ~8 s (pymeshlab).
 """
 from __future__ import annotations
 
@@ -88,8 +90,8 @@ JOINT_LIMITS = {
     "lowerarm01.R": {"hinge": (-35, 100)},
     "wrist.L": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
     "wrist.R": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
-    "upperleg01.L": {"x": (-90, 20), "y": (-40, 15), "z": (-30, 30)},
-    "upperleg01.R": {"x": (-90, 20), "y": (-40, 15), "z": (-30, 30)},
+    "upperleg01.L": {"x": (-90, 20), "y": (-30, 12), "z": (-30, 30)},
+    "upperleg01.R": {"x": (-90, 20), "y": (-30, 12), "z": (-30, 30)},
     "lowerleg01.L": {"x": (0, 120), "z": (-8, 8)},
     "lowerleg01.R": {"x": (0, 120), "z": (-8, 8)},
     "foot.L": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},

@@ -1,0 +1,175 @@
+"""Self-symmetry maps: template reflection, given samples, intrinsic (functional maps)."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data_tools.symmetry import (_edge_graph, _geodesic_pairs, intrinsic_symmetry,
+                                 involution_stats, main, make_involution, symmetry_from_samples,
+                                 symmetry_quality, template_reflection)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def blob():
+    """A mirror-symmetric (x -> -x) but otherwise asymmetric closed surface, 642 vertices:
+    an ellipsoid with a bump on top (+y) and a bulge in front (+z), so the x-reflection is
+    its only intrinsic symmetry. Returns V, F, and the true symmetry (exact: the vertex set is
+    mirror-symmetric)."""
+    from data_tools.sources.toy import icosphere
+
+    V, F = icosphere(3)
+    P = V * [1.0, 1.7, 0.8]
+    P[:, 1] += 0.8 * np.exp(-((V - [0, 1, 0]) ** 2).sum(1) / 0.15)
+    P[:, 2] += 0.5 * np.exp(-((V - [0, 0.3, 1]) ** 2).sum(1) / 0.25)
+    P[:, 0] *= 1 + 0.3 * V[:, 1]  # wider at the top: a pear, not a cylinder
+    sym, mismatch = template_reflection(P, axis=0, center=0.0)
+    assert mismatch < 1e-9
+    return P, F, sym
+
+
+def _mean_error(V, F, pred, true):
+    import igl
+
+    Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
+    d = _geodesic_pairs(_edge_graph(Vn, F), pred, true, limit=np.inf)
+    return float(d.mean())
+
+
+# ----------------------------------------------------------------------------- template
+
+def test_template_reflection_is_an_exact_involution(blob):
+    V, F, sym = blob
+    n = len(V)
+    assert np.array_equal(sym[sym], np.arange(n))
+    assert 0 < (sym == np.arange(n)).sum() < 0.2 * n  # only the midline is fixed
+    np.testing.assert_allclose(V[sym] * [-1, 1, 1], V, atol=1e-12)
+
+
+def test_template_reflection_rejects_an_asymmetric_template(blob):
+    V = blob[0].copy()
+    V[:, 0] += 0.3 * np.maximum(V[:, 0], 0) ** 2  # left side fatter
+    with pytest.raises(ValueError, match="not mirror-symmetric"):
+        template_reflection(V, axis=0, center=0.0, tol=1e-6)
+
+
+def test_symmetric_points_are_isometric(blob):
+    V, F, sym = blob
+    q = symmetry_quality(V, F, sym)
+    assert q["involution"] == 1.0
+    assert q["distortion"] < 1e-9  # |d(i, j) - d(sym i, sym j)| on the mesh graph
+    assert q["displacement"] > 0.1  # far from the identity
+
+
+# ----------------------------------------------------------------------------- given
+
+def test_symmetry_from_samples_extends_through_the_nearest_sample():
+    corr = np.array([0, 2, 4])
+    sym_samples = np.array([4, 2, 0])
+    ref_map = np.array([0, 0, 1, 1, 2])
+    sym = symmetry_from_samples(5, corr, sym_samples, ref_map)
+    np.testing.assert_array_equal(sym, [4, 4, 2, 2, 0])
+    assert sym.dtype == np.int64
+    with pytest.raises(ValueError, match="ref_map"):
+        symmetry_from_samples(5, corr, sym_samples, ref_map[:4])
+    with pytest.raises(ValueError, match="entries"):
+        symmetry_from_samples(5, corr, sym_samples[:2], ref_map)
+
+
+def test_given_symmetry_on_faust_r(faust_r_root):
+    from data_tools.io import read_mesh, read_vts
+    from data_tools.shape import nearest_sample_map
+
+    V, F = read_mesh(faust_r_root / "off" / "tr_reg_000.off")
+    corr = read_vts(faust_r_root / "corres" / "tr_reg_000.vts", n_vertices=len(V))
+    symv = read_vts(faust_r_root / "corres" / "tr_reg_000.sym.vts", n_vertices=len(V))
+    ref_map = nearest_sample_map(V, corr)
+    sym = symmetry_from_samples(len(V), corr, symv, ref_map)
+    # exact on the samples (but where several samples share a vertex: the first one wins)
+    assert np.mean(sym[corr] == symv) > 0.75
+    import igl
+
+    st = involution_stats(sym, V / np.sqrt(igl.doublearea(V, F).sum() / 2))
+    assert 0.2 < st["fraction"] < 1.0 and st["mean_dist"] < 0.03  # near, not exactly, one
+    assert (sym == np.arange(len(V))).mean() < 0.1  # not the identity
+    inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V)
+    assert np.array_equal(inv[inv], np.arange(len(V)))
+    assert _mean_error(V, F, inv[corr], symv) < 0.04
+
+
+# ----------------------------------------------------------------------------- involution
+
+def test_make_involution_recovers_a_permutation_and_always_is_one():
+    rng = np.random.default_rng(0)
+    n = 300
+    X = rng.normal(size=(n, 4))
+    perm = np.arange(n)
+    half = rng.permutation(n)[: 2 * (n // 3)]
+    perm[half[0::2]], perm[half[1::2]] = half[1::2], half[0::2]  # a random involution
+    for method in ("greedy", "matching"):
+        sym = make_involution(X[perm], X, method=method)
+        np.testing.assert_array_equal(sym, perm)
+        noisy = make_involution(X[perm] + 0.3 * rng.normal(size=X.shape), X, method=method)
+        assert np.array_equal(noisy[noisy], np.arange(n))
+
+
+# ----------------------------------------------------------------------------- intrinsic
+
+def test_intrinsic_recovers_the_known_symmetry(blob):
+    V, F, sym_true = blob
+    sym, info = intrinsic_symmetry(V, F, k=40, return_info=True)
+    n = len(V)
+    assert np.array_equal(sym[sym], np.arange(n))  # an involution
+    assert (sym == np.arange(n)).mean() < 0.25  # not the identity
+    assert info["orientation"] < -0.5  # reverses orientation
+    assert _mean_error(V, F, sym, sym_true) < 0.05  # x sqrt(area)
+    q = symmetry_quality(V, F, sym)
+    assert q["distortion"] < 0.05 and q["displacement"] > 0.1
+
+
+def test_intrinsic_rejects_bad_meshes(blob):
+    V, F, _ = blob
+    with pytest.raises(ValueError, match="components"):
+        intrinsic_symmetry(np.vstack([V, V + 5]), np.vstack([F, F + len(V)]))
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        intrinsic_symmetry(V[:, :2], F)
+
+
+def test_cli_writes_one_index_per_line(blob, tmp_path, capsys):
+    from data_tools.io import write_mesh
+
+    V, F, sym_true = blob
+    mesh = tmp_path / "blob.off"
+    write_mesh(mesh, V, F)
+    out = tmp_path / "sym.txt"
+    assert main([str(mesh), "-o", str(out), "--k", "40"]) == 0
+    sym = np.loadtxt(out, dtype=np.int64)
+    assert sym.shape == (len(V),) and np.array_equal(sym[sym], np.arange(len(V)))
+    text = capsys.readouterr().out
+    assert "involution" in text and "distortion" in text
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "missing.off")])
+
+
+def test_intrinsic_on_one_faust_r_shape(faust_r_root, tmp_path):
+    """The CLI in a subprocess (single-threaded BLAS) on tr_reg_000, against its *.sym.vts."""
+    from data_tools.io import read_mesh, read_vts
+
+    mesh = faust_r_root / "off" / "tr_reg_000.off"
+    out = tmp_path / "sym.txt"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    subprocess.run([sys.executable, "-m", "data_tools.symmetry", str(mesh), "-o", str(out)],
+                   check=True, env=env, cwd=ROOT, capture_output=True, timeout=300)
+    sym = np.loadtxt(out, dtype=np.int64)
+    V, F = read_mesh(mesh)
+    corr = read_vts(faust_r_root / "corres" / "tr_reg_000.vts", n_vertices=len(V))
+    symv = read_vts(faust_r_root / "corres" / "tr_reg_000.sym.vts", n_vertices=len(V))
+    assert np.array_equal(sym[sym], np.arange(len(V)))
+    err = _mean_error(V, F, sym[corr], symv)
+    ident = _mean_error(V, F, corr, symv)  # the error of the identity map
+    assert err < 0.06 and ident > 0.2
