@@ -13,12 +13,12 @@ Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``:
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from data_tools.cache import atomic_write_bytes
 
 from .config import Config, ConfigError, config_from_dict
 from .data import normalize_points
@@ -41,17 +41,7 @@ def save_checkpoint(path, payload: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     torch.save({"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}, buf)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def read_checkpoint(path, device="cpu") -> dict:
