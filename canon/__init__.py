@@ -5,6 +5,7 @@ Public API (imported lazily, so ``import canon`` is cheap)::
     model = canon.load_model("checkpoints/synthetic_full.pt")
     phi_x = canon.embed(model, points_x)              # (n_x, k) float32
     map_xy = canon.match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
+    map_xy = canon.match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
     canon.nearest_neighbors(A, B)                     # (n,) int64
 """
@@ -25,6 +26,8 @@ _EXPORTS = {
     "CheckpointError": "canon.api",
     "softmap_apply": "canon.softmap",
     "nearest_neighbors": "canon.neighbors",
+    "zoomout": "canon.refine",
+    "spectral_basis": "canon.refine",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]

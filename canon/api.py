@@ -3,6 +3,7 @@
 >>> model = load_model("runs/paper_full/best.pt")
 >>> phi_x = embed(model, points_x)              # (n_x, k) float32
 >>> map_xy = match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
+>>> map_xy = match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
 
 Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``::
 
@@ -140,10 +141,28 @@ def embed(model, points) -> np.ndarray:
     return phi.float().cpu().numpy()
 
 
-def match(points_x, points_y, model) -> np.ndarray:
+def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, faces_y=None,
+          schedule=None) -> np.ndarray:
     """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
 
     points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
     ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}.
+
+    ``refine="zoomout"`` then refines the map by spectral upsampling
+    (:func:`canon.refine.zoomout`, full meshes only): it needs ``faces_x`` (m_x, 3) and
+    ``faces_y`` (m_y, 3); ``schedule`` (k0, k1, step) defaults to
+    :data:`canon.refine.DEFAULT_SCHEDULE`.
     """
-    return nearest_neighbors(embed(model, points_x), embed(model, points_y))
+    map_xy = nearest_neighbors(embed(model, points_x), embed(model, points_y))
+    if refine == "none":
+        return map_xy
+    if refine != "zoomout":
+        raise ValueError(f"refine must be 'none' or 'zoomout', got {refine!r}")
+    from .refine import DEFAULT_SCHEDULE, spectral_basis, zoomout
+
+    if faces_x is None or faces_y is None:
+        raise ValueError("refine='zoomout' needs faces_x and faces_y (both shapes as meshes)")
+    schedule = tuple(schedule or DEFAULT_SCHEDULE)
+    bx = spectral_basis(_as_points(points_x, "points_x"), faces_x, schedule[1])
+    by = spectral_basis(_as_points(points_y, "points_y"), faces_y, schedule[1])
+    return zoomout(map_xy, bx, by, schedule)

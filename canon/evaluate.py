@@ -35,6 +35,7 @@ import numpy as np
 from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json
 from data_tools.shape import Shape, sample_ground_truth
 
+from .refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
 from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck_curve
 
 #: PCK thresholds, as fractions of sqrt(target area) (errors / 100).
@@ -297,7 +298,7 @@ def _embedder(embed_fn: Callable) -> Callable[[Shape], np.ndarray]:
 def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
              map_fn: Callable | None = None, max_pairs: int | None = None,
              pairs: list | None = None, keep_maps: bool | int = False, progress: bool = True,
-             map_method: str | None = None) -> Report:
+             map_method: str | None = None, refine: Callable | None = None) -> Report:
     """Score maps on the evaluated pairs of a split.
 
     dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
@@ -309,8 +310,11 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     pairs: ordered ``(source, target)`` names (default ``dataset.pairs(split)``), of which
     ``max_pairs`` keeps an evenly spaced subset (:func:`select_pairs`). keep_maps: keep every
     map (True), none (False) or that many evenly spaced ones, in ``Report.maps`` keyed by
-    ``(source, target)``. Raises :class:`~data_tools.cache.CacheError` naming the command to
-    run when a target has no geodesic matrix, before anything is embedded.
+    ``(source, target)``. refine: ``refine(shape_x, shape_y, map_xy) -> map_xy``, applied to
+    every map before it is scored (e.g. :class:`canon.refine.ZoomOutRefiner`; its
+    ``describe()`` is added to the report's map method). Raises
+    :class:`~data_tools.cache.CacheError` naming the command to run when a target has no
+    geodesic matrix, before anything is embedded.
     """
     from tqdm.auto import tqdm
 
@@ -343,6 +347,10 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
             return nearest_neighbors(embedding(x), embedding(y))
     else:
         default_method = "maps given by the caller"
+    map_method = map_method or default_method
+    if refine is not None:
+        map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
+                                   else "refined by the caller")
 
     inf_cache: dict[str, float] = {}
     results, pair_errors, maps = [], [], {}
@@ -355,6 +363,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
         except ValueError as e:
             raise ValueError(f"pair {xn} -> {yn} of {ds.root}: {e}") from e
         map_xy = _check_map(map_fn(x, y), x, y)
+        if refine is not None:
+            map_xy = _check_map(refine(x, y, map_xy), x, y)
         D = ds.geodesics(yn)
 
         def inf_value(name=yn, D=D):
@@ -381,7 +391,7 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     return Report(split=split, pairing=pairing_text, selection=selection,
                   n_pairs_split=len(split_pairs), results=results, pair_errors=pair_errors,
                   geodesics_method=ds.geodesics_method, data=str(ds.root),
-                  map_method=map_method or default_method, wall_time_s=wall, maps=maps)
+                  map_method=map_method, wall_time_s=wall, maps=maps)
 
 
 # ----------------------------------------------------------------------------- saved maps
@@ -398,8 +408,10 @@ def save_maps(maps: dict, path) -> Path:
 
 
 def rescore_maps(data_dir, maps_npz, split: str = "test", max_pairs: int | None = None,
-                 progress: bool = True, keep_maps: bool | int = False) -> Report:
-    """Score maps saved by ``--save-maps`` (or written by anyone in that format).
+                 progress: bool = True, keep_maps: bool | int = False,
+                 refine: Callable | None = None) -> Report:
+    """Score maps saved by ``--save-maps`` (or written by anyone in that format),
+    optionally refined first (``refine`` as in :func:`evaluate`).
 
     Evaluates the pairs of ``split`` that the file holds, in the dataset's pair order, with
     the code path of :func:`evaluate`. A map named after a pair that is not a pair of the
@@ -424,7 +436,7 @@ def rescore_maps(data_dir, maps_npz, split: str = "test", max_pairs: int | None 
 
         report = evaluate(ds, split, map_fn=map_fn, max_pairs=max_pairs, pairs=pairs,
                           keep_maps=keep_maps, progress=progress,
-                          map_method=f"maps saved in {maps_npz}")
+                          map_method=f"maps saved in {maps_npz}", refine=refine)
     report.pairing = (f"the pairs held in {maps_npz.name} ({len(pairs)} of the split's "
                       f"{len(split_pairs)}; split pairing: "
                       f"{PAIRING.get(ds.manifest.get('pairing', 'all'))})")
@@ -536,6 +548,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--up", choices=("auto", "x", "y", "z"), default="auto",
                    help="vertical axis of the shapes in --render (auto: the checkpoint's "
                         "training up axis, else y; FAUST_r: y, TOSCA_r: z)")
+    p.add_argument("--refine", choices=("none", "zoomout"), default="none",
+                   help="refine every map before scoring (zoomout: spectral upsampling, "
+                        "full meshes only; see canon.refine)")
+    p.add_argument("--zoomout", default="%d:%d:%d" % DEFAULT_SCHEDULE, metavar="K0:K1:STEP",
+                   help="ZoomOut spectral sizes (default %(default)s)")
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -549,9 +566,12 @@ def main(argv=None) -> int:
     up = "y" if args.up == "auto" else args.up
     try:
         ds = PreparedDataset(args.data)
+        refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
+                  if args.refine == "zoomout" else None)
         if args.maps is not None:
             report = rescore_maps(ds, args.maps, args.split, max_pairs=args.max_pairs,
-                                  progress=not args.no_progress, keep_maps=keep)
+                                  progress=not args.no_progress, keep_maps=keep,
+                                  refine=refine)
             meta = {"maps_file": str(args.maps.resolve()),
                     "maps_sha256": file_sha256(args.maps)}
         else:
@@ -563,7 +583,7 @@ def main(argv=None) -> int:
                 up = "xyz"[model.config.up_axis]
             report = evaluate(ds, args.split, lambda pts: embed(model, pts),
                               max_pairs=args.max_pairs, keep_maps=keep,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, refine=refine)
             meta = {"checkpoint": str(args.checkpoint.resolve()),
                     "checkpoint_sha256": file_sha256(args.checkpoint),
                     "device": args.device}

@@ -241,3 +241,16 @@ def test_cli_with_a_checkpoint(ds, tmp_path):
         np.testing.assert_array_equal(
             z[pair_key(x, y)], api.match(ds.shape(x).points, ds.shape(y).points, loaded))
     assert rescore_maps(ds, maps, "test", progress=False).mean == pytest.approx(summary["mean"])
+
+
+def test_zoomout_refinement_improves_noisy_maps_and_is_reported(ds, saved, tmp_path):
+    report, maps_path = saved
+    out = tmp_path / "refined"
+    assert main(["--maps", str(maps_path), "--data", str(ds.root), "--out", str(out),
+                 "--refine", "zoomout", "--zoomout", "10:30:5", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert "ZoomOut" in summary["map"] and summary["n_pairs"] == report.n_pairs
+    assert summary["mean"] < report.mean        # a third of each map was sent anywhere
+    with pytest.raises(SystemExit, match="K0:K1:STEP"):
+        main(["--maps", str(maps_path), "--data", str(ds.root), "--out", str(out),
+              "--refine", "zoomout", "--zoomout", "30", "--no-progress"])

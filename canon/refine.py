@@ -1,0 +1,146 @@
+"""Optional test-time refinement of a pointwise map between two full meshes: ZoomOut.
+
+The paper's map is the nearest neighbour in the learned embedding (:func:`canon.api.match`).
+Users of learned matchers usually also want it refined; ZoomOut (Melzi, Ren, Rodolà, Sharma,
+Wonka, Ovsjanikov, "ZoomOut: spectral upsampling for efficient shape correspondence",
+SIGGRAPH Asia 2019) is the standard, training-free step. Starting from ``map_xy`` it
+alternates, for a growing spectral size k:
+
+1. the functional map of the current map in the first k Laplace–Beltrami eigenfunctions,
+   ``C = Phi_X[:, :k]^T M_X Phi_Y[map_xy, :k]`` (k, k): it takes the coefficients of a
+   function on Y to those of its pull-back ``f_Y[map_xy]`` on X;
+2. the pointwise map it induces, ``map_xy[i] = argmin_j |Phi_X[i, :k] C - Phi_Y[j, :k]|``
+   (exact nearest neighbours, :func:`canon.neighbors.nearest_neighbors`).
+
+Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (METHOD.md).
+
+It needs both shapes as meshes (cotangent Laplacian and Voronoi mass matrix from libigl, via
+:func:`data_tools.symmetry.laplace_beltrami`) and is meant for full shapes: on a partial
+shape the Laplacian spectrum no longer corresponds to the full one's. It keeps a symmetric
+flip a flip: it fixes local errors, not the global ambiguity the symmetry losses address.
+Reports say when it was used ("map" in ``summary.json``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: default schedule: k = 20, 25, ..., 100 (ZoomOut's paper grows k one by one; steps of
+#: five give the same maps within noise here at a fifth of the cost: see the README).
+DEFAULT_SCHEDULE = (20, 100, 5)
+
+
+@dataclass(frozen=True)
+class SpectralBasis:
+    """The first k eigenpairs of one mesh's Laplace–Beltrami operator.
+
+    evecs (n, k) float64, M-orthonormal (``evecs.T @ diag(mass) @ evecs = I``); evals (k,)
+    ascending; mass (n,) float64, the diagonal (Voronoi) mass matrix.
+    """
+
+    evals: np.ndarray
+    evecs: np.ndarray
+    mass: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.evecs.shape[0]
+
+    @property
+    def k(self) -> int:
+        return self.evecs.shape[1]
+
+
+def spectral_basis(points: np.ndarray, faces: np.ndarray, k: int = 100) -> SpectralBasis:
+    """Laplace–Beltrami basis of a triangle mesh. points (n, 3), faces (m, 3) -> k eigenpairs.
+
+    Raises ValueError for a point cloud (no faces), a mesh with fewer than k + 2 vertices, or
+    non-finite coordinates.
+    """
+    from data_tools.symmetry import laplace_beltrami
+
+    V = np.asarray(points, dtype=np.float64)
+    if faces is None or len(faces) == 0:
+        raise ValueError("ZoomOut refinement needs a triangle mesh; this shape has no faces")
+    F = np.asarray(faces, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or not np.isfinite(V).all():
+        raise ValueError(f"points must be finite (n, 3), got shape {V.shape}")
+    if V.shape[0] < k + 2:
+        raise ValueError(f"a {V.shape[0]}-vertex mesh has too few vertices for a "
+                         f"{k}-function spectral basis")
+    evals, evecs, M = laplace_beltrami(V, F, k)
+    return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
+
+
+def parse_schedule(text: str) -> tuple[int, int, int]:
+    """``"K0:K1:STEP"`` -> (k0, k1, step), checked: 1 <= k0 <= k1, step >= 1."""
+    try:
+        k0, k1, step = (int(t) for t in text.split(":"))
+    except ValueError:
+        raise ValueError(f"ZoomOut schedule {text!r}: expected K0:K1:STEP, e.g. 20:100:5") from None
+    if not (1 <= k0 <= k1 and step >= 1):
+        raise ValueError(f"ZoomOut schedule {text!r}: need 1 <= K0 <= K1 and STEP >= 1")
+    return k0, k1, step
+
+
+def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
+            schedule: tuple[int, int, int] = DEFAULT_SCHEDULE) -> np.ndarray:
+    """Refine a pointwise map X -> Y by spectral upsampling.
+
+    map_xy: (n_x,) integer array, values in [0, n_y). basis_x, basis_y: the shapes'
+    :class:`SpectralBasis`, each with at least ``schedule[1]`` functions. schedule:
+    (k0, k1, step): sizes k0, k0 + step, ..., and k1 last. Returns the refined map_xy
+    (n_x,) int64 (same direction: x_i -> y_{map_xy[i]}).
+    """
+    from .neighbors import nearest_neighbors
+
+    k0, k1, step = schedule
+    if not (1 <= k0 <= k1 and step >= 1):
+        raise ValueError(f"ZoomOut schedule {schedule}: need 1 <= k0 <= k1 and step >= 1")
+    if min(basis_x.k, basis_y.k) < k1:
+        raise ValueError(f"ZoomOut up to k = {k1} needs bases of at least {k1} functions, "
+                         f"got {basis_x.k} and {basis_y.k}")
+    m = np.asarray(map_xy)
+    if m.shape != (basis_x.n,) or not np.issubdtype(m.dtype, np.integer):
+        raise ValueError(f"map_xy must be ({basis_x.n},) integers, got {m.shape} {m.dtype}")
+    if m.size and (m.min() < 0 or m.max() >= basis_y.n):
+        raise ValueError(f"map_xy has values outside [0, {basis_y.n})")
+    m = m.astype(np.int64)
+    weighted_x = basis_x.evecs * basis_x.mass[:, None]          # M_X Phi_X, (n_x, k1)
+    sizes = list(range(k0, k1, step)) + [k1]
+    for k in sizes:
+        C = weighted_x[:, :k].T @ basis_y.evecs[m, :k]          # (k, k): Y coeffs -> X coeffs
+        m = nearest_neighbors(basis_x.evecs[:, :k] @ C, basis_y.evecs[:, :k])
+    return m
+
+
+class ZoomOutRefiner:
+    """ZoomOut with each shape's basis computed once: ``refiner(x, y, map_xy) -> map_xy``.
+
+    x, y: :class:`data_tools.shape.Shape` (meshes); bases are cached by shape name, so an
+    evaluation over all pairs of a split solves one eigenproblem per shape.
+    """
+
+    def __init__(self, schedule: tuple[int, int, int] = DEFAULT_SCHEDULE):
+        k0, k1, step = schedule
+        if not (1 <= k0 <= k1 and step >= 1):
+            raise ValueError(f"ZoomOut schedule {schedule}: need 1 <= k0 <= k1 and step >= 1")
+        self.schedule = tuple(schedule)
+        self._bases: dict[str, SpectralBasis] = {}
+
+    def describe(self) -> str:
+        k0, k1, step = self.schedule
+        return f"ZoomOut refinement, k = {k0}..{k1} step {step} (Laplace-Beltrami, cotangent)"
+
+    def basis(self, shape) -> SpectralBasis:
+        if shape.name not in self._bases:
+            try:
+                self._bases[shape.name] = spectral_basis(shape.points, shape.faces,
+                                                         self.schedule[1])
+            except ValueError as e:
+                raise ValueError(f"shape {shape.name}: {e}") from e
+        return self._bases[shape.name]
+
+    def __call__(self, x, y, map_xy) -> np.ndarray:
+        return zoomout(map_xy, self.basis(x), self.basis(y), self.schedule)
