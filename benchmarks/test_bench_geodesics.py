@@ -6,11 +6,20 @@
 Cases: a generated bumpy grid (always runs) and FAUST_r ``tr_reg_080`` (5000 vertices; skipped
 when ``$CANON_DATA/FAUST_r`` / ``/work/shared/datasets/FAUST_r`` is absent). Each record's
 ``extra_info`` holds ``per_source_s``, ``mean_rel_err`` (mean of |d - d_exact| / d_exact over
-all pairs with d_exact > 0) and ``speedup_vs_exact``. ``test_exact_all_pairs_2procs``
-extrapolates the exact all-pairs wall time on 2 processes from two partial runs (the slope
-between them removes the pool start-up). Light by default; heavier via the environment:
+all pairs with d_exact > 0, the source's own zero excluded) and ``speedup_vs_exact`` (exact's
+seconds per source, timed in the same run, over the method's); a table of the three is
+printed at the end of the module. Batched methods (the heat solvers) are timed on a batch of
+``GEODESICS_BENCH_BATCH`` sources, the all-pairs setting ``distance_matrix`` runs them in;
+exact and graph on the reference sources. ``test_exact_all_pairs_2procs`` extrapolates the
+exact all-pairs wall time on 2 processes from two partial runs (the slope between them
+removes the pool start-up). Light by default; heavier via the environment:
 
     GEODESICS_BENCH_SOURCES  reference sources per mesh (default 6)
+    GEODESICS_BENCH_BATCH    sources per timed heat batch (default 64; the reference sources
+                             are its first rows)
+    GEODESICS_BENCH_EXACT    path of an exact (n, n) matrix of the FAUST mesh (e.g. from
+                             ``python -m geodesics ... --method exact``): the error is then
+                             taken over the whole heat batch, not only the reference rows
     GEODESICS_BENCH_PAR      sources in the larger 2-process exact run (default 32)
     GEODESICS_BENCH_FULL=1   also time heat all-pairs on FAUST_r into a memmap
 """
@@ -26,6 +35,8 @@ import pytest
 import geodesics as g
 
 N_SRC = int(os.environ.get("GEODESICS_BENCH_SOURCES", "6"))
+N_BATCH = int(os.environ.get("GEODESICS_BENCH_BATCH", "64"))
+EXACT_NPY = os.environ.get("GEODESICS_BENCH_EXACT", "")
 N_PAR = int(os.environ.get("GEODESICS_BENCH_PAR", "32"))
 FULL = os.environ.get("GEODESICS_BENCH_FULL", "") not in ("", "0")
 FAUST = os.path.join(os.environ.get("CANON_DATA", "/work/shared/datasets"),
@@ -64,11 +75,52 @@ def _rel_err(D, E):
 MESHES = ["grid", "faust"]
 METHODS = {
     "exact": dict(cls=g.ExactSolver, kw={}),
-    "heat": dict(cls=g.HeatSolver, kw={}),
-    "heat_refine1": dict(cls=g.HeatSolver, kw={"refine": 1}),
-    "heat_t1.0": dict(cls=g.HeatSolver, kw={"t_coef": 1.0}),
+    # default: two-level (mesh + 1->4 subdivision) Richardson-extrapolated, batched
+    "heat": dict(cls=g.HeatSolver, kw={}, batched=True),
+    "heat_refine1": dict(cls=g.HeatSolver, kw={"refine": 1}, batched=True),
+    "heat_single": dict(cls=g.HeatSolver, kw={"extrapolate": False}, batched=True),
+    "heat_single_refine1": dict(cls=g.HeatSolver, kw={"extrapolate": False, "refine": 1},
+                                batched=True),
+    # the previous default: potpourri3d, one source at a time
+    "heat_pp3d": dict(cls=g.HeatSolver, kw={"extrapolate": False, "backend": "pp3d"},
+                      batched=True),
     "graph": dict(cls=g.GraphSolver, kw={}),
 }
+_SUMMARY = {}
+
+
+def _batch(name, V, src):
+    """(sources, exact rows or None for rows beyond the reference ones) of a heat batch."""
+    n = len(V)
+    rest = np.setdiff1d(np.arange(n), src)
+    extra = np.random.default_rng(1).choice(rest, max(0, min(N_BATCH, n) - len(src)),
+                                            replace=False)
+    batch = np.r_[src, extra].astype(np.int64)
+    E_all = None
+    if name == "faust" and EXACT_NPY and os.path.exists(EXACT_NPY):
+        M = np.load(EXACT_NPY, mmap_mode="r")
+        if M.shape == (n, n):
+            E_all = np.asarray(M[batch], dtype=np.float64)
+    return batch, E_all
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _summary_table(request):
+    yield
+    if not _SUMMARY:
+        return
+    lines = ["", "geodesics: per source, speed-up over exact (same run), mean relative error",
+             f"{'mesh':8} {'method':22} {'ms/source':>10} {'x exact':>9} {'mean rel err':>13}"
+             f" {'err rows':>9}"]
+    for (mesh, method), r in sorted(_SUMMARY.items()):
+        lines.append(f"{mesh:8} {method:22} {1e3 * r['per_source_s']:10.3f} "
+                     f"{r['speedup_vs_exact']:9.1f} {100 * r['mean_rel_err']:12.3f}% "
+                     f"{r['err_rows']:9d}")
+    capman = request.config.pluginmanager.getplugin("capturemanager")
+    tr = request.config.pluginmanager.getplugin("terminalreporter")
+    with capman.global_and_fixture_disabled():  # print past pytest's output capture
+        for line in lines:
+            (tr.write_line if tr is not None else print)(line)
 
 
 @pytest.mark.parametrize("method", list(METHODS))
@@ -76,19 +128,26 @@ METHODS = {
 def test_per_source(benchmark, mesh, method):
     V, F, src, E, exact_s = _reference(mesh)
     spec = METHODS[method]
-    benchmark.group = f"geodesics per {len(src)} sources, {mesh} ({len(V)} vertices)"
+    batch, E_all = _batch(mesh, V, src) if spec.get("batched") else (src, None)
+    benchmark.group = f"geodesics, {mesh} ({len(V)} vertices)"
     t0 = time.perf_counter()
     solver = spec["cls"](V, F, **spec["kw"])
     precompute = time.perf_counter() - t0
     if method == "exact":
-        D = benchmark.pedantic(solver.distances, args=(src,), rounds=1, iterations=1)
+        D = benchmark.pedantic(solver.distances, args=(batch,), rounds=1, iterations=1)
     else:
-        D = benchmark(solver.distances, src)
-    per_source = benchmark.stats.stats.min / len(src)
-    benchmark.extra_info.update(
-        n_vertices=len(V), n_sources=len(src), precompute_s=precompute,
-        per_source_s=per_source, mean_rel_err=_rel_err(D, E),
-        speedup_vs_exact=exact_s / per_source, **spec["kw"])
+        solver.distances(batch[:2])  # compile / warm up
+        D = benchmark(solver.distances, batch)
+    per_source = benchmark.stats.stats.min / len(batch)
+    if E_all is not None:
+        err, rows = _rel_err(D, E_all), len(batch)
+    else:
+        err, rows = _rel_err(D[:len(src)], E), len(src)
+    info = dict(n_vertices=len(V), n_sources=len(batch), precompute_s=precompute,
+                per_source_s=per_source, mean_rel_err=err, err_rows=rows,
+                speedup_vs_exact=exact_s / per_source, exact_per_source_s=exact_s)
+    benchmark.extra_info.update(info, **{k: repr(v) for k, v in spec["kw"].items()})
+    _SUMMARY[(mesh, method)] = info
 
 
 def test_exact_all_pairs_2procs(benchmark):

@@ -26,9 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: default schedule: k = 20, 25, ..., 100 (ZoomOut's paper grows k one by one; steps of
-#: five give the same maps within noise here at a fifth of the cost: see the README).
-DEFAULT_SCHEDULE = (20, 100, 5)
+#: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
+#: one; on FAUST_r val (56 pairs, checkpoints/faust_r_full.pt) steps of 10 and of 5 score the
+#: same (6.57 vs 6.59 mean, from 8.40 unrefined) and 10 costs half as much.
+DEFAULT_SCHEDULE = (20, 100, 10)
 
 
 @dataclass(frozen=True)

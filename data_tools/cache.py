@@ -15,15 +15,26 @@ Layout of a prepared folder ``DIR`` (format version :data:`FORMAT_VERSION`)::
      "pairing": "all" | "class",       # evaluated pairs: all ordered pairs of distinct shapes
                                        # of a split, or only those within one class
      "symmetry": {"method": "template-reflection" | "given" | "intrinsic" | "none", ...},
-     "shapes": {NAME: {"key": str, "hash": str, "n": int, "s": int, "class": str, "split": str}},
-     "geodesics": {"method": "exact" | "heat" | "graph", "shapes": {NAME: hash}} or absent}
+     "shapes": {NAME: {"key": str, "hash": str, "mesh": str, "n": int, "s": int,
+                       "class": str, "split": str}},
+     "geodesics": {"method": "exact" | "heat" | "graph", "splits": [...], "keyed_by": "mesh",
+                   "shapes": {NAME: mesh hash}} or absent}
 
 Each ``shapes/NAME.npz`` holds ``points`` (n, 3) float32, ``faces`` (m, 3) int64 (m = 0 for
 a point cloud), ``corr`` (s,) int64, ``ref_map`` (n,) int64, ``sym`` (n,) int64 (all ``-2``
 when unknown), ``area`` () float64, and ``key`` / ``hash`` as 0-d strings. The meaning of the
 arrays is in :mod:`data_tools.shape`. ``key`` identifies the *inputs* (raw file bytes and
 every parameter), so a rerun of prepare skips a shape whose key is unchanged; ``hash`` is the
-sha256 of the stored arrays' bytes and is checked on every load.
+sha256 of the stored arrays' bytes and is checked on every load; ``mesh`` (:func:`mesh_hash`)
+is the sha256 of the stored points and faces only.
+
+A geodesic matrix depends on the mesh alone, so it is valid while the shape's ``mesh`` hash
+equals the one recorded for it under ``geodesics.shapes``: re-preparing a dataset after a
+change to the symmetry, the samples or the class (which changes ``hash``) keeps the matrices.
+Manifests written before the ``mesh`` key recorded the shape's content ``hash`` there (no
+``keyed_by``); :meth:`PreparedDataset.has_geodesics` accepts that too while the shape is
+unchanged, and the next ``python -m data_tools.prepare`` run rewrites the record with mesh
+hashes (:func:`migrate_geodesic_record`) before it touches any shape file.
 
 All writes are atomic: to a temporary file in the same folder, then ``os.replace``.
 :class:`PreparedDataset` is the only reader.
@@ -62,6 +73,52 @@ def array_hash(arrays: dict) -> str:
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def mesh_hash(points: np.ndarray, faces: np.ndarray | None) -> str:
+    """sha256 of a mesh as stored: points (n, 3) float32 and faces (m, 3) int64 (m = 0 for a
+    point cloud). The validity key of geodesic matrices."""
+    faces = np.zeros((0, 3), np.int64) if faces is None else faces
+    return array_hash({"points": np.ascontiguousarray(points, np.float32),
+                       "faces": np.ascontiguousarray(faces, np.int64)})
+
+
+def stored_mesh_hash(path: Path, expect_hash: str | None = None) -> str | None:
+    """:func:`mesh_hash` of a stored shape file, or ``None`` if it is unreadable or (with
+    ``expect_hash``) its content hash is not ``expect_hash``."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in _ARRAYS}
+            digest = str(z["hash"])
+    except Exception:
+        return None
+    if expect_hash is not None and (digest != expect_hash or array_hash(arrays) != digest):
+        return None
+    return mesh_hash(arrays["points"], arrays["faces"])
+
+
+def migrate_geodesic_record(root: Path, manifest: dict) -> dict | None:
+    """The manifest's ``geodesics`` record, keyed by mesh hash.
+
+    Entries already keyed by mesh hash are kept as they are; an entry of an older manifest (the
+    shape's content hash) is turned into the mesh hash of the stored shape file, provided that
+    file still has that content hash; others are dropped (their matrix is recomputed). Call it
+    before any shape file is rewritten. Returns ``None`` when there is no record.
+    """
+    g = manifest.get("geodesics")
+    if not g:
+        return None
+    shapes = manifest.get("shapes", {})
+    out = {}
+    for name, h in g.get("shapes", {}).items():
+        entry = shapes.get(name, {})
+        if g.get("keyed_by") == "mesh" or h == entry.get("mesh"):
+            out[name] = h
+        elif h == entry.get("hash"):
+            m = stored_mesh_hash(Path(root) / "shapes" / f"{name}.npz", expect_hash=h)
+            if m is not None:
+                out[name] = m
+    return {**{k: v for k, v in g.items() if k != "shapes"}, "keyed_by": "mesh", "shapes": out}
 
 
 def input_key(*parts) -> str:
@@ -244,9 +301,13 @@ class PreparedDataset:
         return g.get("method") if g else None
 
     def has_geodesics(self, name: str) -> bool:
+        """Whether a geodesic matrix of the shape's current mesh is stored: the record equals
+        the shape's ``mesh`` hash (or, in a manifest written before mesh hashes, its content
+        ``hash``: then the shape, and so its mesh, is the one the matrix was computed for)."""
         g = self.manifest.get("geodesics") or {}
         entry = self.manifest["shapes"].get(name, {})
-        return (g.get("shapes", {}).get(name) == entry.get("hash")
+        rec = g.get("shapes", {}).get(name)
+        return (rec is not None and rec in (entry.get("mesh"), entry.get("hash"))
                 and (self.root / "geodesics" / f"{name}.npy").is_file())
 
     def _geodesics_command(self, name: str) -> str:
@@ -278,7 +339,15 @@ class PreparedDataset:
             D = np.load(path, mmap_mode="r")
         except Exception as e:
             raise CacheError(f"{path}: unreadable geodesic matrix ({e}); {self._rebuild_hint()}") from e
-        n = self.manifest["shapes"][name]["n"]
+        entry = self.manifest["shapes"][name]
+        rec = self.manifest["geodesics"]["shapes"][name]
+        if self.verify and rec != entry.get("hash"):
+            x = self.shape(name)  # checks the content hash; the mesh hash is derived from it
+            if mesh_hash(x.points, x.faces) != rec:
+                raise CacheError(f"{path}: computed for another mesh (mesh hash "
+                                 f"{rec[:12]}); compute them with "
+                                 f"`{self._geodesics_command(name)}`")
+        n = entry["n"]
         if D.shape != (n, n):
             raise CacheError(f"{path}: shape {D.shape}, expected ({n}, {n}); {self._rebuild_hint()}")
         return D

@@ -16,8 +16,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .cache import (FORMAT_VERSION, PreparedDataset, atomic_write_json, stored_key,
-                    write_shape)
+from .cache import (FORMAT_VERSION, PreparedDataset, atomic_write_json, mesh_hash,
+                    migrate_geodesic_record, stored_key, stored_mesh_hash, write_shape)
 from .sources import SOURCES, load_source
 
 GEODESIC_METHODS = ("exact", "heat", "graph", "none")
@@ -55,7 +55,8 @@ def _build(task):
 
 
 def _shape_entry(task, shape, digest) -> dict:
-    return {"key": task.key, "hash": digest, "n": shape.n, "s": int(len(shape.corr)),
+    return {"key": task.key, "hash": digest, "mesh": mesh_hash(shape.points, shape.faces),
+            "n": shape.n, "s": int(len(shape.corr)),
             "class": task.cls, "split": task.split}
 
 
@@ -78,7 +79,10 @@ def prepare_shapes(plan, out: Path, jobs: int = 1, progress: bool = True) -> dic
         prev = old.get(task.name)
         path = shapes_dir / f"{task.name}.npz"
         if prev and prev.get("key") == task.key and stored_key(path) == task.key:
-            entries[task.name] = dict(prev, split=task.split, **{"class": task.cls})
+            entry = dict(prev, split=task.split, **{"class": task.cls})
+            if "mesh" not in entry:  # written before mesh hashes
+                entry["mesh"] = stored_mesh_hash(path)
+            entries[task.name] = entry
         else:
             todo.append(task)
     bar = tqdm(total=len(plan.tasks), initial=len(plan.tasks) - len(todo), unit="shape",
@@ -113,8 +117,9 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
     """Compute (or resume) the all-pairs geodesic matrix of every shape of ``splits``.
 
     Matrices go to ``out/geodesics/NAME.npy``; the manifest's ``geodesics`` entry records the
-    method and, per shape, the shape hash the matrix was computed for. A matrix is recomputed
-    when the method or the shape changed.
+    method and, per shape, the mesh hash (:func:`~data_tools.cache.mesh_hash`) the matrix was
+    computed for. A matrix is recomputed when the method or the mesh changed, not when only
+    the symmetry, samples or split of the shape did.
     """
     import geodesics
 
@@ -124,9 +129,9 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
     ds = PreparedDataset(out)
     gdir = out / "geodesics"
     gdir.mkdir(exist_ok=True)
-    record = {"method": method, "splits": list(splits), "shapes": {}}
+    record = {"method": method, "splits": list(splits), "keyed_by": "mesh", "shapes": {}}
     for i, name in enumerate(names):
-        digest = manifest["shapes"][name]["hash"]
+        digest = manifest["shapes"][name]["mesh"]
         path = gdir / f"{name}.npy"
         if done.get(name) == digest and path.is_file():
             record["shapes"][name] = digest
@@ -145,7 +150,7 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
         if progress:
             tqdm.write(f"  {name}: {time.time() - t0:.1f} s")
     # matrices of other splits computed earlier with the same method stay valid
-    kept = {n: h for n, h in done.items() if manifest["shapes"].get(n, {}).get("hash") == h}
+    kept = {n: h for n, h in done.items() if manifest["shapes"].get(n, {}).get("mesh") == h}
     record["shapes"] = {**kept, **record["shapes"]}
     record["splits"] = sorted(set(prev.get("splits", [])) | set(splits)) if done else list(splits)
     manifest["geodesics"] = record
@@ -170,6 +175,15 @@ def main(argv=None) -> int:
     except ValueError as e:
         raise SystemExit(f"error: {e}")
     progress = not args.no_progress
+    old_path = out / "manifest.json"
+    old_geo = None
+    if old_path.is_file():
+        try:
+            # before any shape file is rewritten: an older record names content hashes,
+            # which are turned into mesh hashes from the shape files they were computed for
+            old_geo = migrate_geodesic_record(out, PreparedDataset(out, verify=False).manifest)
+        except Exception:
+            old_geo = None
     shapes = prepare_shapes(plan, out, jobs=args.jobs, progress=progress)
     params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
               if k not in ("out", "no_progress", "jobs")}
@@ -184,14 +198,11 @@ def main(argv=None) -> int:
         "symmetry": plan.symmetry,
         "shapes": shapes,
     }
-    old_path = out / "manifest.json"
-    if old_path.is_file():
-        try:
-            old_geo = PreparedDataset(out, verify=False).manifest.get("geodesics")
-        except Exception:
-            old_geo = None
-        if old_geo:
-            manifest["geodesics"] = old_geo
+    if old_geo:
+        # matrices of meshes that changed are dropped from the record (and so recomputed)
+        old_geo["shapes"] = {n: h for n, h in old_geo["shapes"].items()
+                             if shapes.get(n, {}).get("mesh") == h}
+        manifest["geodesics"] = old_geo
     atomic_write_json(old_path, manifest)
     if args.geodesics != "none":
         splits = (args.geodesic_splits.split(",") if args.geodesic_splits

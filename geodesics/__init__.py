@@ -8,7 +8,7 @@ vertices), a solver class per method for when the precompute pays off, and
 method                one-shot function                          solver class
 ====================  =========================================  ===========================
 exact (MMP, libigl)   ``exact_geodesic(V, F, sources)``          :class:`ExactSolver`
-heat (potpourri3d)    ``heat_geodesic(V, F, sources, t_coef)``   :class:`HeatSolver`
+heat method           ``heat_geodesic(V, F, sources, t_coef)``   :class:`HeatSolver`
 graph (Dijkstra)      ``graph_geodesic(V, F, sources)``          :class:`GraphSolver`
 point-cloud heat      ``pointcloud_geodesic(P, sources)``        :class:`PointCloudHeatSolver`
 ====================  =========================================  ===========================
@@ -20,7 +20,8 @@ evaluation scores unreachable pairs. Command line: ``python -m geodesics MESH --
 """
 
 from .matrix import distance_matrix, finite_fill, sidecar_path, symmetrize_inplace
-from .solvers import (HEAT_T_COEF, HEAT_T_COEF_REFINED, SOLVERS, ExactSolver, GraphSolver,
+from .solvers import (HEAT_EXTRAP_ALPHA, HEAT_EXTRAP_T_COEF, HEAT_T_COEF,
+                      HEAT_T_COEF_REFINED, SOLVERS, ExactSolver, GraphSolver,
                       HeatSolver, PointCloudHeatSolver, exact_geodesic, graph_geodesic,
                       heat_geodesic, mesh_components, pointcloud_geodesic)
 
@@ -29,4 +30,5 @@ __all__ = [
     "ExactSolver", "HeatSolver", "GraphSolver", "PointCloudHeatSolver",
     "distance_matrix", "finite_fill", "symmetrize_inplace", "sidecar_path",
     "mesh_components", "SOLVERS", "HEAT_T_COEF", "HEAT_T_COEF_REFINED",
+    "HEAT_EXTRAP_T_COEF", "HEAT_EXTRAP_ALPHA",
 ]

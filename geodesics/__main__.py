@@ -54,10 +54,17 @@ def main(argv=None) -> int:
                    help="store (D + D^T) / 2 (all pairs only)")
     p.add_argument("--float64", action="store_true", help="store float64 instead of float32")
     p.add_argument("--t-coef", type=float, default=None,
-                   help="heat: diffusion time / mean edge length^2 (default 0.5)")
+                   help="heat: diffusion time / mean edge length^2 (default 0.25 for the "
+                        "extrapolated coarse level, 0.5 with --no-extrapolate)")
     p.add_argument("--refine", type=int, default=0,
-                   help="heat: 1->4 subdivisions before solving (1: ~1.3%% instead of ~1.8%% "
-                        "error, ~5x slower)")
+                   help="heat: 1->4 subdivisions before solving (each ~4x slower; "
+                        "1: ~0.6 %% instead of ~0.8 %% error on FAUST_r)")
+    p.add_argument("--no-extrapolate", action="store_true",
+                   help="heat: one level only (~1.7 %% error, ~5x faster) instead of the "
+                        "two-level extrapolation (~0.8 %%)")
+    p.add_argument("--backend", choices=["batched", "pp3d"], default=None,
+                   help="heat: own batched solver on libigl operators (default) or "
+                        "potpourri3d, one source at a time")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = p.parse_args(argv)
 
@@ -76,9 +83,14 @@ def main(argv=None) -> int:
     kwargs = {}
     if args.method == "heat":
         # only non-defaults, so the resume key matches a plain distance_matrix(...) call
-        kwargs = {k: v for k, v in (("t_coef", args.t_coef), ("refine", args.refine)) if v}
-    elif args.t_coef is not None or args.refine:
-        p.error("--t-coef and --refine apply to --method heat only")
+        kwargs = {"t_coef": args.t_coef, "refine": args.refine or None,
+                  "extrapolate": False if args.no_extrapolate else None,
+                  "backend": None if args.backend == "batched" else args.backend}
+        kwargs = {k: v for k, v in kwargs.items() if v is not None}
+    elif (args.t_coef is not None or args.refine or args.no_extrapolate
+          or args.backend is not None):
+        p.error("--t-coef, --refine, --no-extrapolate and --backend apply to --method heat "
+                "only")
 
     try:
         n_comp, _ = mesh_components(V, F)

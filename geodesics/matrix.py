@@ -64,8 +64,9 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
     dtype: floating dtype of the result, float32 by default.
     symmetrize: replace an all-pairs matrix by (D + D^T) / 2, in place, blockwise. Off by
         default: exact MMP is symmetric only to ~1e-6 relative, and the heat method's own
-        asymmetry (~1-2 %) is part of its error; averaging removes the asymmetry and slightly
-        lowers the heat error. Requires ``sources=None``.
+        asymmetry (mean |d_ij - d_ji| / d ~0.36 % on FAUST_r) is part of its error;
+        averaging removes it and slightly lowers the heat error (0.77 % -> 0.73 % on
+        tr_reg_080). Requires ``sources=None``.
     solver_kwargs: extra keyword arguments for the solver class (e.g. ``{"t_coef": 0.5}``
         for heat); they are part of the resume hash.
 
@@ -228,6 +229,11 @@ def _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs) -> str:
         h.update(np.ascontiguousarray(arr).tobytes())
     meta = {"method": method, "dtype": dtype.str, "chunk_size": chunk_size,
             "symmetrize": bool(symmetrize), "kwargs": {k: repr(v) for k, v in kwargs.items()}}
+    # A solver whose rows changed without a change of its arguments carries a VERSION, so a
+    # run of the old code is not resumed with the new one (absent: key as before).
+    version = getattr(SOLVERS[method], "VERSION", None)
+    if version is not None:
+        meta["solver_version"] = version
     h.update(json.dumps(meta, sort_keys=True).encode())
     return h.hexdigest()
 

@@ -124,10 +124,101 @@ def test_graph_dominates_exact(bumpy):
 def test_heat_within_measured_bound(bumpy):
     V, F, D = bumpy
     src = np.arange(0, len(V), 5)
-    # measured on these grids: 2.4-2.6 % (t_coef=0.5), 1.4-1.5 % with refine=1
-    assert rel_err(g.heat_geodesic(V, F, src), D[src]) < 0.04
-    assert rel_err(g.heat_geodesic(V, F, src, refine=1), D[src]) < 0.025
-    assert rel_err(g.heat_geodesic(V, F, src, use_robust=False), D[src]) < 0.04
+    # measured on this grid: extrapolated (default) 1.8 %, refine=1 0.95 %; single level
+    # 3.5 % (batched and potpourri3d alike), single level refine=1 2.3 %
+    assert rel_err(g.heat_geodesic(V, F, src), D[src]) < 0.025
+    assert rel_err(g.heat_geodesic(V, F, src, refine=1), D[src]) < 0.015
+    assert rel_err(g.heat_geodesic(V, F, src, use_robust=False), D[src]) < 0.025
+    assert rel_err(g.heat_geodesic(V, F, src, extrapolate=False), D[src]) < 0.045
+    assert rel_err(g.heat_geodesic(V, F, src, refine=1, extrapolate=False), D[src]) < 0.03
+    assert rel_err(g.heat_geodesic(V, F, src, extrapolate=False, backend="pp3d"),
+                   D[src]) < 0.045
+
+
+def test_heat_extrapolation_beats_single_level(bumpy):
+    V, F, D = bumpy
+    src = np.arange(0, len(V), 3)
+    two = rel_err(g.heat_geodesic(V, F, src), D[src])
+    for kw in ({}, {"refine": 1}):  # both levels of the extrapolation, alone
+        one = rel_err(g.heat_geodesic(V, F, src, extrapolate=False, **kw), D[src])
+        assert two < 0.8 * one
+
+
+def test_heat_batched_matches_potpourri3d(bumpy):
+    """Own single-level heat method vs potpourri3d's: same discretisation up to the mass
+    matrix (Voronoi vs barycentric) and the mollification, so close but not equal."""
+    V, F, D = bumpy
+    src = np.arange(0, len(V), 7)
+    a = g.heat_geodesic(V, F, src, extrapolate=False)
+    b = g.heat_geodesic(V, F, src, extrapolate=False, backend="pp3d")
+    assert rel_err(a, b) < 0.01
+    # and the extrapolation works on top of either backend
+    e = g.heat_geodesic(V, F, src, backend="pp3d")
+    assert rel_err(e, D[src]) < 0.03
+
+
+def test_heat_rows_independent_of_batching():
+    """A source's row is the same whichever batch it is solved in (columns never mix)."""
+    V, F = grid(12, bump=0.1)
+    src = np.array([5, 17, 80, 143, 2, 99, 64])
+    full = g.HeatSolver(V, F).distances(src)
+    small = g.HeatSolver(V, F, batch_size=3).distances(src)
+    one = np.stack([g.HeatSolver(V, F).distances(int(s))[0] for s in src])
+    np.testing.assert_array_equal(full, small)
+    np.testing.assert_array_equal(full, one)
+    assert np.all(full >= 0) and np.all(full[np.arange(len(src)), src] == 0)
+
+
+def test_heat_robust_on_obtuse_mesh():
+    """A sheared flat grid: every triangle obtuse, geodesics Euclidean. The plain cotan
+    Laplacian has negative weights there (heat kernel changes sign, ~50 % error); the
+    intrinsic Delaunay one does not."""
+    V, F = grid(15)
+    V[:, 0] += 1.5 * V[:, 1]
+    assert np.all(igl.internal_angles(V, F).max(axis=1) > np.pi / 2)
+    src = np.arange(0, len(V), 7)
+    E = np.linalg.norm(V[src][:, None] - V[None], axis=-1)
+    assert rel_err(g.heat_geodesic(V, F, src), E) < 0.035  # measured 2.4 %
+    assert rel_err(g.heat_geodesic(V, F, src, extrapolate=False), E) < 0.04  # 2.9 %
+    assert rel_err(g.heat_geodesic(V, F, src, use_robust=False), E) > 0.2  # 57 %
+
+
+@pytest.mark.parametrize("kind", ["nonmanifold", "degenerate"])
+def test_heat_finite_on_bad_meshes(kind):
+    """A fin on an interior edge (not edge-manifold: no intrinsic Delaunay, plain mollified
+    cotan) or a zero-length edge plus a zero-area sliver: finite, >= 0, 0 at the source.
+    (libigl's exact MMP itself fails on the zero-length edge: std::bad_alloc.)"""
+    V, F = grid(8)
+    if kind == "nonmanifold":
+        e = F[20][:2]
+        V = np.r_[V, [[*V[e].mean(axis=0)[:2], 0.3]]]
+        F = np.r_[F, [[e[0], e[1], len(V) - 1]]]
+        assert not igl.is_edge_manifold(F)[0]
+    else:
+        V[9] = V[10]
+        V[27] = (V[26] + V[28]) / 2
+    src = [0, 10, 30]
+    for kw in ({}, {"extrapolate": False}, {"use_robust": False}):
+        D = g.heat_geodesic(V, F, src, **kw)
+        assert np.all(np.isfinite(D)) and np.all(D >= 0)
+        assert np.all(D[np.arange(3), src] == 0) and D.max() < 2.5
+
+
+def test_heat_factor_solves_spd_system():
+    from geodesics._heat import _Factor
+
+    V, F = grid(10, bump=0.3)
+    K = -igl.cotmatrix(V, F)
+    A = (igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI) + 0.01 * K).tocsc()
+    B = np.random.default_rng(0).random((len(V), 5))
+    for spec in ("MMD_AT_PLUS_A", "NATURAL"):
+        fac = _Factor(A, permc_spec=spec, max_supernode=4)
+        np.testing.assert_allclose(A @ fac.solve(B.copy()), B, atol=1e-12)
+    x32 = _Factor(A, dtype=np.float32).solve(B)
+    assert x32.dtype == np.float32
+    np.testing.assert_allclose(A @ x32, B, atol=1e-4)
+    with pytest.raises(np.linalg.LinAlgError):
+        _Factor(-A)
 
 
 def test_pointcloud_heat_roughly_euclidean_on_grid():
@@ -250,6 +341,24 @@ def test_resume_skips_finished_chunks_and_restarts_on_new_input(tmp_path):
     np.testing.assert_allclose(D2, 2 * ref, rtol=1e-5, atol=1e-6)
 
 
+def test_resume_key_tracks_solver_version(monkeypatch):
+    """A heat matrix started by older code (other VERSION) is not resumed with new rows; the
+    exact/graph keys carry no version, so their unfinished runs still resume."""
+    from geodesics.matrix import _job_key
+
+    V, F = grid(4)
+    src = np.arange(len(V))
+
+    def key(method):
+        return _job_key(V, F, method, src, np.dtype(np.float32), 8, False, {})
+
+    before = {m: key(m) for m in ("heat", "exact", "graph")}
+    assert not hasattr(g.ExactSolver, "VERSION") and not hasattr(g.GraphSolver, "VERSION")
+    monkeypatch.setattr(g.HeatSolver, "VERSION", g.HeatSolver.VERSION + 1)
+    assert key("heat") != before["heat"]
+    assert key("exact") == before["exact"] and key("graph") == before["graph"]
+
+
 def test_symmetrize(tmp_path):
     V, F = grid(7, bump=0.2)
     D = g.distance_matrix(V, F, "heat", progress=False, dtype=np.float64)
@@ -303,6 +412,12 @@ def test_bad_arguments_raise():
         g.distance_matrix(V, F, "graph", dtype=np.int32, progress=False)
     with pytest.raises(ValueError, match="t_coef"):
         g.HeatSolver(V, F, t_coef=-1.0)
+    with pytest.raises(ValueError, match="backend"):
+        g.HeatSolver(V, F, backend="cuda")
+    with pytest.raises(ValueError, match="batch_size"):
+        g.HeatSolver(V, F, batch_size=0)
+    with pytest.raises(ValueError, match="alpha"):
+        g.HeatSolver(V, F, alpha=np.nan)
     with pytest.raises(ValueError, match="at least 31"):
         g.PointCloudHeatSolver(V)
     with pytest.raises(ValueError, match="non-finite"):
@@ -325,6 +440,25 @@ def test_cli_main(tmp_path, capsys):
     assert not os.path.exists(g.sidecar_path(out))
     with pytest.raises(SystemExit):
         main([str(tmp_path / "missing.off")])
+
+
+@pytest.mark.parametrize("flags, kw", [([], {}), (["--no-extrapolate"], {"extrapolate": False}),
+                                       (["--backend", "pp3d", "--t-coef", "0.4"],
+                                        {"backend": "pp3d", "t_coef": 0.4})])
+def test_cli_heat_options(tmp_path, flags, kw):
+    from geodesics.__main__ import main
+
+    V, F = grid(7, bump=0.1)
+    mesh, out = tmp_path / "tiny.off", tmp_path / "H.npy"
+    igl.write_triangle_mesh(str(mesh), V, F)
+    assert main([str(mesh), "--method", "heat", "--out", str(out), "--no-progress"] + flags) == 0
+    np.testing.assert_allclose(np.load(out), g.heat_geodesic(V, F, np.arange(49), **kw),
+                               rtol=1e-5, atol=1e-6)
+    # the CLI options map onto the same solver kwargs as a distance_matrix call
+    D = g.distance_matrix(V, F, "heat", out=out, progress=False, solver_kwargs=kw)
+    np.testing.assert_array_equal(np.asarray(D), np.load(out))
+    with pytest.raises(SystemExit):
+        main([str(mesh), "--method", "graph", "--no-extrapolate"])
 
 
 def test_cli_module_runs(tmp_path):

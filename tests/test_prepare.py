@@ -117,6 +117,90 @@ def test_geodesics_are_cached_for_eval_splits(tmp_path):
     assert np.all(np.diag(D) == 0) and np.isfinite(D).all()
 
 
+def _sym_vts_folder(root, icosphere):
+    """A vts folder of two spheres with a given mirror symmetry (x -> -x) on the samples."""
+    from data_tools.symmetry import template_reflection
+
+    V, F = icosphere
+    samples = _vts_folder(root, icosphere, n_shapes=2)
+    sym, _ = template_reflection(V, axis=0, center=0.0)
+    for i in range(2):
+        write_vts(root / "corres" / f"shape{i}.sym.vts", sym[samples])
+    return samples
+
+
+def test_geodesics_survive_a_symmetry_change(tmp_path, icosphere, monkeypatch):
+    import data_tools.sources.vts as vts
+    import geodesics
+
+    raw, out = tmp_path / "raw", tmp_path / "d"
+    _sym_vts_folder(raw, icosphere)
+    cmd = ["vts", "--root", str(raw), "--out", str(out), "--geodesics", "graph", "--no-progress"]
+    prepare.main(cmd)
+    ds = PreparedDataset(out)
+    s = ds.shape("shape1").sym
+    assert np.array_equal(s[s], np.arange(len(s)))  # given symmetry: an exact involution
+    assert ds.manifest["geodesics"]["keyed_by"] == "mesh" and ds.has_geodesics("shape1")
+    old_hash = ds.manifest["shapes"]["shape1"]["hash"]
+    # a new symmetry extension: every shape is rebuilt (new content hash), same meshes
+    monkeypatch.setattr(vts, "SYM_EXTENSION", "changed")
+    calls = []
+    real = geodesics.distance_matrix
+    monkeypatch.setattr(geodesics, "distance_matrix", lambda *a, **k: calls.append(a) or real(*a, **k))
+    import data_tools.symmetry as symmetry
+
+    monkeypatch.setattr(symmetry, "symmetry_from_samples",
+                        lambda n, *a, **k: np.arange(n)[::-1].copy())
+    prepare.main(cmd)
+    ds = PreparedDataset(out)
+    assert ds.manifest["shapes"]["shape1"]["hash"] != old_hash
+    assert calls == [] and ds.has_geodesics("shape1") and ds.geodesics("shape1").shape[0] == ds.shape("shape1").n
+
+
+def test_old_manifest_geodesics_migrate(tmp_path, icosphere):
+    """A manifest written before mesh hashes (geodesics keyed by the content hash) still
+    reads, and a rerun of prepare keys the record by mesh without recomputing anything."""
+    import geodesics
+
+    raw, out = tmp_path / "raw", tmp_path / "d"
+    _sym_vts_folder(raw, icosphere)
+    cmd = ["vts", "--root", str(raw), "--out", str(out), "--geodesics", "graph", "--no-progress"]
+    prepare.main(cmd)
+    m = json.loads((out / "manifest.json").read_text())
+    for name, e in m["shapes"].items():  # turn it into the old form
+        e.pop("mesh")
+        m["geodesics"]["shapes"][name] = e["hash"]
+        e["key"] = "stale"  # its shapes get rebuilt by the rerun
+    m["geodesics"].pop("keyed_by")
+    (out / "manifest.json").write_text(json.dumps(m))
+    ds = PreparedDataset(out)
+    assert ds.has_geodesics("shape0") and ds.geodesics("shape0").shape == (ds.shape("shape0").n,) * 2
+    before = (out / "geodesics" / "shape0.npy").stat().st_mtime_ns
+    real = geodesics.distance_matrix
+    try:
+        geodesics.distance_matrix = lambda *a, **k: pytest.fail("geodesics recomputed")
+        prepare.main(cmd)
+    finally:
+        geodesics.distance_matrix = real
+    ds = PreparedDataset(out)
+    g = ds.manifest["geodesics"]
+    assert g["keyed_by"] == "mesh"
+    assert g["shapes"]["shape0"] == ds.manifest["shapes"]["shape0"]["mesh"]
+    assert ds.has_geodesics("shape0") and (out / "geodesics" / "shape0.npy").stat().st_mtime_ns == before
+
+
+def test_geodesics_of_another_mesh_are_refused(tmp_path, icosphere):
+    raw, out = tmp_path / "raw", tmp_path / "d"
+    _sym_vts_folder(raw, icosphere)
+    prepare.main(["vts", "--root", str(raw), "--out", str(out), "--geodesics", "graph",
+                  "--no-progress"])
+    m = json.loads((out / "manifest.json").read_text())
+    m["geodesics"]["shapes"]["shape0"] = m["shapes"]["shape0"]["mesh"] = "0" * 64
+    (out / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(CacheError, match="another mesh"):
+        PreparedDataset(out).geodesics("shape0")
+
+
 def test_bad_parameters(tmp_path):
     with pytest.raises(SystemExit):
         prepare.main(["toy", "--out", str(tmp_path / "d"), "--count", "0"])
@@ -175,6 +259,8 @@ def test_faust_r(tmp_path, faust_r_root):
     assert len(ds.pairs("test")) == 380
     s = ds.shape("tr_reg_080")
     assert s.corr.shape == (5000,) and s.sym is not None and ds.manifest["symmetry"]["method"] == "given"
+    assert all(np.array_equal(ds.shape(n).sym[ds.shape(n).sym], np.arange(ds.shape(n).n))
+               for n in ds.names("test"))
 
 
 def test_tosca_r(tmp_path, tosca_r_root):

@@ -15,7 +15,8 @@ Sources:
   in ``test`` (TOSCA_r has no learning split of its own).
 
 The symmetry is the given ``*.sym.vts`` on samples, extended to every vertex through
-:func:`data_tools.symmetry.symmetry_from_samples`.
+:func:`data_tools.symmetry.symmetry_from_samples` and made an exact involution (vertices
+paired greedily so that each partner stays near its given counterpart).
 """
 from __future__ import annotations
 
@@ -30,6 +31,10 @@ from ..cache import input_key
 from ..io import ShapeFileError, read_mesh, read_vts
 from ..shape import Shape, mesh_area, nearest_sample_map
 from . import Plan, ShapeTask
+
+# how the given sample symmetry becomes a per-vertex involution; part of every shape's input
+# key, so a change here rebuilds the shapes (their geodesic matrices stay: same meshes)
+SYM_EXTENSION = "nearest-sample, greedy involution on positions"
 
 HELP = "a folder of off/*.off + corres/*.vts (presets: faust_r, tosca_r)"
 HELPS = {
@@ -115,7 +120,7 @@ def build_shape(name: str, root: str, cls: str) -> Shape:
     sym_path = root / "corres" / f"{name}.sym.vts"
     if sym_path.is_file():
         sym_samples = read_vts(sym_path, n_vertices=n, length=len(corr))
-        sym = symmetry_from_samples(n, corr, sym_samples, ref_map)
+        sym = symmetry_from_samples(n, corr, sym_samples, ref_map, points=V)
     return Shape(name=name, points=V.astype(np.float32), faces=F, corr=corr, ref_map=ref_map,
                  sym=sym, area=mesh_area(V, F), cls=cls)
 
@@ -142,12 +147,14 @@ def plan(args) -> Plan:
         cls = class_of(name) if classes == "prefix" else ""
         c = root / "corres"
         files = _file_bytes(root / "off" / f"{name}.off", c / f"{name}.vts", c / f"{name}.sym.vts")
-        key = input_key(source, name, cls, *files)
+        key = input_key(source, name, cls, SYM_EXTENSION, *files)
         tasks.append(ShapeTask(name=name, split=split_of[name], key=key, cls=cls,
                                build=partial(build_shape, name, str(root), cls)))
     has_sym = all((root / "corres" / f"{t.name}.sym.vts").is_file() for t in tasks)
     symmetry = ({"method": "given", "from": "corres/*.sym.vts",
-                 "extension": "each vertex takes the counterpart of its nearest sample"}
+                 "extension": "each vertex takes the counterpart of its nearest sample; then "
+                              "vertices are paired greedily so that sym is an exact "
+                              "involution with each partner near that counterpart"}
                 if has_sym else {"method": "none"})
     return Plan(tasks=tasks, splits=splits, pairing="class" if classes == "prefix" else "all",
                 params=params, symmetry=symmetry,
