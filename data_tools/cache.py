@@ -17,8 +17,8 @@ Layout of a prepared folder ``DIR`` (format version :data:`FORMAT_VERSION`)::
      "symmetry": {"method": "template-reflection" | "given" | "intrinsic" | "none", ...},
      "shapes": {NAME: {"key": str, "hash": str, "mesh": str, "n": int, "s": int,
                        "class": str, "split": str}},
-     "geodesics": {"method": "exact" | "heat" | "graph", "splits": [...], "keyed_by": "mesh",
-                   "shapes": {NAME: mesh hash}} or absent}
+     "geodesics": {"method": "exact" | "heat" | "graph", "solver_version": int (absent: 1),
+                   "splits": [...], "keyed_by": "mesh", "shapes": {NAME: mesh hash}} or absent}
 
 Each ``shapes/NAME.npz`` holds ``points`` (n, 3) float32, ``faces`` (m, 3) int64 (m = 0 for
 a point cloud), ``corr`` (s,) int64, ``ref_map`` (n,) int64, ``sym`` (n,) int64 (all ``-2``
@@ -297,8 +297,13 @@ class PreparedDataset:
 
     @property
     def geodesics_method(self) -> str | None:
+        """The method that made the stored matrices, as reports print it: ``"exact"``,
+        ``"graph"``, ``"heat"`` (solver version 1: potpourri3d) or ``"heat v2"`` (etc.)."""
         g = self.manifest.get("geodesics")
-        return g.get("method") if g else None
+        if not g:
+            return None
+        version = int(g.get("solver_version", 1))
+        return g.get("method") + (f" v{version}" if version > 1 else "")
 
     def has_geodesics(self, name: str) -> bool:
         """Whether a geodesic matrix of the shape's current mesh is stored: the record equals

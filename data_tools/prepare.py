@@ -118,18 +118,23 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
 
     Matrices go to ``out/geodesics/NAME.npy``; the manifest's ``geodesics`` entry records the
     method and, per shape, the mesh hash (:func:`~data_tools.cache.mesh_hash`) the matrix was
-    computed for. A matrix is recomputed when the method or the mesh changed, not when only
-    the symmetry, samples or split of the shape did.
+    computed for, and the solver's version. A matrix is recomputed when the method, its
+    solver version or the mesh changed, not when only the symmetry, samples or split of the
+    shape did.
     """
     import geodesics
 
     prev = manifest.get("geodesics") or {}
-    done = dict(prev.get("shapes", {})) if prev.get("method") == method else {}
+    # a solver whose rows changed (geodesics.SOLVERS[m].VERSION) invalidates its old matrices
+    version = int(getattr(geodesics.SOLVERS[method], "VERSION", 1))
+    same = prev.get("method") == method and int(prev.get("solver_version", 1)) == version
+    done = dict(prev.get("shapes", {})) if same else {}
     names = [n for s in splits for n in manifest["splits"].get(s, [])]
     ds = PreparedDataset(out)
     gdir = out / "geodesics"
     gdir.mkdir(exist_ok=True)
-    record = {"method": method, "splits": list(splits), "keyed_by": "mesh", "shapes": {}}
+    record = {"method": method, "solver_version": version, "splits": list(splits),
+              "keyed_by": "mesh", "shapes": {}}
     for i, name in enumerate(names):
         digest = manifest["shapes"][name]["mesh"]
         path = gdir / f"{name}.npy"

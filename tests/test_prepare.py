@@ -273,3 +273,30 @@ def test_tosca_r(tmp_path, tosca_r_root):
     pairs = ds.pairs("test")
     assert all(ds.shape_class(x) == ds.shape_class(y) for x, y in pairs)
     assert len(pairs) == sum(k * (k - 1) for k in (11, 6, 7, 9, 8, 20, 12, 3))
+
+
+def test_a_new_solver_version_recomputes_heat_matrices(tmp_path, icosphere, monkeypatch):
+    """Heat matrices made by an older heat solver (no ``solver_version`` in the record: 1)
+    are recomputed by a rerun; reports name the version."""
+    import geodesics
+
+    raw, out = tmp_path / "raw", tmp_path / "d"
+    _sym_vts_folder(raw, icosphere)
+    cmd = ["vts", "--root", str(raw), "--out", str(out), "--geodesics", "heat", "--no-progress"]
+    prepare.main(cmd)
+    ds = PreparedDataset(out)
+    version = geodesics.SOLVERS["heat"].VERSION
+    assert ds.manifest["geodesics"]["solver_version"] == version
+    assert ds.geodesics_method == ("heat" if version == 1 else f"heat v{version}")
+    m = json.loads((out / "manifest.json").read_text())
+    del m["geodesics"]["solver_version"]                   # as written by the first solver
+    (out / "manifest.json").write_text(json.dumps(m))
+    assert PreparedDataset(out).geodesics_method == "heat"
+    calls = []
+    real = geodesics.distance_matrix
+    monkeypatch.setattr(geodesics, "distance_matrix",
+                        lambda *a, **k: calls.append(a) or real(*a, **k))
+    prepare.main(cmd)
+    assert len(calls) == len(PreparedDataset(out).names("test")) > 0
+    prepare.main(cmd)                                      # and then nothing more
+    assert len(calls) == len(PreparedDataset(out).names("test"))
