@@ -207,53 +207,11 @@ def _greedy_pairs(q, b, k):
     return sym
 
 
-def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
-                    keep_mutual: bool = True, method: str = "matching") -> np.ndarray:
-    """An involution (a permutation with sym[sym] == arange) from a map given as embeddings.
-
-    query, base: (n, d); the map sends v to the vertex whose ``base`` row is nearest to
-    ``query[v]``. Mutual pairs of that map (i -> j and j -> i) are kept. The other vertices
-    are matched among themselves: the pair {i, j} costs ``c_ij = |query_i - base_j|^2 +
-    |query_j - base_i|^2`` (symmetric; a fixed point i costs ``c_ii``); over each vertex's k
-    nearest candidates (both ways) and the fixed points, a minimum-cost permutation is found
-    (``scipy.sparse.csgraph.min_weight_full_bipartite_matching``); as the costs are symmetric
-    its 2-cycles are pairs, and each longer cycle is cut into consecutive pairs (the cheaper of
-    the two ways), an odd one leaving one fixed point. Returns sym: (n,) int64.
-    """
-    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
-
-    q = np.asarray(query, np.float64)
-    b = np.asarray(base, np.float64)
-    n = len(q)
-    sym = np.full(n, -1, np.int64)
-    if n == 0:
-        return sym
-    if method == "greedy":
-        return _greedy_pairs(q, b, k)
-    T = _nn(q, b)
-    mutual = (T[T] == np.arange(n)) & keep_mutual
-    sym[mutual] = T[mutual]
-    rest = np.flatnonzero(~mutual)
-    m = len(rest)
-    if m == 0:
-        return sym
-    qr, br = q[rest], b[rest]
-    J = _knn(qr, br, k)
-    kk = J.shape[1]
-    I = np.repeat(np.arange(m), kk)
-    J = J.ravel()
-    ar = np.arange(m)
-    key = np.unique(np.concatenate([I * m + J, J * m + I, ar * m + ar]))
-    I, J = key // m, key % m
-
-    def pair_cost(i, j):
-        return ((qr[i] - br[j]) ** 2).sum(-1) + ((qr[j] - br[i]) ** 2).sum(-1)
-
-    w = pair_cost(I, J)
-    w = w + 1e-9 * max(float(w.max()), 1e-30) + 1e-300  # explicit zeros would drop edges
-    r, c = min_weight_full_bipartite_matching(sp.csr_matrix((w, (I, J)), shape=(m, m)))
-    perm = np.empty(m, np.int64)
-    perm[r] = c
+def _cut_cycles(perm: np.ndarray, pair_cost) -> np.ndarray:
+    """Involution from a permutation: 2-cycles kept, each longer cycle cut into consecutive
+    pairs (the cheaper of the two ways under ``pair_cost(a, b)``), an odd one leaving one
+    fixed point."""
+    m = len(perm)
     out = np.full(m, -1, np.int64)
     seen = np.zeros(m, bool)
     for s0 in range(m):
@@ -283,6 +241,124 @@ def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
         out[b_] = a_
         if odd is not None:
             out[odd] = odd
+    return out
+
+
+def _local_pairs(q: np.ndarray, b: np.ndarray, k: int, k_repair: int) -> np.ndarray:
+    """``method="local"`` of :func:`make_involution`: mutual pairs of the map kept, the rest
+    paired greedily among each vertex's k candidates nearest its image, and what that leaves
+    unpaired repaired by a dense minimum-cost assignment over the leftovers, the
+    ``k_repair`` vertices nearest each leftover's image and its own position, and the
+    partners of all those (so the pairs it breaks are re-made within the same set)."""
+    from scipy.optimize import linear_sum_assignment
+
+    n = len(q)
+    ar = np.arange(n)
+    sym = np.full(n, -1, np.int64)
+    T = _nn(q, b)
+    mutual = T[T] == ar
+    sym[mutual] = T[mutual]
+    if b.shape[1] <= 6:
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(b)
+
+        def knn(x, kk):
+            kk = min(kk, n)
+            return tree.query(x, k=kk)[1].reshape(len(x), kk).astype(np.int64)
+    else:
+        def knn(x, kk):
+            return _knn(x, b, kk)
+
+    def pair_cost(i, j):
+        return ((q[i] - b[j]) ** 2).sum(-1) + ((q[j] - b[i]) ** 2).sum(-1)
+
+    free = np.flatnonzero(sym < 0)
+    if len(free):
+        J = knn(q[free], k)
+        I = np.repeat(free, J.shape[1])
+        J = J.ravel()
+        for t in np.argsort(pair_cost(I, J), kind="stable"):
+            i, j = I[t], J[t]
+            if i != j and sym[i] < 0 and sym[j] < 0:
+                sym[i] = j
+                sym[j] = i
+    left = np.flatnonzero(sym < 0)
+    if len(left):
+        U = np.unique(np.concatenate([left, knn(q[left], k_repair).ravel(),
+                                      knn(b[left], k_repair).ravel()]))
+        Up = sym[U]
+        U = np.unique(np.concatenate([U, Up[Up >= 0]]))  # closed under the current pairing
+        qU, bU = q[U], b[U]
+        D = np.maximum((qU * qU).sum(1)[:, None] + (bU * bU).sum(1)[None, :] - 2 * qU @ bU.T, 0)
+        C = D + D.T  # C[a, b] = pair_cost(U[a], U[b]); symmetric, the diagonal = fixed points
+        r, c = linear_sum_assignment(C)
+        perm = np.empty(len(U), np.int64)
+        perm[r] = c
+        sym[U] = U[_cut_cycles(perm, lambda a_, b_: pair_cost(U[a_], U[b_]))]
+    return sym
+
+
+def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
+                    keep_mutual: bool = True, method: str = "matching",
+                    k_repair: int = 8) -> np.ndarray:
+    """An involution (a permutation with sym[sym] == arange) from a map given as embeddings.
+
+    query, base: (n, d); the map sends v to the vertex whose ``base`` row is nearest to
+    ``query[v]``. Mutual pairs of that map (i -> j and j -> i) are kept. The other vertices
+    are matched among themselves: the pair {i, j} costs ``c_ij = |query_i - base_j|^2 +
+    |query_j - base_i|^2`` (symmetric; a fixed point i costs ``c_ii``); over each vertex's k
+    nearest candidates (both ways) and the fixed points, a minimum-cost permutation is found
+    (``scipy.sparse.csgraph.min_weight_full_bipartite_matching``); as the costs are symmetric
+    its 2-cycles are pairs, and each longer cycle is cut into consecutive pairs (the cheaper of
+    the two ways), an odd one leaving one fixed point. Returns sym: (n,) int64.
+
+    ``method="greedy"``: the pairs {i, j} over each vertex's k nearest candidates are taken
+    in order of cost while both ends are free, the candidates of what is left widened (k
+    doubled) until every vertex is paired; fast, but the last vertices can be paired with
+    far ones. ``method="local"``: mutual pairs kept, the greedy pass once (k candidates), then
+    the leftovers repaired by a dense minimum-cost assignment (``linear_sum_assignment``) over
+    a neighbourhood of them (:func:`_local_pairs`, ``k_repair``); no long jumps; 1-20 s on a
+    5000-vertex mesh (the dense assignment grows with what the greedy pass leaves unpaired).
+    ``method="matching"`` (sparse bipartite matching) can take many minutes on a mesh.
+    """
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    q = np.asarray(query, np.float64)
+    b = np.asarray(base, np.float64)
+    n = len(q)
+    sym = np.full(n, -1, np.int64)
+    if n == 0:
+        return sym
+    if method == "greedy":
+        return _greedy_pairs(q, b, k)
+    if method == "local":
+        return _local_pairs(q, b, min(k, n), k_repair)
+    T = _nn(q, b)
+    mutual = (T[T] == np.arange(n)) & keep_mutual
+    sym[mutual] = T[mutual]
+    rest = np.flatnonzero(~mutual)
+    m = len(rest)
+    if m == 0:
+        return sym
+    qr, br = q[rest], b[rest]
+    J = _knn(qr, br, k)
+    kk = J.shape[1]
+    I = np.repeat(np.arange(m), kk)
+    J = J.ravel()
+    ar = np.arange(m)
+    key = np.unique(np.concatenate([I * m + J, J * m + I, ar * m + ar]))
+    I, J = key // m, key % m
+
+    def pair_cost(i, j):
+        return ((qr[i] - br[j]) ** 2).sum(-1) + ((qr[j] - br[i]) ** 2).sum(-1)
+
+    w = pair_cost(I, J)
+    w = w + 1e-9 * max(float(w.max()), 1e-30) + 1e-300  # explicit zeros would drop edges
+    r, c = min_weight_full_bipartite_matching(sp.csr_matrix((w, (I, J)), shape=(m, m)))
+    perm = np.empty(m, np.int64)
+    perm[r] = c
+    out = _cut_cycles(perm, pair_cost)
     sym[rest] = rest[out]
     return sym
 
@@ -419,21 +495,43 @@ def _orientation_score(geo: _Geometry, T: np.ndarray, k: int = 30) -> float:
     return float((np.sign((n_img * n_at).sum(1)) * geo.dA).sum() / geo.dA.sum())
 
 
-def _distortion(geo: _Geometry, T: np.ndarray, sources: np.ndarray) -> float:
-    """Mean |d(s, v) - d(T s, T v)| over the sources s and all vertices v (graph geodesics)."""
+def _distortion(geo: _Geometry, T: np.ndarray, sources: np.ndarray,
+                D1: np.ndarray | None = None) -> tuple[float, float]:
+    """``(distortion, displacement)`` of a self-map T over the sources s (graph geodesics):
+    mean |d(s, v) - d(T s, T v)| over all vertices v, and mean d(s, T s). D1: the distances
+    from the sources, if already computed."""
     from scipy.sparse.csgraph import dijkstra
 
-    D1 = dijkstra(geo.graph, indices=sources)
+    if D1 is None:
+        D1 = dijkstra(geo.graph, indices=sources)
     D2 = dijkstra(geo.graph, indices=T[sources])[:, T]
     ok = np.isfinite(D1) & np.isfinite(D2)
-    return float(np.abs(D1 - D2)[ok].mean())
+    disp = D1[np.arange(len(sources)), T[sources]]
+    return float(np.abs(D1 - D2)[ok].mean()), float(disp[np.isfinite(disp)].mean())
 
 
 # ----------------------------------------------------------------------------- 3. intrinsic
 
+def choose_candidate(cands: list[dict], distortion_slack: float = 1.5) -> dict:
+    """The candidate self-map taken as the symmetry; each has "distortion" and "displacement".
+
+    Partial symmetries (legs swapped, an outstretched arm mapped onto itself) are nearly as
+    isometric as the true one, and as orientation-reversing; what sets the true left-right
+    symmetry apart is that it moves every limb to the other side. So: among the candidates
+    within ``distortion_slack`` times the least distortion, the one that moves points
+    farthest. A near-identity candidate is almost perfectly isometric, so it must not set
+    that bar: only candidates moving points at least half as far as the farthest one compete.
+    """
+    far = max(c["displacement"] for c in cands)
+    movers = [c for c in cands if c["displacement"] >= 0.5 * far]
+    d_min = min(c["distortion"] for c in movers)
+    pool = [c for c in movers if c["distortion"] <= distortion_slack * d_min]
+    return max(pool, key=lambda c: c["displacement"])
+
+
 def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 8,
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
-                       involution: bool = True,
+                       involution: bool = True, distortion_slack: float = 1.5,
                        seed: int = 0, return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
@@ -454,18 +552,25 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     3. the least certain signs are flipped to make up to ``n_candidates`` candidate sign
        patterns (never the identity); each is upsampled by a symmetric ZoomOut (functional
        map projected onto the nearest orthogonal involution at every step) to ``k_coarse``
-       modes and scored by orientation (image triangles must flip: score near -1) and
-       isometric distortion (graph geodesics from 32 sources);
-    4. the best candidate is upsampled to ``k`` modes and turned into an involution by
-       greedy symmetric matching in the spectral embedding (:func:`make_involution`).
+       modes and scored by isometric distortion and displacement (graph geodesics from 32
+       sources); among the candidates within ``distortion_slack`` times the least distortion,
+       the one with the largest mean geodesic displacement d(s, T s) wins: a partial symmetry
+       (legs swapped, an outstretched arm mapped onto itself) is about as isometric as the
+       true one, but moves points less;
+    4. the best candidate is upsampled to ``k`` modes and turned into an involution in the
+       spectral embedding (:func:`make_involution`, ``method="local"``: mutual pairs of the
+       map kept, a greedy pass over each vertex's 8 candidates nearest its image, the
+       leftovers repaired by a dense minimum-cost assignment over their neighbourhood).
 
     Runs in about 5 s on a 5000-vertex mesh with single-threaded BLAS (set
     ``OPENBLAS_NUM_THREADS=1`` on a loaded machine: multi-threaded OpenBLAS can be 10-100x
     slower on these small problems when the cores are busy). Known limits (measured on
-    FAUST_r): on strongly asymmetric poses it can settle on a partial symmetry (legs swapped,
-    an outstretched arm mapped to itself) that is as isometric and as orientation-reversing
-    as the true one by every intrinsic measure used here; the head and forearms (near-
-    cylindrical, little spectral detail) carry most of the residual error.
+    FAUST_r): on the outstretched-arm pose the arms land on the right side but the upper
+    torso and hands stay off (error about 10-15 instead of 3); the head and forearms (near-
+    cylindrical, little spectral detail) carry most of the residual error; the involution
+    step costs about 0.2-0.5 (x100) over the raw map on the good shapes (the earlier greedy
+    pairing: 0.4-1.7), and the repair adds 1-5 s (up to ~20 s on the shapes where the raw map
+    is far from injective).
     """
     import time as _time
 
@@ -507,6 +612,9 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     rng = np.random.default_rng(seed)
     sources = rng.choice(len(V), size=min(32, len(V)), replace=False)
     sub = np.sort(rng.choice(len(V), size=min(n_sub, len(V)), replace=False))
+    from scipy.sparse.csgraph import dijkstra
+
+    D1 = dijkstra(geo.graph, indices=sources)
     evecs = geo.evecs
     Ps = evecs[sub]
     cands = []
@@ -521,19 +629,16 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
             Ts = _nn(A @ C, A)
         T = sub[_nn(evecs[:, :k_coarse] @ C, Ps[:, :k_coarse])]
         ori = _orientation_score(geo, T)
-        dist = _distortion(geo, T, sources)
+        dist, disp = _distortion(geo, T, sources, D1)
         cands.append({"flipped": [int(i) + 1 for i in fl], "orientation": ori,
-                      "distortion": dist, "T": T})
-    # orientation-reversing candidates first, then the least distorted among them
-    good = [c for c in cands if c["orientation"] < -0.3]
-    pool = good if good else cands
-    best = min(pool, key=(lambda c: c["distortion"]) if good else (lambda c: c["orientation"]))
+                      "distortion": dist, "displacement": disp, "T": T})
+    best = choose_candidate(cands, distortion_slack)
     t2 = _time.time()
     T, C = _zoomout(best["T"], evecs, geo.M, k_coarse, k, 4)
     T_raw = T
     if involution:
         P = evecs[:, :k]
-        T = make_involution(P @ C, P, method="greedy")
+        T = make_involution(P @ C, P, k=8, method="local", k_repair=8)
     t3 = _time.time()
     if not return_info:
         return T

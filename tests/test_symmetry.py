@@ -110,11 +110,36 @@ def test_make_involution_recovers_a_permutation_and_always_is_one():
     perm = np.arange(n)
     half = rng.permutation(n)[: 2 * (n // 3)]
     perm[half[0::2]], perm[half[1::2]] = half[1::2], half[0::2]  # a random involution
-    for method in ("greedy", "matching"):
+    for method in ("greedy", "matching", "local"):
         sym = make_involution(X[perm], X, method=method)
         np.testing.assert_array_equal(sym, perm)
         noisy = make_involution(X[perm] + 0.3 * rng.normal(size=X.shape), X, method=method)
         assert np.array_equal(noisy[noisy], np.arange(n))
+
+
+def test_local_involution_stays_close_to_a_noisy_map(blob):
+    """method="local": a map that is not injective (a quarter of the vertices sent to a
+    neighbour of their true image) becomes an involution whose partners stay near the map's
+    images: no vertex paired with a far one, the error about that of the map."""
+    V, F, sym_true = blob
+    n = len(V)
+    rng = np.random.default_rng(1)
+    G = _edge_graph(V, F)
+    T = sym_true.copy()
+    for v in rng.choice(n, n // 4, replace=False):
+        nb = G.indices[G.indptr[T[v]]:G.indptr[T[v] + 1]]
+        T[v] = rng.choice(nb)
+    assert len(np.unique(T)) < 0.9 * n
+    sym = make_involution(V[T], V, k=8, method="local")
+    assert np.array_equal(sym[sym], np.arange(n))
+    edge = G.data.mean()
+    jump = np.linalg.norm(V[sym] - V[T], axis=1)
+    assert jump.max() < 4 * edge  # no long jumps
+    assert (sym == np.arange(n)).mean() < 0.1
+    err_map, err_inv = _mean_error(V, F, T, sym_true), _mean_error(V, F, sym, sym_true)
+    assert err_inv <= err_map  # x sqrt(area); here 0.006 against 0.011
+    # the exact involution comes back unchanged
+    np.testing.assert_array_equal(make_involution(V[sym_true], V, method="local"), sym_true)
 
 
 # ----------------------------------------------------------------------------- intrinsic
@@ -129,6 +154,19 @@ def test_intrinsic_recovers_the_known_symmetry(blob):
     assert _mean_error(V, F, sym, sym_true) < 0.05  # x sqrt(area)
     q = symmetry_quality(V, F, sym)
     assert q["distortion"] < 0.05 and q["displacement"] > 0.1
+
+
+def test_intrinsic_prefers_the_candidate_that_moves_points_farthest(blob):
+    """A partial symmetry (one limb mapped onto itself) is about as isometric as the true one;
+    among the nearly-least-distorted candidates the choice is the largest displacement."""
+    V, F, _ = blob
+    sym, info = intrinsic_symmetry(V, F, k=40, return_info=True)
+    cands = info["candidates"]
+    assert all(c["displacement"] >= 0 for c in cands)
+    d_min = min(c["distortion"] for c in cands)
+    pool = [c for c in cands if c["distortion"] <= 1.5 * d_min]
+    chosen = next(c for c in cands if c["flipped"] == info["flipped"])
+    assert chosen in pool and chosen["displacement"] == max(c["displacement"] for c in pool)
 
 
 def test_intrinsic_rejects_bad_meshes(blob):
@@ -173,3 +211,15 @@ def test_intrinsic_on_one_faust_r_shape(faust_r_root, tmp_path):
     err = _mean_error(V, F, sym[corr], symv)
     ident = _mean_error(V, F, corr, symv)  # the error of the identity map
     assert err < 0.06 and ident > 0.2
+
+
+def test_a_near_identity_candidate_does_not_set_the_distortion_bar():
+    from data_tools.symmetry import choose_candidate
+
+    ident = {"name": "identity-like", "distortion": 0.001, "displacement": 0.02}
+    partial = {"name": "partial", "distortion": 0.028, "displacement": 0.20}
+    true = {"name": "true", "distortion": 0.034, "displacement": 0.42}
+    bent = {"name": "far but not isometric", "distortion": 0.2, "displacement": 0.5}
+    assert choose_candidate([ident, partial, true, bent])["name"] == "true"
+    assert choose_candidate([partial, true])["name"] == "true"
+    assert choose_candidate([ident])["name"] == "identity-like"     # nothing else to take
