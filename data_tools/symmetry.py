@@ -519,13 +519,11 @@ def choose_candidate(cands: list[dict], distortion_slack: float = 1.5) -> dict:
     isometric as the true one, and as orientation-reversing; what sets the true left-right
     symmetry apart is that it moves every limb to the other side. So: among the candidates
     within ``distortion_slack`` times the least distortion, the one that moves points
-    farthest. A near-identity candidate is almost perfectly isometric, so it must not set
-    that bar: only candidates moving points at least half as far as the farthest one compete.
+    farthest. (Tried and reverted: keeping near-identity candidates from setting the bar —
+    it fixed centaur1 and horse14 of TOSCA_r but let head-tail swaps win on most cats.)
     """
-    far = max(c["displacement"] for c in cands)
-    movers = [c for c in cands if c["displacement"] >= 0.5 * far]
-    d_min = min(c["distortion"] for c in movers)
-    pool = [c for c in movers if c["distortion"] <= distortion_slack * d_min]
+    d_min = min(c["distortion"] for c in cands)
+    pool = [c for c in cands if c["distortion"] <= distortion_slack * d_min]
     return max(pool, key=lambda c: c["displacement"])
 
 
