@@ -74,15 +74,21 @@ def spectral_basis(points: np.ndarray, faces: np.ndarray, k: int = 100) -> Spect
     return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
 
 
+def _check_schedule(schedule) -> tuple[int, int, int]:
+    """(k0, k1, step) as ints, or ValueError unless 1 <= k0 <= k1 and step >= 1."""
+    k0, k1, step = (int(v) for v in schedule)
+    if not (1 <= k0 <= k1 and step >= 1):
+        raise ValueError(f"ZoomOut schedule {tuple(schedule)}: need 1 <= K0 <= K1 and STEP >= 1")
+    return k0, k1, step
+
+
 def parse_schedule(text: str) -> tuple[int, int, int]:
     """``"K0:K1:STEP"`` -> (k0, k1, step), checked: 1 <= k0 <= k1, step >= 1."""
     try:
         k0, k1, step = (int(t) for t in text.split(":"))
     except ValueError:
         raise ValueError(f"ZoomOut schedule {text!r}: expected K0:K1:STEP, e.g. 20:100:5") from None
-    if not (1 <= k0 <= k1 and step >= 1):
-        raise ValueError(f"ZoomOut schedule {text!r}: need 1 <= K0 <= K1 and STEP >= 1")
-    return k0, k1, step
+    return _check_schedule((k0, k1, step))
 
 
 def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
@@ -96,9 +102,7 @@ def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
     """
     from .neighbors import nearest_neighbors
 
-    k0, k1, step = schedule
-    if not (1 <= k0 <= k1 and step >= 1):
-        raise ValueError(f"ZoomOut schedule {schedule}: need 1 <= k0 <= k1 and step >= 1")
+    k0, k1, step = _check_schedule(schedule)
     if min(basis_x.k, basis_y.k) < k1:
         raise ValueError(f"ZoomOut up to k = {k1} needs bases of at least {k1} functions, "
                          f"got {basis_x.k} and {basis_y.k}")
@@ -124,10 +128,7 @@ class ZoomOutRefiner:
     """
 
     def __init__(self, schedule: tuple[int, int, int] = DEFAULT_SCHEDULE):
-        k0, k1, step = schedule
-        if not (1 <= k0 <= k1 and step >= 1):
-            raise ValueError(f"ZoomOut schedule {schedule}: need 1 <= k0 <= k1 and step >= 1")
-        self.schedule = tuple(schedule)
+        self.schedule = _check_schedule(schedule)
         self._bases: dict[str, SpectralBasis] = {}
 
     def describe(self) -> str:
