@@ -10,8 +10,11 @@ all pairs with d_exact > 0, the source's own zero excluded) and ``speedup_vs_exa
 seconds per source, timed in the same run, over the method's); a table of the three is
 printed at the end of the module. Batched methods (the heat solvers) are timed on a batch of
 ``GEODESICS_BENCH_BATCH`` sources, the all-pairs setting ``distance_matrix`` runs them in;
-exact and graph on the reference sources. ``test_exact_all_pairs_2procs`` extrapolates the
-exact all-pairs wall time on 2 processes from two partial runs (the slope between them
+exact and graph on the reference sources. ``test_exact_pairs_once`` times, on the same
+sources, a full exact row against the ~n/2 targets each source computes when an all-pairs
+matrix computes every pair once (``geodesics.matrix.once_targets``), and reports the ratio.
+``test_exact_all_pairs_2procs`` extrapolates the exact all-pairs wall time (pairs once, as
+``distance_matrix`` runs it) on 2 processes from two partial runs (the slope between them
 removes the pool start-up). Light by default; heavier via the environment:
 
     GEODESICS_BENCH_SOURCES  reference sources per mesh (default 6)
@@ -33,6 +36,7 @@ import numpy as np
 import pytest
 
 import geodesics as g
+from geodesics.matrix import _run_pool, once_targets
 
 N_SRC = int(os.environ.get("GEODESICS_BENCH_SOURCES", "6"))
 N_BATCH = int(os.environ.get("GEODESICS_BENCH_BATCH", "64"))
@@ -150,16 +154,37 @@ def test_per_source(benchmark, mesh, method):
     _SUMMARY[(mesh, method)] = info
 
 
+@pytest.mark.parametrize("mesh", MESHES)
+def test_exact_pairs_once(benchmark, mesh):
+    """Exact, per source: the ~n/2 targets of the pairs-once scheme against a full row."""
+    V, F, src, E, exact_s = _reference(mesh)
+    solver = g.ExactSolver(V, F)
+    n = len(V)
+    benchmark.group = f"geodesics, {mesh} ({n} vertices)"
+
+    def half_rows():
+        return [solver.distances_to(int(i), once_targets(int(i), n)) for i in src]
+
+    rows = benchmark.pedantic(half_rows, rounds=1, iterations=1)
+    for r, i in enumerate(src):  # the same numbers as the full rows
+        np.testing.assert_allclose(rows[r], E[r, once_targets(int(i), n)], rtol=1e-12)
+    per_source = benchmark.stats.stats.min / len(src)
+    benchmark.extra_info.update(n_vertices=n, n_sources=len(src), per_source_s=per_source,
+                                full_row_per_source_s=exact_s,
+                                speedup_vs_full_rows=exact_s / per_source)
+
+
 def test_exact_all_pairs_2procs(benchmark):
-    """Extrapolated exact all-pairs wall time with n_jobs=2 on FAUST_r (target <= 600 s)."""
+    """Extrapolated exact all-pairs wall time with n_jobs=2 on FAUST_r (target <= 600 s),
+    pairs once as :func:`geodesics.distance_matrix` computes an all-pairs matrix."""
     V, F = _mesh("faust")
     n, small = len(V), max(2, N_PAR // 4)
     benchmark.group = "exact all pairs, 2 processes, FAUST_r"
 
-    def run(k):
+    def run(k):  # the first k sources, 2 per chunk, through distance_matrix's worker pool
         t0 = time.perf_counter()
-        g.distance_matrix(V, F, "exact", sources=np.arange(k), n_jobs=2, chunk_size=2,
-                          progress=False)
+        _run_pool(V, F, "exact", {}, np.arange(n), np.float32, 2, list(range(k // 2)), 2,
+                  lambda c, rows: None, once=True)
         return time.perf_counter() - t0
 
     t_small = run(small)

@@ -24,6 +24,7 @@ Choices the paper leaves open:
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 NORMS = ("none", "layer", "batch")
 NORMALIZE = ("none", "center")
 ROTATIONS = ("none", "up", "so3")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 class ConfigError(ValueError):
@@ -63,6 +65,9 @@ class Config:
     # -- optimisation
     batch_size: int = 20         # pairs per step, over all ranks together
     lr: float = 1e-4
+    lr_schedule: str = "constant"  # LR_SCHEDULES; see lr_at()
+    lr_min: float = 0.0          # cosine: the rate reached at lr_decay_steps, kept after
+    lr_decay_steps: int = 0      # cosine: steps from lr to lr_min (independent of `steps`)
     steps: int = 100_000
     seed: int = 0
     # -- bookkeeping
@@ -81,6 +86,11 @@ class Config:
             (self.n_points >= 2 and self.batch_size >= 1, "n_points >= 2, batch_size >= 1"),
             (self.lam >= 0 and self.gam >= 0 and self.ridge >= 0, "lam, gam, ridge >= 0"),
             (self.lr > 0 and self.steps >= 0, "lr > 0, steps >= 0"),
+            (self.lr_schedule in LR_SCHEDULES,
+             f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}"),
+            (self.lr_schedule != "cosine" or self.lr_decay_steps >= 1,
+             "lr_schedule cosine needs lr_decay_steps >= 1"),
+            (0 <= self.lr_min <= self.lr, "0 <= lr_min <= lr"),
             (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
         ]
         for ok, msg in checks:
@@ -94,6 +104,18 @@ class Config:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def lr_at(self, step: int) -> float:
+        """Learning rate of optimisation step ``step`` (1-based).
+
+        ``"constant"``: ``lr``. ``"cosine"``: half a cosine from ``lr`` at step 0 to ``lr_min``
+        at ``lr_decay_steps``, then ``lr_min``. A function of the step alone, so a resumed
+        run continues the same schedule, and one given more ``steps`` stays at ``lr_min``.
+        """
+        if self.lr_schedule == "constant":
+            return self.lr
+        frac = min(max(step, 0) / self.lr_decay_steps, 1.0)
+        return self.lr_min + (self.lr - self.lr_min) * 0.5 * (1.0 + math.cos(math.pi * frac))
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}
@@ -159,5 +181,14 @@ def apply_overrides(cfg: Config, items) -> Config:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
         if key not in d:
             raise ConfigError(f"--set {item!r}: unknown key {key!r}; keys are {sorted(d)}")
-        d[key] = yaml.safe_load(value)
+        v = yaml.safe_load(value)
+        kind = type(_FIELDS[key].default)
+        if isinstance(v, str) and kind in (int, float) and "e" in v.lower():
+            try:  # YAML 1.1 reads "1e-5" (exponent, no dot) as a string
+                f = float(v)
+            except ValueError:
+                f = None
+            if f is not None and math.isfinite(f) and (kind is float or f.is_integer()):
+                v = kind(f)
+        d[key] = v
     return config_from_dict(d, source="--set") if items else cfg

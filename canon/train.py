@@ -3,12 +3,16 @@
     python -m canon.train --config paper_full --data prepared/surreal --out runs/full
     python -m canon.train --config canon/configs/cpu_small.yaml --data DIR --out RUN --steps 2000
     python -m canon.train --out RUN --data DIR --resume            # continues bit for bit
+    python -m canon.train --config CFG --data DIR --out RUN2 --init RUN/best.pt   # fine-tune
     torchrun --nproc_per_node 4 -m canon.train --config paper_full --data DIR --out RUN
 
 ``--config`` is a preset name (``canon/configs/NAME.yaml``) or a YAML path. ``--steps`` sets the
 total number of steps (the run stops there; a resumed run can be given more); ``--seed``
 replaces the config's seed (not on resume). A resumed run takes its config from
-``last.pt``; a ``--config`` given with ``--resume`` must agree with it.
+``last.pt``; a ``--config`` given with ``--resume`` must agree with it. ``--init CKPT``
+starts a new run (step 0, fresh optimizer, the new config's learning-rate schedule) from the
+weights of another run's checkpoint, e.g. to decay the rate of a run trained at a constant
+one; the architecture must match, and the checkpoints record where they started from.
 
 The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
 ``best.pt`` (lowest validation error), ``log.csv`` (every term every ``log_every`` steps, and
@@ -52,7 +56,7 @@ from .metrics import geodesic_errors
 from .model import PointNetSeg
 from .neighbors import nearest_neighbors
 
-LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err")
+LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr")
 log = logging.getLogger("canon.train")
 
 
@@ -120,6 +124,21 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
 
 
 # ----------------------------------------------------------------------------- run folder
+
+def _init_weights(model: PointNetSeg, path) -> dict:
+    """Load the weights of checkpoint ``path`` into ``model`` (architectures must match);
+    returns {"path", "step", "config_name"} of that checkpoint, kept in the new run's ones."""
+    src = read_checkpoint(path)
+    if src["arch"] != model.arch():
+        raise CheckpointError(f"{path}: --init needs the same architecture; the checkpoint "
+                              f"has {src['arch']}, this config builds {model.arch()}")
+    try:
+        model.load_state_dict(src["model"])
+    except (RuntimeError, KeyError) as e:
+        raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
+    return {"path": str(path), "step": int(src.get("step", -1)),
+            "config_name": str(src["config_obj"].name)}
+
 
 def _rng_state() -> dict:
     state = {"torch": torch.get_rng_state()}
@@ -209,11 +228,12 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
 
 def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
           device: str | None = None, progress: bool = True,
-          seed: int | None = None, overrides=()) -> PointNetSeg:
+          seed: int | None = None, overrides=(), init=None) -> PointNetSeg:
     """Run (or continue) training; returns the trained, unwrapped model (every rank).
 
-    Arguments as the command line's. Under ``torchrun`` (``WORLD_SIZE`` > 1 in the
-    environment) it joins the process group and trains with DDP.
+    Arguments as the command line's (``init``: ``--init``, a checkpoint path or None). Under
+    ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) it joins the process group and
+    trains with DDP.
     """
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
@@ -241,6 +261,12 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     model.config = cfg
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, best = 0, float("inf")
+    origin = None
+    if ckpt is not None:
+        origin = ckpt.get("init")
+    elif init is not None:
+        origin = _init_weights(model, init)
+        log.info("initialised from %s (step %d of that run)", origin["path"], origin["step"])
     if ckpt is not None:
         try:
             model.load_state_dict(ckpt["model"])
@@ -284,9 +310,11 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
             csv_writer.writeheader()
 
     def save(name: str, step: int) -> None:
+        extra = {} if origin is None else {"init": origin}
         save_checkpoint(out / name, {
             "config": cfg.to_dict(), "arch": model.arch(), "model": model.state_dict(),
-            "optimizer": opt.state_dict(), "step": step, "best_val": best, "rng": _rng_state()})
+            "optimizer": opt.state_dict(), "step": step, "best_val": best, "rng": _rng_state(),
+            **extra})
 
     bar = tqdm(total=cfg.steps, initial=start, disable=(rank != 0 or not progress),
                dynamic_ncols=True, desc=cfg.name)
@@ -296,6 +324,9 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     try:
         for step in range(start + 1, cfg.steps + 1):
             batch = sampler.batch(step)
+            lr = cfg.lr_at(step)
+            for group in opt.param_groups:
+                group["lr"] = lr
             terms = forward_losses(net, batch, cfg, device)
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
@@ -314,7 +345,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                 dist.all_reduce(mean)
                 mean = mean.cpu() / world
             pps = n_sum * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
-            row = {"step": step, "pairs_per_s": f"{pps:.3f}", "val_err": ""}
+            row = {"step": step, "pairs_per_s": f"{pps:.3f}", "val_err": "", "lr": f"{lr:.4g}"}
             row.update({k: f"{float(v):.6g}" for k, v in zip(("loss", "euc", "lin", "comm"), mean)})
             if rank == 0:
                 if do_val:
@@ -326,11 +357,11 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                     if val < best:
                         best = val
                         save("best.pt", step)
-                    log.info("step %d: val error %.3f (best %.3f)", step, val, best)
+                    log.info("step %d: val error %.3f (best %.3f), lr %.3g", step, val, best, lr)
                 csv_writer.writerow(row)
                 csv_file.flush()
                 if writer is not None:
-                    for k in ("loss", "euc", "lin", "comm", "pairs_per_s", "val_err"):
+                    for k in ("loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr"):
                         if row[k] != "":
                             writer.add_scalar(k, float(row[k]), step)
                 bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
@@ -356,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="prepared dataset folder (data_tools.prepare)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, logs)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--init", metavar="CKPT",
+                   help="start a new run from this checkpoint's weights (same architecture)")
     p.add_argument("--steps", type=int, help="total number of steps (overrides the config)")
     p.add_argument("--seed", type=int, help="random seed (overrides the config's)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -370,7 +403,7 @@ def main(argv=None) -> int:
     try:
         train(args.config, args.data, args.out, resume=args.resume, steps=args.steps,
               device=args.device, progress=not args.no_progress, seed=args.seed,
-              overrides=args.overrides)
+              overrides=args.overrides, init=args.init)
     except (ConfigError, CheckpointError, FileExistsError) as e:
         print(f"canon.train: error: {e}", file=sys.stderr)
         return 2

@@ -9,6 +9,13 @@ different input starts over instead of mixing rows. The sidecar is replaced atom
 the matrix is complete: a ``.npy`` without a sidecar is a finished matrix.
 
 Peak memory is the output matrix (none of it when ``out`` is a path) plus a few chunks.
+
+An exact all-pairs matrix computes every pair once (:func:`once_targets`): source ``i``
+yields ``d(i, j)`` for the ~n/2 vertices ``j`` that follow it cyclically, written to both
+``D[i, j]`` and ``D[j, i]``. libigl's MMP spends ~3/4 of a full row tracing paths back from
+the targets, so this costs ~0.63x the n full rows, and the result is exactly symmetric. A
+chunk then writes rows *and* columns; a resumed run recomputes unfinished chunks, whose
+writes are idempotent.
 """
 
 from __future__ import annotations
@@ -71,7 +78,9 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
         for heat); they are part of the resume hash.
 
     Distances between different connected components are np.inf for every method (see
-    :func:`geodesics.finite_fill` for how evaluation replaces them).
+    :func:`geodesics.finite_fill` for how evaluation replaces them). An exact all-pairs
+    matrix (``sources=None``) is exactly symmetric: each pair is computed once (module
+    docstring).
 
     Returns (k, n) ``dtype`` ndarray, or np.memmap when ``out`` is given.
     """
@@ -97,8 +106,9 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
     if int(n_jobs) != n_jobs or n_jobs < 1:
         raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
     n_chunks = math.ceil(k / chunk_size)
+    once = method == "exact" and sources is None
 
-    key = _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs)
+    key = _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs, once=once)
     D, state = _open_output(out, (k, n), dtype, key)
     side = None if out is None else sidecar_path(out)
     done = set(state["done"])
@@ -111,7 +121,13 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
     def commit(c, rows):
         nonlocal finished_here
         a = c * chunk_size
-        D[a:a + len(rows)] = rows
+        if once:  # rows: one (targets, distances) pair per source
+            for i, (t, d) in enumerate(rows, start=a):
+                D[i, t] = d
+                D[t, i] = d
+                D[i, i] = 0.0
+        else:
+            D[a:a + len(rows)] = rows
         if side is not None:
             D.flush()  # rows reach the file before the sidecar says they are there
             state["done"].append(c)
@@ -128,10 +144,10 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
                 solver = SOLVERS[method](V, F, **kwargs)
                 for c in pending:
                     a = c * chunk_size
-                    commit(c, solver.distances(src[a:a + chunk_size]).astype(dtype, copy=False))
+                    commit(c, _chunk(solver, src[a:a + chunk_size], dtype, once))
             else:
                 _run_pool(V, F, method, kwargs, src, dtype, chunk_size, pending, workers,
-                          commit)
+                          commit, once)
     finally:
         bar.close()
 
@@ -144,6 +160,18 @@ def distance_matrix(V, F, method: str = "exact", sources=None, out=None, *,
         D.flush()
         os.remove(side)
     return D
+
+
+def once_targets(i: int, n: int) -> np.ndarray:
+    """The vertices j whose pair {i, j} source ``i`` computes when every pair of an n-vertex
+    all-pairs matrix is computed once -> (~n/2,) int64.
+
+    j = i+1, ..., i+(n-1)//2 (mod n), and for even n also i + n/2 when i < n/2: every
+    unordered pair {i, j}, i != j, belongs to exactly one of its two vertices, and every
+    source gets the same number of targets (within one), so chunks cost alike.
+    """
+    m = (n - 1) // 2 + (1 if n % 2 == 0 and i < n // 2 else 0)
+    return (i + 1 + np.arange(m, dtype=np.int64)) % n
 
 
 def symmetrize_inplace(D, block: int = 1024):
@@ -221,7 +249,7 @@ def _available_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs) -> str:
+def _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs, once=False) -> str:
     h = hashlib.sha256()
     h.update(f"geodesics.distance_matrix v{FORMAT_VERSION}\0".encode())
     for arr in (V, F, src):
@@ -229,6 +257,8 @@ def _job_key(V, F, method, src, dtype, chunk_size, symmetrize, kwargs) -> str:
         h.update(np.ascontiguousarray(arr).tobytes())
     meta = {"method": method, "dtype": dtype.str, "chunk_size": chunk_size,
             "symmetrize": bool(symmetrize), "kwargs": {k: repr(v) for k, v in kwargs.items()}}
+    if once:  # chunks of the pairs-once scheme write columns too: never mix with full rows
+        meta["pairs"] = "once"
     # A solver whose rows changed without a change of its arguments carries a VERSION, so a
     # run of the old code is not resumed with the new one (absent: key as before).
     version = getattr(SOLVERS[method], "VERSION", None)
@@ -303,11 +333,24 @@ def _die_with_parent(parent_pid):
         os._exit(1)
 
 
-def _work(c, rows_src, dtype):
-    return c, _WORKER["solver"].distances(rows_src).astype(dtype, copy=False)
+def _chunk(solver, rows_src, dtype, once: bool):
+    """One chunk's result: a (r, n) ``dtype`` block of rows, or, when ``once``, one
+    (targets (t,) int64, distances (t,) ``dtype``) pair per source (:func:`once_targets`)."""
+    if not once:
+        return solver.distances(rows_src).astype(dtype, copy=False)
+    out = []
+    for i in rows_src:
+        t = once_targets(int(i), solver.n)
+        out.append((t, solver.distances_to(int(i), t).astype(dtype, copy=False)))
+    return out
 
 
-def _run_pool(V, F, method, kwargs, src, dtype, chunk_size, pending, workers, commit):
+def _work(c, rows_src, dtype, once):
+    return c, _chunk(_WORKER["solver"], rows_src, dtype, once)
+
+
+def _run_pool(V, F, method, kwargs, src, dtype, chunk_size, pending, workers, commit,
+              once=False):
     # spawn, not fork: the parent may hold threads (tqdm, BLAS, a training job's torch).
     ctx = multiprocessing.get_context("spawn")
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
@@ -317,7 +360,8 @@ def _run_pool(V, F, method, kwargs, src, dtype, chunk_size, pending, workers, co
     try:
         # At most 2 chunks per worker in flight: results wait for the parent, not pile up.
         for c in todo:
-            in_flight.add(ex.submit(_work, c, src[c * chunk_size:(c + 1) * chunk_size], dtype))
+            in_flight.add(ex.submit(_work, c, src[c * chunk_size:(c + 1) * chunk_size], dtype,
+                                    once))
             if len(in_flight) >= 2 * workers:
                 break
         while in_flight:
@@ -328,6 +372,7 @@ def _run_pool(V, F, method, kwargs, src, dtype, chunk_size, pending, workers, co
                 nxt = next(todo, None)
                 if nxt is not None:
                     in_flight.add(ex.submit(_work, nxt, src[nxt * chunk_size:
-                                                            (nxt + 1) * chunk_size], dtype))
+                                                            (nxt + 1) * chunk_size], dtype,
+                                            once))
     finally:
         ex.shutdown(wait=True, cancel_futures=True)

@@ -141,7 +141,9 @@ class ExactSolver(_MeshSolver):
     V: (n, 3) float64, F: (m, 3) int64. ``distances(sources)`` -> (k, n) float64, about
     0.25 s per source on a 5000-vertex mesh and linear-to-quadratic in n. No precompute; the
     class exists for a uniform interface and the component split. MMP results are not exactly
-    symmetric (d(i, j) and d(j, i) differ by ~1e-6 relative).
+    symmetric (d(i, j) and d(j, i) differ by ~1e-6 relative). ``distances_to(source,
+    targets)`` answers a subset of a row for less (it is how all-pairs matrices compute each
+    pair once).
     """
 
     def _build(self, V, F):
@@ -150,6 +152,30 @@ class ExactSolver(_MeshSolver):
     def _solve(self, part, s):
         return igl.exact_geodesic(part.V, part.F, np.array([s], dtype=np.int64), _EMPTY,
                                   part.backend, _EMPTY)
+
+    def distances_to(self, source: int, targets) -> np.ndarray:
+        """Distances from vertex ``source`` to the vertices ``targets`` ((t,) int) -> (t,) float64.
+
+        Cheaper than a full row when the targets are a part of the mesh: libigl propagates
+        over the whole component either way (~0.07 s on a 5000-vertex FAUST_r mesh), then
+        traces the geodesic path back from every target, which is ~3/4 of the cost of a full
+        row (~0.2 s of ~0.27 s). :func:`geodesics.distance_matrix` uses it to compute every
+        pair of an all-pairs matrix once. np.inf across components.
+        """
+        s = int(check_sources(source, self.n, "source")[0])
+        t = check_sources(targets, self.n, "targets")
+        out = np.full(len(t), np.inf)
+        part = self._parts[self.labels[s]]
+        same = self.labels[t] == self.labels[s]
+        if len(part.F) == 0:
+            out[t == s] = 0.0
+            return out
+        if same.any():
+            local = np.ascontiguousarray(self._local[t[same]], dtype=np.int64)
+            out[same] = igl.exact_geodesic(part.V, part.F,
+                                           np.array([self._local[s]], dtype=np.int64),
+                                           _EMPTY, local, _EMPTY)
+        return out
 
 
 class HeatSolver(_MeshSolver):

@@ -309,6 +309,53 @@ def test_distance_matrix_parallel_exact_resume(tmp_path):
     np.testing.assert_allclose(np.load(out), ref, rtol=1e-6)
 
 
+@pytest.mark.parametrize("n", [1, 2, 7, 10])
+def test_once_targets_cover_every_pair_once(n):
+    from geodesics.matrix import once_targets
+
+    count = np.zeros((n, n), dtype=int)
+    sizes = []
+    for i in range(n):
+        t = once_targets(i, n)
+        assert t.dtype == np.int64 and i not in t
+        sizes.append(len(t))
+        count[i, t] += 1
+        count[t, i] += 1
+    assert np.all(count + np.eye(n, dtype=int) == 1)  # each pair {i, j} once, i != j
+    assert max(sizes) - min(sizes) <= 1
+
+
+def test_exact_distances_to_is_the_row_subset():
+    V, F, n1, n2 = two_pieces()
+    solver = g.ExactSolver(V, F)
+    full = solver.distances([3, n1 + 2, len(V) - 1])
+    for r, s in enumerate([3, n1 + 2, len(V) - 1]):
+        t = np.array([0, 5, n1 + 4, len(V) - 1, s])
+        np.testing.assert_array_equal(solver.distances_to(s, t), full[r, t])
+        assert solver.distances_to(s, []).shape == (0,)
+    with pytest.raises(ValueError, match="targets index"):
+        solver.distances_to(0, [len(V)])
+    with pytest.raises(ValueError, match="source index"):
+        solver.distances_to(-1, [0])
+
+
+def test_exact_all_pairs_computes_each_pair_once(tmp_path):
+    """The all-pairs exact matrix is exactly symmetric and equals the full rows to MMP's own
+    asymmetry (~1e-6), serially, in parallel and after an interrupted run."""
+    V, F = grid(9, bump=0.3)
+    ref = g.exact_geodesic(V, F, np.arange(len(V)))
+    D1 = g.distance_matrix(V, F, "exact", progress=False, n_jobs=1, dtype=np.float64)
+    np.testing.assert_array_equal(D1, D1.T)
+    np.testing.assert_allclose(D1, ref, rtol=1e-6, atol=1e-9)
+    out = tmp_path / "D.npy"
+    with pytest.raises(_Interrupted):
+        g.distance_matrix(V, F, "exact", out=out, n_jobs=2, chunk_size=5, progress=False,
+                          dtype=np.float64, _stop_after_chunks=4)
+    D2 = g.distance_matrix(V, F, "exact", out=out, n_jobs=2, chunk_size=5, progress=False,
+                           dtype=np.float64)
+    np.testing.assert_array_equal(np.asarray(D2), D1)
+
+
 def test_resume_skips_finished_chunks_and_restarts_on_new_input(tmp_path):
     V, F = grid(7, bump=0.1)
     n, out, cs = len(V), tmp_path / "D.npy", 5

@@ -64,6 +64,28 @@ def test_config_errors(tmp_path):
         Config().lr = 1.0                                   # frozen
 
 
+def test_lr_schedule():
+    const = Config(lr=1e-3)
+    assert const.lr_at(1) == const.lr_at(10_000) == 1e-3
+    cos = Config(lr=1e-3, lr_schedule="cosine", lr_min=1e-5, lr_decay_steps=100)
+    assert cos.lr_at(0) == pytest.approx(1e-3)
+    assert cos.lr_at(50) == pytest.approx((1e-3 + 1e-5) / 2)
+    assert cos.lr_at(100) == pytest.approx(1e-5) and cos.lr_at(5000) == pytest.approx(1e-5)
+    rates = [cos.lr_at(t) for t in range(0, 101)]
+    assert all(a >= b for a, b in zip(rates, rates[1:]))          # never goes back up
+    with pytest.raises(ConfigError, match="lr_decay_steps"):
+        Config(lr_schedule="cosine")
+    with pytest.raises(ConfigError, match="lr_schedule must be one of"):
+        Config(lr_schedule="step")
+    with pytest.raises(ConfigError, match="lr_min"):
+        Config(lr=1e-3, lr_min=1e-2)
+    # a checkpoint written before the schedule existed still loads, at a constant rate
+    old = Config().to_dict()
+    for key in ("lr_schedule", "lr_min", "lr_decay_steps"):
+        old.pop(key)
+    assert config_from_dict(old).lr_schedule == "constant"
+
+
 # ----------------------------------------------------------------------------- sampler
 
 def test_sampler_targets_are_exact(tiny_dataset):
@@ -126,6 +148,48 @@ def test_resume_is_exact(tiny_dataset, tmp_path):
     assert all(torch.equal(oa[i]["exp_avg_sq"], ob[i]["exp_avg_sq"]) for i in oa)
     assert [int(r["step"]) for r in read_log(b)] == [1, 2, 3, 4]
     assert [r["loss"] for r in read_log(a)] == [r["loss"] for r in read_log(b)]
+
+
+def test_cosine_run_logs_its_rate_and_resumes_exactly(tiny_dataset, tmp_path):
+    cfg = write_config(tmp_path, steps=4, lr_schedule="cosine", lr_min=1e-5, lr_decay_steps=4)
+    data = str(tiny_dataset)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["--config", cfg, "--data", data, "--out", str(a), "--no-progress"]) == 0
+    assert main(["--config", cfg, "--data", data, "--out", str(b), "--steps", "2",
+                 "--no-progress"]) == 0
+    assert main(["--data", data, "--out", str(b), "--resume", "--steps", "4",
+                 "--no-progress"]) == 0
+    wa, wb = weights(a / "last.pt"), weights(b / "last.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    rates = [float(r["lr"]) for r in read_log(a)]
+    c = load_config(cfg)
+    assert rates == pytest.approx([c.lr_at(t) for t in (1, 2, 3, 4)], rel=1e-3)
+    assert rates[-1] == pytest.approx(1e-5)
+
+
+def test_init_starts_a_new_run_from_weights(tiny_dataset, tmp_path):
+    cfg = write_config(tmp_path, steps=2)
+    data = str(tiny_dataset)
+    src, ft = tmp_path / "src", tmp_path / "ft"
+    assert main(["--config", cfg, "--data", data, "--out", str(src), "--no-progress"]) == 0
+    # the fine-tune at lr -> 0 (1e-12 stays a valid config) must start from src's weights
+    frozen = write_config(tmp_path, name="frozen", steps=2, lr=1e-12)
+    assert main(["--config", frozen, "--data", data, "--out", str(ft), "--init",
+                 str(src / "last.pt"), "--no-progress"]) == 0
+    w0, w1 = weights(src / "last.pt"), weights(ft / "last.pt")
+    assert all(torch.allclose(w0[k].float(), w1[k].float(), atol=1e-6) for k in w0)
+    ck = read_checkpoint(ft / "last.pt")
+    assert ck["step"] == 2 and ck["init"] == {"path": str(src / "last.pt"), "step": 2,
+                                              "config_name": "quick"}
+    # provenance survives a resume; another architecture is refused, naming the file
+    assert main(["--data", data, "--out", str(ft), "--resume", "--steps", "3",
+                 "--no-progress"]) == 0
+    assert read_checkpoint(ft / "last.pt")["init"]["step"] == 2
+    wide = write_config(tmp_path, name="wide", steps=1, width=0.5)
+    assert main(["--config", wide, "--data", data, "--out", str(tmp_path / "w"), "--init",
+                 str(src / "last.pt"), "--no-progress"]) == 2
+    with pytest.raises(CheckpointError, match="same architecture"):
+        train(wide, data, tmp_path / "w2", init=src / "last.pt", progress=False)
 
 
 def test_run_folder_guards(tiny_dataset, tmp_path):
@@ -246,6 +310,11 @@ def test_config_overrides():
 
     cfg = apply_overrides(load_config("cpu_small"), ["lam=0", "gam=0.5", "name=abl"])
     assert (cfg.lam, cfg.gam, cfg.name) == (0.0, 0.5, "abl")
+    # exponents without a dot are strings to YAML 1.1; a number field takes them as numbers
+    cfg = apply_overrides(cfg, ["lr_min=1e-5", "steps=2e3", "name=1e3"])
+    assert (cfg.lr_min, cfg.steps, cfg.name) == (1e-5, 2000, "1e3")
+    with pytest.raises(ConfigError, match="steps must be int"):
+        apply_overrides(cfg, ["steps=1.5e0"])
     with pytest.raises(ConfigError, match="unknown key"):
         apply_overrides(cfg, ["lamda=1"])
     with pytest.raises(ConfigError, match="KEY=VALUE"):
