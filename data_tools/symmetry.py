@@ -363,6 +363,47 @@ def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
     return sym
 
 
+def _sq_dists(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) squared Euclidean distances between the rows of a and b."""
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
+
+
+def _assignment_involution(graph: sp.csr_matrix, query: np.ndarray, base: np.ndarray,
+                           T: np.ndarray) -> np.ndarray:
+    """An involution near a self-map, by one dense minimum-cost assignment over all vertices.
+
+    graph: (n, n) mesh edge graph (edge lengths); query, base: (n, d) spectral embeddings,
+    the map sending v to the vertex whose ``base`` row is nearest ``query[v]``; T: (n,) that
+    map (v -> T[v]). Sending v to j costs ``a[v, j] = g(T v, j) / mean(g) + |query_v -
+    base_j|^2 / mean(|.|^2)``, g the graph geodesic distance: the geodesic term keeps the
+    partner near the map's image on the surface (squared spectral distances saturate a short
+    way off, so alone they let the pairing jump across the shape), the spectral term keeps
+    the map's local confidence. Pairing {v, j} costs ``a[v, j] + a[j, v]`` (symmetric); the
+    minimum-cost permutation under it (``linear_sum_assignment``) is made an involution by
+    :func:`_cut_cycles`. Returns sym: (n,) int64. Dense: a few (n, n) float64 arrays, for
+    meshes up to a few thousand vertices (5000 vertices: 200 MB each, 2-20 s).
+
+    An exact involution cannot follow a map whose images crowd some regions and miss others
+    (on FAUST_r the raw map leaves a quarter of the vertices unhit, and the meshes are not
+    sampled symmetrically); the assignment spreads that mismatch at the least cost instead
+    of leaving it to the last vertices, which a local repair pairs far away.
+    """
+    from scipy.optimize import linear_sum_assignment
+    from scipy.sparse.csgraph import dijkstra
+
+    geod = dijkstra(graph)[np.asarray(T, np.int64)]  # geod[v, j] = g(T v, j)
+    geod /= max(float(geod.mean()), 1e-30)
+    spec = _sq_dists(np.asarray(query, np.float64), np.asarray(base, np.float64))
+    a = geod + spec / max(float(spec.mean()), 1e-30)
+    del geod, spec
+    cost = a + a.T
+    del a
+    r, c = linear_sum_assignment(cost)
+    perm = np.empty(len(cost), np.int64)
+    perm[r] = c
+    return _cut_cycles(perm, lambda i, j: cost[i, j])
+
+
 def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
     """First k eigenpairs of the cotangent Laplacian: ``L phi = lambda M phi``.
 
@@ -530,7 +571,7 @@ def choose_candidate(cands: list[dict], distortion_slack: float = 1.5) -> dict:
 def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 8,
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
                        involution: bool = True, distortion_slack: float = 1.5,
-                       seed: int = 0, return_info: bool = False):
+                       dense_max: int = 8000, seed: int = 0, return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
     V: (n, 3) float64, F: (m, 3) int64, a connected triangle mesh (orientation consistent).
@@ -555,20 +596,26 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        the one with the largest mean geodesic displacement d(s, T s) wins: a partial symmetry
        (legs swapped, an outstretched arm mapped onto itself) is about as isometric as the
        true one, but moves points less;
-    4. the best candidate is upsampled to ``k`` modes and turned into an involution in the
-       spectral embedding (:func:`make_involution`, ``method="local"``: mutual pairs of the
-       map kept, a greedy pass over each vertex's 8 candidates nearest its image, the
-       leftovers repaired by a dense minimum-cost assignment over their neighbourhood).
+    4. the best candidate is upsampled to ``k`` modes (the raw map T) and turned into an
+       involution by one minimum-cost assignment over all vertices, pairing each vertex with
+       one near its image both on the surface and in the spectral embedding
+       (:func:`_assignment_involution`); on meshes above ``dense_max`` vertices, where the
+       dense (n, n) costs do not fit, by :func:`make_involution` (``method="local"``) in the
+       spectral embedding instead.
 
-    Runs in about 5 s on a 5000-vertex mesh with single-threaded BLAS (set
-    ``OPENBLAS_NUM_THREADS=1`` on a loaded machine: multi-threaded OpenBLAS can be 10-100x
-    slower on these small problems when the cores are busy). Known limits (measured on
-    FAUST_r): on the outstretched-arm pose the arms land on the right side but the upper
-    torso and hands stay off (error about 10-15 instead of 3); the head and forearms (near-
-    cylindrical, little spectral detail) carry most of the residual error; the involution
-    step costs about 0.2-0.5 (x100) over the raw map on the good shapes (the earlier greedy
-    pairing: 0.4-1.7), and the repair adds 1-5 s (up to ~20 s on the shapes where the raw map
-    is far from injective).
+    Runs in about 15 s (6-42 s on FAUST_r, TOSCA_r) on a 5000-vertex mesh with single-
+    threaded BLAS (set ``OPENBLAS_NUM_THREADS=1`` on a loaded machine: multi-threaded
+    OpenBLAS can be 10-100x slower on these small problems when the cores are busy).
+
+    Known limits (measured on FAUST_r): on the outstretched-arm pose the arms land on the
+    right side but the upper torso and hands stay off (error about 10-15 instead of 3); the
+    head and forearms (near-cylindrical, little spectral detail) carry most of the residual
+    error. An exact vertex involution costs accuracy where the mesh is not sampled
+    symmetrically: built from the ground truth itself, it errs by about 2 (x100) on the
+    FAUST_r shapes tried (3 on tr_reg_044). The assignment step costs on average 0.46 (x100)
+    over the raw map on FAUST_r and 0.63 on TOSCA_r (the local repair of
+    :func:`make_involution`: 0.65 and 0.80), up to 2-4.7 on the least symmetrically sampled
+    shapes, and takes most of the run time.
     """
     import time as _time
 
@@ -636,7 +683,10 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     T_raw = T
     if involution:
         P = evecs[:, :k]
-        T = make_involution(P @ C, P, k=8, method="local", k_repair=8)
+        if len(V) <= dense_max:
+            T = _assignment_involution(geo.graph, P @ C, P, T)
+        else:
+            T = make_involution(P @ C, P, k=8, method="local", k_repair=8)
     t3 = _time.time()
     if not return_info:
         return T

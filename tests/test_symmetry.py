@@ -103,6 +103,17 @@ def test_given_symmetry_on_faust_r(faust_r_root):
 
 # ----------------------------------------------------------------------------- involution
 
+def _noisy_map(V, F, sym_true, seed=1):
+    """sym_true with a quarter of the vertices sent to a random neighbour of their image."""
+    n = len(V)
+    rng = np.random.default_rng(seed)
+    G = _edge_graph(V, F)
+    T = sym_true.copy()
+    for v in rng.choice(n, n // 4, replace=False):
+        T[v] = rng.choice(G.indices[G.indptr[T[v]]:G.indptr[T[v] + 1]])
+    return T, G
+
+
 def test_make_involution_recovers_a_permutation_and_always_is_one():
     rng = np.random.default_rng(0)
     n = 300
@@ -123,12 +134,7 @@ def test_local_involution_stays_close_to_a_noisy_map(blob):
     images: no vertex paired with a far one, the error about that of the map."""
     V, F, sym_true = blob
     n = len(V)
-    rng = np.random.default_rng(1)
-    G = _edge_graph(V, F)
-    T = sym_true.copy()
-    for v in rng.choice(n, n // 4, replace=False):
-        nb = G.indices[G.indptr[T[v]]:G.indptr[T[v] + 1]]
-        T[v] = rng.choice(nb)
+    T, G = _noisy_map(V, F, sym_true)
     assert len(np.unique(T)) < 0.9 * n
     sym = make_involution(V[T], V, k=8, method="local")
     assert np.array_equal(sym[sym], np.arange(n))
@@ -140,6 +146,50 @@ def test_local_involution_stays_close_to_a_noisy_map(blob):
     assert err_inv <= err_map  # x sqrt(area); here 0.006 against 0.011
     # the exact involution comes back unchanged
     np.testing.assert_array_equal(make_involution(V[sym_true], V, method="local"), sym_true)
+
+
+def test_assignment_involution_stays_close_to_a_noisy_map(blob):
+    """The dense assignment (the pairing step of intrinsic_symmetry) on a map that is not
+    injective: an involution, partners near the map's images, as accurate as the local
+    repair or better, and the exact involution comes back unchanged."""
+    from data_tools.symmetry import _assignment_involution
+
+    V, F, sym_true = blob
+    n = len(V)
+    T, G = _noisy_map(V, F, sym_true)
+    sym = _assignment_involution(G, V[T], V, T)
+    assert sym.dtype == np.int64 and np.array_equal(sym[sym], np.arange(n))
+    assert np.linalg.norm(V[sym] - V[T], axis=1).max() < 4 * G.data.mean()  # no long jumps
+    assert (sym == np.arange(n)).mean() < 0.1
+    err_map, err_inv = _mean_error(V, F, T, sym_true), _mean_error(V, F, sym, sym_true)
+    local = make_involution(V[T], V, k=8, method="local")
+    assert err_inv <= err_map and err_inv <= _mean_error(V, F, local, sym_true)
+    np.testing.assert_array_equal(_assignment_involution(G, V[sym_true], V, sym_true),
+                                  sym_true)
+
+
+def test_assignment_involution_spreads_a_crowded_map_on_faust_r(faust_r_root):
+    """tr_reg_044 is not sampled symmetrically: the ground truth, extended to every vertex,
+    leaves more than half the vertices unhit, so an exact involution must move some partners.
+    The assignment spreads that at least cost (measured 0.039 x sqrt(area)); the local repair
+    pairs its leftovers far away (0.045)."""
+    import igl
+
+    from data_tools.io import read_mesh, read_vts
+    from data_tools.shape import nearest_sample_map
+    from data_tools.symmetry import _assignment_involution
+
+    V, F = read_mesh(faust_r_root / "off" / "tr_reg_044.off")
+    corr = read_vts(faust_r_root / "corres" / "tr_reg_044.vts", n_vertices=len(V))
+    symv = read_vts(faust_r_root / "corres" / "tr_reg_044.sym.vts", n_vertices=len(V))
+    g = symmetry_from_samples(len(V), corr, symv, nearest_sample_map(V, corr))
+    assert (np.bincount(g, minlength=len(V)) == 0).mean() > 0.5
+    Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
+    sym = _assignment_involution(_edge_graph(Vn, F), Vn[g], Vn, g)
+    assert np.array_equal(sym[sym], np.arange(len(V)))
+    err = _mean_error(V, F, sym[corr], symv)
+    err_local = _mean_error(V, F, make_involution(Vn[g], Vn, k=8, method="local")[corr], symv)
+    assert err < 0.041 and err < err_local - 0.004
 
 
 # ----------------------------------------------------------------------------- intrinsic
@@ -154,6 +204,13 @@ def test_intrinsic_recovers_the_known_symmetry(blob):
     assert _mean_error(V, F, sym, sym_true) < 0.05  # x sqrt(area)
     q = symmetry_quality(V, F, sym)
     assert q["distortion"] < 0.05 and q["displacement"] > 0.1
+
+
+def test_intrinsic_falls_back_to_the_local_repair_above_dense_max(blob):
+    V, F, sym_true = blob
+    sym = intrinsic_symmetry(V, F, k=40, dense_max=len(V) - 1)
+    assert np.array_equal(sym[sym], np.arange(len(V)))
+    assert _mean_error(V, F, sym, sym_true) < 0.05
 
 
 def test_intrinsic_prefers_the_candidate_that_moves_points_farthest(blob):
