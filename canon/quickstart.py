@@ -2,7 +2,8 @@
 
 1. prepares a small synthetic-human set with anny (``data_tools.prepare anny``; val and test
    shapes remeshed independently, heat geodesics for them);
-2. trains the CPU preset on it (``canon.train``);
+2. trains the CPU preset on it (``canon.train``; at its constant learning rate: a cosine decay
+   over the 1000 steps measured no better, validation 14.80 vs 14.76);
 3. evaluates the best checkpoint on the synthetic test split and, with ``--faust-r PATH``, on
    FAUST_r 080-099 (prepared with heat geodesics unless ``--geodesics exact``);
 4. writes the reports under ``--out`` and prints the table.
@@ -44,14 +45,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class QuickstartError(RuntimeError):
+    """A step of the quickstart failed (its own message was printed above)."""
+
+
+def _check(rc, what: str) -> None:
+    """Stop the quickstart when a step's ``main`` returned a nonzero exit status."""
+    if rc not in (0, None):
+        raise QuickstartError(f"{what} failed (exit status {rc}); see the message above")
+
+
 def _step(title: str) -> float:
     print(f"\n=== {title}", flush=True)
     return time.time()
 
 
 def main(argv=None) -> int:
-    """Run the quickstart; returns 0 on success."""
+    """Run the quickstart; returns 0 on success, 1 when a step failed."""
     args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except QuickstartError as e:
+        print(f"quickstart: error: {e}", file=sys.stderr)
+        return 1
+
+
+def _run(args) -> int:
+    """The three steps (see the module docstring)."""
     from data_tools.prepare import main as prepare
     from canon.evaluate import main as evaluate
     from canon.train import main as train
@@ -63,27 +83,26 @@ def main(argv=None) -> int:
     t = _step("1/3 prepare synthetic humans")
     data = out / "data" / ("toy" if args.tiny else "anny")
     if args.tiny:
-        prepare(["toy", "--out", str(data), "--count", "6", "--val-count", "2", "--test-count",
-                 "2", "--subdivisions", "2", "--geodesics", "graph", "--seed", str(args.seed),
-                 *quiet])
+        prep_args = ["toy", "--out", str(data), "--count", "6", "--val-count", "2",
+                     "--test-count", "2", "--subdivisions", "2", "--geodesics", "graph",
+                     "--seed", str(args.seed)]
     else:
-        prepare(["anny", "--out", str(data), "--count", str(args.count), "--val-count",
-                 str(args.val_count), "--test-count", str(args.test_count), "--seed",
-                 str(args.seed), "--jobs", str(args.jobs), "--geodesics", args.geodesics,
-                 "--preview", str(out / "anny_preview.png"), *quiet])
+        prep_args = ["anny", "--out", str(data), "--count", str(args.count), "--val-count",
+                     str(args.val_count), "--test-count", str(args.test_count), "--seed",
+                     str(args.seed), "--jobs", str(args.jobs), "--geodesics", args.geodesics,
+                     "--preview", str(out / "anny_preview.png")]
+    _check(prepare(prep_args + quiet), "preparing the synthetic humans")
     print(f"    {time.time() - t:.0f} s")
 
     t = _step("2/3 train")
     run = out / "run"
-    train_args = ["--config", args.config, "--data", str(data), "--out", str(run),
-                  "--seed", str(args.seed), *quiet]
-    if args.tiny:
-        train_args += ["--steps", "6"]
+    steps = 6 if args.tiny else args.steps
+    if (run / "last.pt").is_file():  # the run keeps the config it started with
+        train_args = ["--data", str(data), "--out", str(run), "--resume"]
     else:
-        train_args += ["--steps", str(args.steps)]
-    if (run / "last.pt").is_file():
-        train_args.append("--resume")
-    train(train_args)
+        train_args = ["--config", args.config, "--data", str(data), "--out", str(run),
+                      "--seed", str(args.seed)]
+    _check(train(train_args + ["--steps", str(steps), *quiet]), "training")
     ckpt = run / "best.pt" if (run / "best.pt").is_file() else run / "last.pt"
     print(f"    {time.time() - t:.0f} s")
 
@@ -91,9 +110,9 @@ def main(argv=None) -> int:
     sets = [("synthetic", data)]
     if args.faust_r is not None:
         faust = out / "data" / "faust_r"
-        prepare(["faust_r", "--root", str(args.faust_r), "--out", str(faust), "--jobs",
-                 str(args.jobs), "--geodesics", args.geodesics, "--geodesic-splits", "test",
-                 *quiet])
+        _check(prepare(["faust_r", "--root", str(args.faust_r), "--out", str(faust), "--jobs",
+                        str(args.jobs), "--geodesics", args.geodesics, "--geodesic-splits",
+                        "test", *quiet]), "preparing FAUST_r")
         sets.append(("faust_r", faust))
     rows = []
     for name, folder in sets:
@@ -102,7 +121,7 @@ def main(argv=None) -> int:
                      "--split", "test", *quiet]
         if args.max_pairs:
             eval_args += ["--max-pairs", str(args.max_pairs)]
-        evaluate(eval_args)
+        _check(evaluate(eval_args), f"evaluation on {name}")
         summary = json.loads((report / "summary.json").read_text())
         rows.append((name, summary))
     print(f"    {time.time() - t:.0f} s")
