@@ -244,6 +244,11 @@ def _cut_cycles(perm: np.ndarray, pair_cost) -> np.ndarray:
     return out
 
 
+def _sq_dists(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a), len(b)) squared Euclidean distances between the rows of a and b."""
+    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
+
+
 def _local_pairs(q: np.ndarray, b: np.ndarray, k: int, k_repair: int) -> np.ndarray:
     """``method="local"`` of :func:`make_involution`: mutual pairs of the map kept, the rest
     paired greedily among each vertex's k candidates nearest its image, and what that leaves
@@ -290,7 +295,7 @@ def _local_pairs(q: np.ndarray, b: np.ndarray, k: int, k_repair: int) -> np.ndar
         Up = sym[U]
         U = np.unique(np.concatenate([U, Up[Up >= 0]]))  # closed under the current pairing
         qU, bU = q[U], b[U]
-        D = np.maximum((qU * qU).sum(1)[:, None] + (bU * bU).sum(1)[None, :] - 2 * qU @ bU.T, 0)
+        D = _sq_dists(qU, bU)
         C = D + D.T  # C[a, b] = pair_cost(U[a], U[b]); symmetric, the diagonal = fixed points
         r, c = linear_sum_assignment(C)
         perm = np.empty(len(U), np.int64)
@@ -361,11 +366,6 @@ def make_involution(query: np.ndarray, base: np.ndarray, k: int = 16,
     out = _cut_cycles(perm, pair_cost)
     sym[rest] = rest[out]
     return sym
-
-
-def _sq_dists(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(len(a), len(b)) squared Euclidean distances between the rows of a and b."""
-    return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
 
 
 def _assignment_involution(graph: sp.csr_matrix, query: np.ndarray, base: np.ndarray,

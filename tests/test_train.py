@@ -132,15 +132,21 @@ def test_tiny_run_learns(tiny_dataset, tmp_path):
     assert (run / "last.pt").is_file() and (run / "train.log").is_file()
 
 
-def test_resume_is_exact(tiny_dataset, tmp_path):
-    cfg = write_config(tmp_path, steps=4)
-    data = str(tiny_dataset)
+def straight_and_resumed(cfg, data, tmp_path):
+    """Run ``cfg`` (4 steps) once straight through into a/, once as 2 steps + a resume to 4
+    into b/; returns (a, b)."""
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["--config", cfg, "--data", data, "--out", str(a), "--no-progress"]) == 0
     assert main(["--config", cfg, "--data", data, "--out", str(b), "--steps", "2",
                  "--no-progress"]) == 0
     assert main(["--data", data, "--out", str(b), "--resume", "--steps", "4",
                  "--no-progress"]) == 0
+    return a, b
+
+
+def test_resume_is_exact(tiny_dataset, tmp_path):
+    cfg = write_config(tmp_path, steps=4)
+    a, b = straight_and_resumed(cfg, str(tiny_dataset), tmp_path)
     wa, wb = weights(a / "last.pt"), weights(b / "last.pt")
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     oa = torch.load(a / "last.pt", weights_only=True)["optimizer"]["state"]
@@ -152,13 +158,7 @@ def test_resume_is_exact(tiny_dataset, tmp_path):
 
 def test_cosine_run_logs_its_rate_and_resumes_exactly(tiny_dataset, tmp_path):
     cfg = write_config(tmp_path, steps=4, lr_schedule="cosine", lr_min=1e-5, lr_decay_steps=4)
-    data = str(tiny_dataset)
-    a, b = tmp_path / "a", tmp_path / "b"
-    assert main(["--config", cfg, "--data", data, "--out", str(a), "--no-progress"]) == 0
-    assert main(["--config", cfg, "--data", data, "--out", str(b), "--steps", "2",
-                 "--no-progress"]) == 0
-    assert main(["--data", data, "--out", str(b), "--resume", "--steps", "4",
-                 "--no-progress"]) == 0
+    a, b = straight_and_resumed(cfg, str(tiny_dataset), tmp_path)
     wa, wb = weights(a / "last.pt"), weights(b / "last.pt")
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     rates = [float(r["lr"]) for r in read_log(a)]
