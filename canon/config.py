@@ -68,6 +68,8 @@ class Config:
     lr_schedule: str = "constant"  # LR_SCHEDULES; see lr_at()
     lr_min: float = 0.0          # cosine: the rate reached at lr_decay_steps, kept after
     lr_decay_steps: int = 0      # cosine: steps from lr to lr_min (independent of `steps`)
+    ema_decay: float = 0.0       # > 0: validate and save an exponential moving average of the
+                                 # weights (w_ema <- d w_ema + (1 - d) w each step); 0: off
     steps: int = 100_000
     seed: int = 0
     # -- bookkeeping
@@ -91,6 +93,7 @@ class Config:
             (self.lr_schedule != "cosine" or self.lr_decay_steps >= 1,
              "lr_schedule cosine needs lr_decay_steps >= 1"),
             (0 <= self.lr_min <= self.lr, "0 <= lr_min <= lr"),
+            (0 <= self.ema_decay < 1, f"0 <= ema_decay < 1, got {self.ema_decay!r}"),
             (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
         ]
         for ok, msg in checks:

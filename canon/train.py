@@ -20,6 +20,12 @@ The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the e
 imports, TensorBoard events. Checkpoints are written atomically and load with
 ``torch.load(weights_only=True)`` (:func:`canon.api.load_model`).
 
+Weight averaging (``ema_decay`` > 0, e.g. ``--set ema_decay=0.999``): an exponential moving
+average of the weights is updated after every step; it is what is validated, what
+``best.pt`` / ``last.pt`` hold as ``"model"`` (so evaluation needs nothing else) and what the
+function returns; the training weights travel beside it as ``"train_model"``, so ``--resume``
+continues both exactly.
+
 Validation: mean geodesic error ×100 / sqrt(area(Y)) on the reference samples of a fixed,
 evenly spaced subset of the ``val`` split's pairs, maps by nearest neighbours at full
 resolution; Euclidean distances where a val shape has no geodesic matrix (the log says so).
@@ -31,6 +37,7 @@ DistributedDataParallel (gloo on CPU, nccl on CUDA); each rank draws its own
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import dataclasses
 import logging
@@ -138,6 +145,16 @@ def _init_weights(model: PointNetSeg, path) -> dict:
         raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
     return {"path": str(path), "step": int(src.get("step", -1)),
             "config_name": str(src["config_obj"].name)}
+
+
+@torch.no_grad()
+def _update_average(avg: PointNetSeg, model: PointNetSeg, decay: float) -> None:
+    """One step of the exponential moving average: avg <- decay avg + (1 - decay) model,
+    parameter by parameter (buffers are copied)."""
+    for pa, pm in zip(avg.parameters(), model.parameters()):
+        pa.mul_(decay).add_(pm.detach(), alpha=1.0 - decay)
+    for ba, bm in zip(avg.buffers(), model.buffers()):
+        ba.copy_(bm)
 
 
 def _rng_state() -> dict:
@@ -267,10 +284,15 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     elif init is not None:
         origin = _init_weights(model, init)
         log.info("initialised from %s (step %d of that run)", origin["path"], origin["step"])
+    ema = None  # the averaged copy validated and saved as "model" when cfg.ema_decay > 0
     if ckpt is not None:
         try:
-            model.load_state_dict(ckpt["model"])
+            # an averaging run keeps its training weights apart, as "train_model"
+            model.load_state_dict(ckpt.get("train_model", ckpt["model"]))
             opt.load_state_dict(ckpt["optimizer"])
+            if cfg.ema_decay > 0:
+                ema = copy.deepcopy(model)
+                ema.load_state_dict(ckpt["model"])
         except (RuntimeError, ValueError, KeyError, TypeError) as e:
             raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({e})") from e
         start, best = int(ckpt["step"]), float(ckpt["best_val"])
@@ -280,6 +302,9 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         log.info("resumed %s at step %d (best val %.3f)", out / "last.pt", start, best)
     elif resume:
         log.info("--resume: no %s yet, starting a new run", out / "last.pt")
+    if cfg.ema_decay > 0 and ema is None:
+        ema = copy.deepcopy(model)  # the average starts at the initial (or --init) weights
+    infer = model if ema is None else ema  # what is validated, saved as "model", returned
     net = (torch.nn.parallel.DistributedDataParallel(
         model, device_ids=[device.index] if device.type == "cuda" else None) if ddp else model)
 
@@ -311,8 +336,10 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
 
     def save(name: str, step: int) -> None:
         extra = {} if origin is None else {"init": origin}
+        if ema is not None:
+            extra["train_model"] = model.state_dict()
         save_checkpoint(out / name, {
-            "config": cfg.to_dict(), "arch": model.arch(), "model": model.state_dict(),
+            "config": cfg.to_dict(), "arch": model.arch(), "model": infer.state_dict(),
             "optimizer": opt.state_dict(), "step": step, "best_val": best, "rng": _rng_state(),
             **extra})
 
@@ -331,6 +358,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
             opt.step()
+            if ema is not None:
+                _update_average(ema, model, cfg.ema_decay)
             sums += torch.tensor([float(terms[k].detach()) for k in ("loss", "euc", "lin", "comm")],
                                  dtype=torch.float64)
             n_sum += 1
@@ -350,7 +379,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
             if rank == 0:
                 if do_val:
                     if vpairs:
-                        val = validation_error(model, ds, vpairs, warned)
+                        val = validation_error(infer, ds, vpairs, warned)
                     else:
                         val = float(mean[0])
                     row["val_err"] = f"{val:.4f}"
@@ -378,7 +407,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
             writer.close()
     if ddp:
         dist.barrier()
-    return model
+    return infer
 
 
 def build_parser() -> argparse.ArgumentParser:

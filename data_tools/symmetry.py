@@ -553,25 +553,96 @@ def _distortion(geo: _Geometry, T: np.ndarray, sources: np.ndarray,
 
 # ----------------------------------------------------------------------------- 3. intrinsic
 
-def choose_candidate(cands: list[dict], distortion_slack: float = 1.5) -> dict:
-    """The candidate self-map taken as the symmetry; each has "distortion" and "displacement".
+def choose_candidate(cands: list[dict], distortion_slack: float = 2.0,
+                     displacement_share: float = 0.85, near_identity_share: float = 0.5) -> dict:
+    """The candidate self-map taken as the symmetry; each has "distortion", "displacement"
+    (mean geodesic d(s, T s)) and "orientation" (-1 reversing .. +1 preserving).
 
-    Partial symmetries (legs swapped, an outstretched arm mapped onto itself) are nearly as
-    isometric as the true one, and as orientation-reversing; what sets the true left-right
-    symmetry apart is that it moves every limb to the other side. So: among the candidates
-    within ``distortion_slack`` times the least distortion, the one that moves points
-    farthest. (Tried and reverted: keeping near-identity candidates from setting the bar —
-    it fixed centaur1 and horse14 of TOSCA_r but let head-tail swaps win on most cats.)
+    Three kinds of wrong candidates look good on one score each: the near-identity (a few
+    modes flipped, most points left in place) is the most isometric of all; partial
+    symmetries (legs swapped, an outstretched arm mapped onto itself) are nearly as isometric
+    as the true one and as orientation-reversing, but move points less; and mixtures that
+    move points far but tear the surface are not isometric. So, in order:
+
+    1. orientation-preserving candidates that move points less than ``near_identity_share``
+       of the farthest-moving one are dropped (the near-identity; a left-right symmetry
+       reverses orientation and moves every limb to the other side);
+    2. of the rest, those within ``distortion_slack`` times the least distortion;
+    3. of those, the ones moving points at least ``displacement_share`` of the farthest
+       (partial symmetries fall out here);
+    4. of those, the orientation-reversing ones if any;
+    5. the least distorted of what is left.
+
+    The three shares were chosen on FAUST_r 000-079 and every other TOSCA_r shape
+    (alphabetically) from the coarse candidates' errors against ``*.sym.vts``; the rule the
+    sessions before used (the farthest-moving within 1.5x the least distortion) let the
+    near-identity win on 8 TOSCA_r shapes. Candidates without "orientation" count as
+    reversing.
     """
-    d_min = min(c["distortion"] for c in cands)
-    pool = [c for c in cands if c["distortion"] <= distortion_slack * d_min]
-    return max(pool, key=lambda c: c["displacement"])
+    if not cands:
+        raise ValueError("no candidates to choose from")
+    ori = [c.get("orientation", -1.0) for c in cands]
+    far = max(c["displacement"] for c in cands)
+    keep = [c for c, o in zip(cands, ori)
+            if not (o > 0 and c["displacement"] < near_identity_share * far)] or list(cands)
+    d_min = min(c["distortion"] for c in keep)
+    pool = [c for c in keep if c["distortion"] <= distortion_slack * d_min]
+    far = max(c["displacement"] for c in pool)
+    pool = [c for c in pool if c["displacement"] >= displacement_share * far]
+    pool = [c for c in pool if c.get("orientation", -1.0) < 0] or pool
+    return min(pool, key=lambda c: c["distortion"])
+
+
+def _candidate_patterns(evals: np.ndarray, even: np.ndarray, margin: np.ndarray,
+                        n_candidates: int = 8, degenerate_ratio: float = 1.15,
+                        n_angles: int = 16) -> list[tuple[dict, np.ndarray]]:
+    """Initial functional maps of the candidate symmetries on the first k0 modes.
+
+    evals: (k,) ascending; even, margin: (k0-1,) the parity evidence of modes 1..k0-1.
+    Returns ``[(description, C0 (k0, k0))]``: first up to ``n_candidates`` sign patterns
+    (diagonal C0: the evidence, then its least certain modes flipped, one or two at a time;
+    never the identity), described by {"flipped": [modes]}; then, for every adjacent pair of
+    modes (i, i+1) with lambda_{i+1} / lambda_i < ``degenerate_ratio``, the evidence's signs
+    with that 2x2 block replaced by a reflection [[cos t, sin t], [sin t, -cos t]] for
+    t = 2 pi j / n_angles (j = 1 .. n_angles-1, t != pi), described by {"mixed": [i, i+1],
+    "angle": t}. Near-degenerate eigenfunctions need not be even or odd one by one: the
+    symmetry may map one into a mix of both (measured on FAUST_r's outstretched-arm pose,
+    modes 6 and 7: no sign pattern comes within 7 of the true symmetry there).
+    """
+    k0 = len(even) + 1
+    base = np.where(even, 1.0, -1.0)
+    order = np.argsort(margin)
+    flips = [()]
+    weak = order[:4]
+    for r in (1, 2):
+        flips += sorted(itertools.combinations(weak, r), key=lambda c: margin[list(c)].sum())
+    out = []
+    for fl in flips:
+        s = base.copy()
+        s[list(fl)] *= -1
+        if (s > 0).all():
+            continue  # the identity is never a candidate
+        out.append(({"flipped": [int(i) + 1 for i in fl]}, np.diag(np.concatenate([[1.0], s]))))
+        if len(out) >= n_candidates:
+            break
+    for i in range(1, k0 - 1):
+        if not evals[i] > 0 or evals[i + 1] / evals[i] >= degenerate_ratio:
+            continue
+        for j in range(1, n_angles):
+            t = 2 * np.pi * j / n_angles
+            if 2 * j == n_angles:
+                continue  # t = pi is the sign pattern diag(-1, 1)
+            C0 = np.diag(np.concatenate([[1.0], base]))
+            C0[i:i + 2, i:i + 2] = [[np.cos(t), np.sin(t)], [np.sin(t), -np.cos(t)]]
+            out.append(({"flipped": [], "mixed": [i, i + 1], "angle": float(t)}, C0))
+    return out
 
 
 def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 8,
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
-                       involution: bool = True, distortion_slack: float = 1.5,
-                       dense_max: int = 8000, seed: int = 0, return_info: bool = False):
+                       involution: bool = True, distortion_slack: float = 2.0,
+                       degenerate_ratio: float = 1.15, dense_max: int = 8000, seed: int = 0,
+                       return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
     V: (n, 3) float64, F: (m, 3) int64, a connected triangle mesh (orientation consistent).
@@ -588,14 +659,18 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        sign of each mode is read from descriptors: HKS/WKS (invariant under the symmetry) have
        energy only on even modes, their triple products ``n . (grad f x grad g)`` (which an
        orientation-reversing map negates) only on odd modes (:func:`_parity_evidence`);
-    3. the least certain signs are flipped to make up to ``n_candidates`` candidate sign
-       patterns (never the identity); each is upsampled by a symmetric ZoomOut (functional
-       map projected onto the nearest orthogonal involution at every step) to ``k_coarse``
-       modes and scored by isometric distortion and displacement (graph geodesics from 32
-       sources); among the candidates within ``distortion_slack`` times the least distortion,
-       the one with the largest mean geodesic displacement d(s, T s) wins: a partial symmetry
-       (legs swapped, an outstretched arm mapped onto itself) is about as isometric as the
-       true one, but moves points less;
+    3. candidates (:func:`_candidate_patterns`): the least certain signs flipped, up to
+       ``n_candidates`` sign patterns (never the identity), and, for each pair of adjacent
+       modes whose eigenvalues lie within ``degenerate_ratio`` of each other, the evidence
+       with that 2x2 block replaced by reflections at 15 angles (the symmetry may mix
+       near-degenerate modes); each is upsampled by a symmetric ZoomOut (functional map
+       projected onto the nearest orthogonal involution at every step) to ``k_coarse`` modes
+       and scored by isometric distortion, displacement (graph geodesics from 32 sources) and
+       orientation; :func:`choose_candidate` drops the near-identity, keeps those within
+       ``distortion_slack`` times the least distortion that move points nearly as far as the
+       farthest (partial symmetries — legs swapped, an outstretched arm mapped onto itself —
+       are about as isometric as the true one but move points less), prefers the
+       orientation-reversing ones, and takes the least distorted;
     4. the best candidate is upsampled to ``k`` modes (the raw map T) and turned into an
        involution by one minimum-cost assignment over all vertices, pairing each vertex with
        one near its image both on the surface and in the spectral embedding
@@ -603,19 +678,19 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        dense (n, n) costs do not fit, by :func:`make_involution` (``method="local"``) in the
        spectral embedding instead.
 
-    Runs in about 15 s (6-42 s on FAUST_r, TOSCA_r) on a 5000-vertex mesh with single-
-    threaded BLAS (set ``OPENBLAS_NUM_THREADS=1`` on a loaded machine: multi-threaded
-    OpenBLAS can be 10-100x slower on these small problems when the cores are busy).
+    Runs in about 20 s (9-45 s on FAUST_r, TOSCA_r, two at a time on 2 cores) on a
+    5000-vertex mesh with single-threaded BLAS (set ``OPENBLAS_NUM_THREADS=1`` on a loaded
+    machine: multi-threaded OpenBLAS can be 10-100x slower on these small problems when the
+    cores are busy).
 
-    Known limits (measured on FAUST_r): on the outstretched-arm pose the arms land on the
-    right side but the upper torso and hands stay off (error about 10-15 instead of 3); the
-    head and forearms (near-cylindrical, little spectral detail) carry most of the residual
-    error. An exact vertex involution costs accuracy where the mesh is not sampled
-    symmetrically: built from the ground truth itself, it errs by about 2 (x100) on the
-    FAUST_r shapes tried (3 on tr_reg_044). The assignment step costs on average 0.46 (x100)
-    over the raw map on FAUST_r and 0.63 on TOSCA_r (the local repair of
-    :func:`make_involution`: 0.65 and 0.80), up to 2-4.7 on the least symmetrically sampled
-    shapes, and takes most of the run time.
+    Known limits (measured on FAUST_r, TOSCA_r): on FAUST's outstretched-arm pose no candidate
+    comes close on some shapes (error 6-11 instead of ~3); the head and forearms
+    (near-cylindrical, little spectral detail) carry most of the residual error. An exact
+    vertex involution costs accuracy where the mesh is not sampled symmetrically: built from
+    the ground truth itself, it errs by about 2 (x100) on the FAUST_r shapes tried (3 on
+    tr_reg_044). The assignment step costs on average 0.47 (x100)
+    over the raw map on FAUST_r and 0.64 on TOSCA_r, up to 2-4.7 on the least symmetrically
+    sampled shapes, and takes most of the run time.
     """
     import time as _time
 
@@ -638,22 +713,7 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     t1 = _time.time()
     even, margin = _parity_evidence(geo, k0)
     base = np.where(even, 1.0, -1.0)
-
-    # candidate sign patterns: the evidence, then flips of its least certain modes
-    order = np.argsort(margin)
-    flips = [()]
-    weak = order[:4]
-    for r in (1, 2):
-        flips += sorted(itertools.combinations(weak, r), key=lambda c: margin[list(c)].sum())
-    patterns = []
-    for fl in flips:
-        s = base.copy()
-        s[list(fl)] *= -1
-        if (s > 0).all():
-            continue  # the identity is never a candidate
-        patterns.append((fl, s))
-        if len(patterns) >= n_candidates:
-            break
+    patterns = _candidate_patterns(geo.evals, even, margin, n_candidates, degenerate_ratio)
     rng = np.random.default_rng(seed)
     sources = rng.choice(len(V), size=min(32, len(V)), replace=False)
     sub = np.sort(rng.choice(len(V), size=min(n_sub, len(V)), replace=False))
@@ -663,10 +723,9 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     evecs = geo.evecs
     Ps = evecs[sub]
     cands = []
-    for fl, s in patterns:
-        s_full = np.concatenate([[1.0], s])
+    for desc, C0 in patterns:
         # coarse symmetric ZoomOut on a vertex subsample, then extended to every vertex
-        Ts = _nn(Ps[:, :k0] * s_full, Ps[:, :k0])
+        Ts = _nn(Ps[:, :k0] @ C0, Ps[:, :k0])
         C = None
         for kk in list(range(k0 + 4, k_coarse, 4)) + [k_coarse]:
             A = Ps[:, :kk]
@@ -675,8 +734,8 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
         T = sub[_nn(evecs[:, :k_coarse] @ C, Ps[:, :k_coarse])]
         ori = _orientation_score(geo, T)
         dist, disp = _distortion(geo, T, sources, D1)
-        cands.append({"flipped": [int(i) + 1 for i in fl], "orientation": ori,
-                      "distortion": dist, "displacement": disp, "T": T})
+        cands.append({**desc, "orientation": ori, "distortion": dist, "displacement": disp,
+                      "T": T})
     best = choose_candidate(cands, distortion_slack)
     t2 = _time.time()
     T, C = _zoomout(best["T"], evecs, geo.M, k_coarse, k, 4)
@@ -693,6 +752,7 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     info = {
         "signs": [1] + [int(x) for x in base],
         "flipped": best["flipped"],
+        "mixed": best.get("mixed"), "angle": best.get("angle"),
         "candidates": [{k_: v for k_, v in c.items() if k_ != "T"} for c in cands],
         "orientation": _orientation_score(geo, T),
         "time": {"eigen": t1 - t0, "candidates": t2 - t1, "refine": t3 - t2},

@@ -213,17 +213,19 @@ def test_intrinsic_falls_back_to_the_local_repair_above_dense_max(blob):
     assert _mean_error(V, F, sym, sym_true) < 0.05
 
 
-def test_intrinsic_prefers_the_candidate_that_moves_points_farthest(blob):
-    """A partial symmetry (one limb mapped onto itself) is about as isometric as the true one;
-    among the nearly-least-distorted candidates the choice is the largest displacement."""
+def test_intrinsic_takes_the_candidate_choose_candidate_picks(blob):
+    """The map returned comes from the candidate :func:`choose_candidate` picks among the
+    scored ones, and that candidate reverses orientation."""
+    from data_tools.symmetry import choose_candidate
+
     V, F, _ = blob
     sym, info = intrinsic_symmetry(V, F, k=40, return_info=True)
     cands = info["candidates"]
     assert all(c["displacement"] >= 0 for c in cands)
-    d_min = min(c["distortion"] for c in cands)
-    pool = [c for c in cands if c["distortion"] <= 1.5 * d_min]
-    chosen = next(c for c in cands if c["flipped"] == info["flipped"])
-    assert chosen in pool and chosen["displacement"] == max(c["displacement"] for c in pool)
+    chosen = choose_candidate(cands)
+    assert (chosen["flipped"], chosen.get("mixed"), chosen.get("angle")) == \
+        (info["flipped"], info["mixed"], info["angle"])
+    assert chosen["orientation"] < 0
 
 
 def test_intrinsic_rejects_bad_meshes(blob):
@@ -270,11 +272,57 @@ def test_intrinsic_on_one_faust_r_shape(faust_r_root, tmp_path):
     assert err < 0.06 and ident > 0.2
 
 
-def test_the_candidate_moving_points_farthest_among_the_isometric_wins():
+def test_choose_candidate_rejects_the_near_identity_and_partial_symmetries():
+    """Scores as measured on FAUST_r / TOSCA_r candidates (distortion, displacement,
+    orientation): each wrong kind wins on one score, the true symmetry on none alone."""
     from data_tools.symmetry import choose_candidate
 
-    partial = {"name": "partial", "distortion": 0.028, "displacement": 0.20}
-    true = {"name": "true", "distortion": 0.034, "displacement": 0.42}
-    bent = {"name": "far but not isometric", "distortion": 0.2, "displacement": 0.5}
+    def cand(name, dist, disp, ori):
+        return {"name": name, "distortion": dist, "displacement": disp, "orientation": ori}
+
+    # outstretched-arm pose: the partial symmetry is the most isometric
+    partial = cand("partial", 0.028, 0.20, -0.7)
+    true = cand("true", 0.034, 0.42, -0.7)
+    bent = cand("far but not isometric", 0.2, 0.5, -0.2)
     assert choose_candidate([partial, true, bent])["name"] == "true"
     assert choose_candidate([partial, bent])["name"] == "partial"
+    # centaur1: the near-identity is the most isometric of all and preserves orientation
+    near_id = cand("near-identity", 0.013, 0.016, 0.8)
+    true = cand("true", 0.022, 0.286, -0.76)
+    half = cand("half", 0.024, 0.133, -0.34)
+    assert choose_candidate([near_id, half, true])["name"] == "true"
+    # of two nearly true candidates, the less distorted; orientation-reversing first
+    a, b = cand("a", 0.034, 0.42, -0.7), cand("b", 0.040, 0.44, -0.6)
+    assert choose_candidate([b, a])["name"] == "a"
+    rot = cand("rotation", 0.030, 0.48, 0.7)
+    assert choose_candidate([rot, b])["name"] == "b"
+    # only orientation-preserving candidates: still one of them; no orientation: reversing
+    assert choose_candidate([rot])["name"] == "rotation"
+    assert choose_candidate([{"distortion": 0.03, "displacement": 0.4}])["distortion"] == 0.03
+    with pytest.raises(ValueError, match="no candidates"):
+        choose_candidate([])
+
+
+def test_candidate_patterns_mix_near_degenerate_modes():
+    """Sign patterns never include the identity; near-degenerate adjacent modes also get
+    2x2 reflection blocks; every initial map is an orthogonal involution."""
+    from data_tools.symmetry import _candidate_patterns
+
+    even = np.array([True, False, True, True, False, True, False])  # modes 1..7
+    margin = np.array([5.0, 4.0, 0.1, 3.0, 0.2, 2.0, 0.3])
+    separated = np.array([0.0, 1, 2, 4, 8, 16, 32, 64, 128])
+    pats = _candidate_patterns(separated, even, margin, n_candidates=8)
+    assert len(pats) == 8  # the evidence, then single and double flips of the weakest modes
+    assert all("mixed" not in d for d, _ in pats)
+    assert pats[0][0]["flipped"] == [] and pats[1][0]["flipped"] == [3]  # least certain first
+    evals = separated.copy()
+    evals[6] = 60.0  # modes 6 and 7 nearly degenerate (64 / 60 < 1.15)
+    pats = _candidate_patterns(evals, even, margin, n_candidates=8)
+    mixed = [(d, C0) for d, C0 in pats if "mixed" in d]
+    assert len(mixed) == 14 and all(d["mixed"] == [6, 7] for d, _ in mixed)
+    for d, C0 in pats:
+        assert C0.shape == (8, 8)
+        assert np.allclose(C0, C0.T) and np.allclose(C0 @ C0, np.eye(8))
+        assert not np.allclose(C0, np.eye(8))
+    angles = sorted(d["angle"] for d, _ in mixed)
+    assert np.pi not in angles and len(set(np.round(angles, 6))) == 14

@@ -319,3 +319,32 @@ def test_config_overrides():
         apply_overrides(cfg, ["lamda=1"])
     with pytest.raises(ConfigError, match="KEY=VALUE"):
         apply_overrides(cfg, ["lam"])
+
+
+def test_weight_averaging_validates_saves_and_resumes_the_average(tiny_dataset, tmp_path):
+    """ema_decay > 0: "model" is the running average of the training weights ("train_model"),
+    validation scores it, and a resumed run continues both bit for bit."""
+    decay = 0.5
+    cfg = write_config(tmp_path, steps=4, ema_decay=decay)
+    a, b = straight_and_resumed(cfg, str(tiny_dataset), tmp_path)
+    ca, cb = read_checkpoint(a / "last.pt"), read_checkpoint(b / "last.pt")
+    for key in ("model", "train_model"):
+        assert all(torch.equal(ca[key][k], cb[key][k]) for k in ca[key])
+    assert any(not torch.equal(ca["model"][k], ca["train_model"][k]) for k in ca["model"])
+    # the average by hand: from the initial weights, over the 4 steps' training weights
+    steps = []
+    for n in (1, 2, 3, 4):
+        out = tmp_path / f"s{n}"
+        assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(out),
+                     "--steps", str(n), "--no-progress"]) == 0
+        steps.append(read_checkpoint(out / "last.pt")["train_model"])
+    c = load_config(cfg)
+    torch.manual_seed(c.seed)
+    avg = PointNetSeg(k=c.k, width=c.width, norm=c.norm).state_dict()
+    for w in steps:
+        avg = {k: decay * avg[k] + (1 - decay) * w[k] for k in avg}
+    assert all(torch.allclose(avg[k], ca["model"][k], atol=1e-6) for k in avg)
+    # best.pt holds the average that scored best; evaluation loads it like any checkpoint
+    assert isinstance(load_model(a / "best.pt"), PointNetSeg)
+    with pytest.raises(ConfigError, match="ema_decay"):
+        load_config(write_config(tmp_path, name="bad", ema_decay=1.0))
