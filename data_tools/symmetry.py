@@ -491,6 +491,63 @@ class _Geometry:
         return (self.G @ X).reshape(3, m, -1).transpose(1, 0, 2)  # (m, 3, d)
 
 
+def _descriptors(geo: _Geometry, n_desc: int = 8) -> np.ndarray:
+    """(n, 2 n_desc) HKS and WKS, each centred and of unit L2 norm (mass matrix): functions
+    any intrinsic symmetry preserves."""
+    D = np.hstack([_hks(geo.evals, geo.evecs, n_desc), _wks(geo.evals, geo.evecs, n_desc)])
+    D = D - (geo.M @ D).sum(0) / geo.mass.sum()
+    return D / np.sqrt((geo.M @ D ** 2).sum(0))
+
+
+def _orientation_operators(geo: _Geometry, k: int, n_desc: int = 8) -> list[np.ndarray]:
+    """For each descriptor f of :func:`_descriptors`, the (k, k) matrix of the operator
+    g -> <n x grad f, grad g> in the first k eigenfunctions (A_ij = integral of
+    phi_i <n x grad f, grad phi_j>, per face), scaled to unit Frobenius norm.
+
+    An orientation-reversing symmetry T preserves f and negates n x grad f, so its
+    functional map C anticommutes with every such operator: C A = -A C (the orientation term
+    of Ren, Poulenard, Wonka and Ovsjanikov, "Continuous and orientation-preserving
+    correspondences via functional maps", 2018, with the sign for a reversing map).
+    """
+    D = _descriptors(geo, n_desc)
+    H = np.cross(geo.N[:, :, None], geo.grad(D), axisa=1, axisb=1, axisc=1)  # (m, 3, d)
+    P = geo.evecs[:, :k]
+    Gp = geo.grad(P)                                     # (m, 3, k)
+    Pf = P[geo.F].mean(1) * geo.dA[:, None]              # (m, k): face value x face area
+    ops = []
+    for j in range(D.shape[1]):
+        A = Pf.T @ np.einsum("mc,mck->mk", H[:, :, j], Gp)
+        ops.append(A / max(np.linalg.norm(A), 1e-30))
+    return ops
+
+
+class _ReversingFit:
+    """C = argmin ||C - Z||^2 + w sum_f ||C A_f + A_f C||^2 for (kk, kk) Z: the functional map
+    nearest a ZoomOut step's that anticommutes with the orientation operators (a linear
+    system in vec(C), factored once per size kk)."""
+
+    def __init__(self, ops: list[np.ndarray], weight: float):
+        self.ops, self.weight, self._lu = ops, weight, {}
+
+    def __call__(self, Z: np.ndarray) -> np.ndarray:
+        from scipy.linalg import lu_factor, lu_solve
+
+        kk = len(Z)
+        if self.weight <= 0:
+            return Z
+        if kk not in self._lu:
+            eye = np.eye(kk)
+            system = np.eye(kk * kk)
+            for A in self.ops:
+                A = A[:kk, :kk]
+                # (half) the Hessian of ||CA + AC||^2 in column-major vec(C)
+                system += self.weight * (np.kron(A @ A.T, eye) + np.kron(A, A)
+                                         + np.kron(A.T, A.T) + np.kron(eye, A.T @ A))
+            self._lu[kk] = lu_factor(system)
+        c = lu_solve(self._lu[kk], Z.reshape(-1, order="F"))
+        return c.reshape(kk, kk, order="F")
+
+
 def _parity_evidence(geo: _Geometry, k0: int, n_desc: int = 8):
     """Evidence per mode 1..k0-1 that the eigenfunction is even under the symmetry.
 
@@ -502,9 +559,7 @@ def _parity_evidence(geo: _Geometry, k0: int, n_desc: int = 8):
     ``(even (k0-1,) bool, margin (k0-1,))``.
     """
     evals, evecs, M = geo.evals, geo.evecs, geo.M
-    D = np.hstack([_hks(evals, evecs, n_desc), _wks(evals, evecs, n_desc)])
-    D = D - (M @ D).sum(0) / geo.mass.sum()
-    D = D / np.sqrt((M @ D ** 2).sum(0))
+    D = _descriptors(geo, n_desc)
     Gd = geo.grad(D)
     H = np.cross(geo.N[:, :, None], Gd, axisa=1, axisb=1, axisc=1)
     iu = np.triu_indices(D.shape[1], 1)
@@ -641,8 +696,8 @@ def _candidate_patterns(evals: np.ndarray, even: np.ndarray, margin: np.ndarray,
 def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 8,
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
                        involution: bool = True, distortion_slack: float = 2.0,
-                       degenerate_ratio: float = 1.15, dense_max: int = 8000, seed: int = 0,
-                       return_info: bool = False):
+                       degenerate_ratio: float = 1.15, orientation_weight: float = 10.0,
+                       dense_max: int = 8000, seed: int = 0, return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
     V: (n, 3) float64, F: (m, 3) int64, a connected triangle mesh (orientation consistent).
@@ -663,10 +718,14 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        ``n_candidates`` sign patterns (never the identity), and, for each pair of adjacent
        modes whose eigenvalues lie within ``degenerate_ratio`` of each other, the evidence
        with that 2x2 block replaced by reflections at 15 angles (the symmetry may mix
-       near-degenerate modes); each is upsampled by a symmetric ZoomOut (functional map
-       projected onto the nearest orthogonal involution at every step) to ``k_coarse`` modes
-       and scored by isometric distortion, displacement (graph geodesics from 32 sources) and
-       orientation; :func:`choose_candidate` drops the near-identity, keeps those within
+       near-degenerate modes); each is upsampled by a symmetric, orientation-aware ZoomOut
+       to ``k_coarse`` modes: at every step the functional map is pulled towards
+       anticommuting with the operators ``g -> <n x grad f, grad g>`` of the HKS/WKS
+       descriptors f (weight ``orientation_weight``, :class:`_ReversingFit`; without it,
+       from even the ground truth's first 8-12 modes the upsampling drifts to an
+       orientation-preserving map on FAUST's outstretched-arm pose), then projected onto the
+       nearest orthogonal involution; each is scored by isometric distortion, displacement
+       (graph geodesics from 32 sources) and orientation; :func:`choose_candidate` drops the near-identity, keeps those within
        ``distortion_slack`` times the least distortion that move points nearly as far as the
        farthest (partial symmetries — legs swapped, an outstretched arm mapped onto itself —
        are about as isometric as the true one but move points less), prefers the
@@ -683,14 +742,15 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     machine: multi-threaded OpenBLAS can be 10-100x slower on these small problems when the
     cores are busy).
 
-    Known limits (measured on FAUST_r, TOSCA_r): on FAUST's outstretched-arm pose no candidate
-    comes close on some shapes (error 6-11 instead of ~3); the head and forearms
+    Known limits (measured on FAUST_r, TOSCA_r): the last ZoomOut (``k_coarse`` -> ``k``, no
+    orientation term) can spoil a good coarse map (tr_reg_061: 2.9 -> 7.1); a few shapes
+    still get a wrong, orientation-reversing symmetry (cat9); the head and forearms
     (near-cylindrical, little spectral detail) carry most of the residual error. An exact
     vertex involution costs accuracy where the mesh is not sampled symmetrically: built from
     the ground truth itself, it errs by about 2 (x100) on the FAUST_r shapes tried (3 on
-    tr_reg_044). The assignment step costs on average 0.47 (x100)
-    over the raw map on FAUST_r and 0.64 on TOSCA_r, up to 2-4.7 on the least symmetrically
-    sampled shapes, and takes most of the run time.
+    tr_reg_044). The assignment step costs on average 0.51 (x100) over the raw map on
+    FAUST_r and 0.62 on TOSCA_r, up to 2-4.7 on the least symmetrically sampled shapes, and
+    takes most of the run time.
     """
     import time as _time
 
@@ -722,6 +782,8 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     D1 = dijkstra(geo.graph, indices=sources)
     evecs = geo.evecs
     Ps = evecs[sub]
+    fit = _ReversingFit(_orientation_operators(geo, k_coarse) if orientation_weight > 0 else [],
+                        orientation_weight)
     cands = []
     for desc, C0 in patterns:
         # coarse symmetric ZoomOut on a vertex subsample, then extended to every vertex
@@ -729,7 +791,7 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
         C = None
         for kk in list(range(k0 + 4, k_coarse, 4)) + [k_coarse]:
             A = Ps[:, :kk]
-            C = _project_involution(np.linalg.solve(A.T @ A, A.T @ A[Ts]))
+            C = _project_involution(fit(np.linalg.solve(A.T @ A, A.T @ A[Ts])))
             Ts = _nn(A @ C, A)
         T = sub[_nn(evecs[:, :k_coarse] @ C, Ps[:, :k_coarse])]
         ori = _orientation_score(geo, T)
@@ -981,6 +1043,10 @@ def main(argv=None) -> int:
                         "involution")
     p.add_argument("--k", type=int, default=100, help="eigenfunctions (default 100)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--raw", action="store_true",
+                   help="write the refined map as computed, without the step that makes it an "
+                        "exact involution (closer to the true symmetry on meshes that are not "
+                        "sampled symmetrically; the printed involution share says how far)")
     args = p.parse_args(argv)
     if args.benchmark:
         for d in args.benchmark:
@@ -999,7 +1065,8 @@ def main(argv=None) -> int:
     V, F = _read_any_mesh(args.mesh)
     t = time.time()
     try:
-        sym, info = intrinsic_symmetry(V, F, k=args.k, seed=args.seed, return_info=True)
+        sym, info = intrinsic_symmetry(V, F, k=args.k, seed=args.seed, return_info=True,
+                                       involution=not args.raw)
     except ValueError as e:
         raise SystemExit(f"error: {args.mesh}: {e}")
     out = args.out or args.mesh.with_suffix(".sym.txt")

@@ -326,3 +326,63 @@ def test_candidate_patterns_mix_near_degenerate_modes():
         assert not np.allclose(C0, np.eye(8))
     angles = sorted(d["angle"] for d, _ in mixed)
     assert np.pi not in angles and len(set(np.round(angles, 6))) == 14
+
+
+def test_a_reflection_anticommutes_with_the_orientation_operators(blob):
+    """On a mirror-symmetric mesh the exact reflection's functional map C satisfies
+    C A = -A C for every orientation operator A (n x grad f . grad); the identity does not."""
+    from data_tools.symmetry import _Geometry, _orientation_operators
+
+    V, F, sym = blob
+    geo = _Geometry(V, F, 24)
+    P = geo.evecs[:, :20]
+    C = P.T @ (geo.M @ P[sym])
+    ops = _orientation_operators(geo, 20)
+    assert len(ops) == 16 and all(A.shape == (20, 20) for A in ops)
+    anti = [np.linalg.norm(C @ A + A @ C) for A in ops]  # each A has unit norm
+    assert max(anti) < 0.1
+    assert min(np.linalg.norm(2 * A) for A in ops) == pytest.approx(2.0)
+
+
+def test_reversing_fit_solves_its_least_squares_problem():
+    """_ReversingFit returns the minimiser of ||C - Z||^2 + w sum ||CA + AC||^2 (zero
+    gradient), pulls C towards anticommuting as w grows, and is the identity map at w = 0."""
+    from data_tools.symmetry import _ReversingFit
+
+    rng = np.random.default_rng(0)
+    ops = [a / np.linalg.norm(a) for a in rng.standard_normal((3, 6, 6))]
+    Z = rng.standard_normal((6, 6))
+    assert np.array_equal(_ReversingFit(ops, 0.0)(Z), Z)
+    w = 3.0
+    C = _ReversingFit(ops, w)(Z)
+    grad = (C - Z) + w * sum((C @ A + A @ C) @ A.T + A.T @ (C @ A + A @ C) for A in ops)
+    assert np.abs(grad).max() < 1e-10
+    viol = [sum(np.linalg.norm(c @ A + A @ c) for A in ops)
+            for c in (Z, C, _ReversingFit(ops, 100.0)(Z))]
+    assert viol[0] > viol[1] > viol[2]
+    fit = _ReversingFit(ops, w)
+    assert np.allclose(fit(Z[:4, :4]), _ReversingFit([A[:4, :4] for A in ops], w)(Z[:4, :4]))
+    assert sorted(fit._lu) == [4]  # one factorisation per size
+
+
+def test_intrinsic_works_without_the_orientation_term(blob):
+    V, F, sym_true = blob
+    sym = intrinsic_symmetry(V, F, k=40, orientation_weight=0.0)
+    assert np.array_equal(sym[sym], np.arange(len(V)))
+    assert _mean_error(V, F, sym, sym_true) < 0.05
+
+
+def test_cli_raw_writes_the_map_before_the_involution_step(blob, tmp_path, capsys):
+    from data_tools.io import write_mesh
+
+    V, F, sym_true = blob
+    mesh = tmp_path / "blob.off"
+    write_mesh(mesh, V, F)
+    out = tmp_path / "raw.txt"
+    assert main([str(mesh), "-o", str(out), "--k", "40", "--raw"]) == 0
+    raw = np.loadtxt(out, dtype=np.int64)
+    assert raw.shape == (len(V),) and raw.min() >= 0 and raw.max() < len(V)
+    expected = intrinsic_symmetry(V, F, k=40, involution=False)
+    assert np.array_equal(raw, expected)
+    assert _mean_error(V, F, raw, sym_true) < 0.05
+    assert "involution" in capsys.readouterr().out
