@@ -697,7 +697,8 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
                        involution: bool = True, distortion_slack: float = 2.0,
                        degenerate_ratio: float = 1.15, orientation_weight: float = 10.0,
-                       dense_max: int = 8000, seed: int = 0, return_info: bool = False):
+                       final_steps: tuple = (4, 10), dense_max: int = 8000, seed: int = 0,
+                       return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
     V: (n, 3) float64, F: (m, 3) int64, a connected triangle mesh (orientation consistent).
@@ -730,26 +731,27 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        farthest (partial symmetries — legs swapped, an outstretched arm mapped onto itself —
        are about as isometric as the true one but move points less), prefers the
        orientation-reversing ones, and takes the least distorted;
-    4. the best candidate is upsampled to ``k`` modes (the raw map T) and turned into an
+    4. the best candidate is upsampled to ``k`` modes by a plain symmetric ZoomOut, once per
+       step size in ``final_steps``, keeping the least distorted result (the raw map T), and
+       turned into an
        involution by one minimum-cost assignment over all vertices, pairing each vertex with
        one near its image both on the surface and in the spectral embedding
        (:func:`_assignment_involution`); on meshes above ``dense_max`` vertices, where the
        dense (n, n) costs do not fit, by :func:`make_involution` (``method="local"``) in the
        spectral embedding instead.
 
-    Runs in about 20 s (9-45 s on FAUST_r, TOSCA_r, two at a time on 2 cores) on a
+    Runs in about 15 s (11-44 s on FAUST_r, TOSCA_r, two at a time on 2 cores) on a
     5000-vertex mesh with single-threaded BLAS (set ``OPENBLAS_NUM_THREADS=1`` on a loaded
     machine: multi-threaded OpenBLAS can be 10-100x slower on these small problems when the
     cores are busy).
 
-    Known limits (measured on FAUST_r, TOSCA_r): the last ZoomOut (``k_coarse`` -> ``k``, no
-    orientation term) can spoil a good coarse map (tr_reg_061: 2.9 -> 7.1); a few shapes
-    still get a wrong, orientation-reversing symmetry (cat9); the head and forearms
+    Known limits (measured on FAUST_r, TOSCA_r): a few shapes still get a wrong,
+    orientation-reversing symmetry (cat9, cat5); the head and forearms
     (near-cylindrical, little spectral detail) carry most of the residual error. An exact
     vertex involution costs accuracy where the mesh is not sampled symmetrically: built from
     the ground truth itself, it errs by about 2 (x100) on the FAUST_r shapes tried (3 on
-    tr_reg_044). The assignment step costs on average 0.51 (x100) over the raw map on
-    FAUST_r and 0.62 on TOSCA_r, up to 2-4.7 on the least symmetrically sampled shapes, and
+    tr_reg_044). The assignment step costs on average 0.50 (x100) over the raw map on
+    FAUST_r and 0.61 on TOSCA_r, up to 2-4.7 on the least symmetrically sampled shapes, and
     takes most of the run time.
     """
     import time as _time
@@ -800,7 +802,10 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
                       "T": T})
     best = choose_candidate(cands, distortion_slack)
     t2 = _time.time()
-    T, C = _zoomout(best["T"], evecs, geo.M, k_coarse, k, 4)
+    # the last upsampling can drift (tr_reg_061: coarse 3.4 -> 7.1 with steps of 4, 2.4 with
+    # steps of 10); the schedules' results are compared by distortion, as the candidates are
+    finals = [_zoomout(best["T"], evecs, geo.M, k_coarse, k, step) for step in final_steps]
+    T, C = min(finals, key=lambda TC: _distortion(geo, TC[0], sources, D1)[0])
     T_raw = T
     if involution:
         P = evecs[:, :k]
