@@ -532,9 +532,9 @@ class _ReversingFit:
     def __call__(self, Z: np.ndarray) -> np.ndarray:
         from scipy.linalg import lu_factor, lu_solve
 
-        kk = len(Z)
         if self.weight <= 0:
             return Z
+        kk = len(Z)
         if kk not in self._lu:
             eye = np.eye(kk)
             system = np.eye(kk * kk)
@@ -629,9 +629,9 @@ def choose_candidate(cands: list[dict], distortion_slack: float = 2.0,
     5. the least distorted of what is left.
 
     The three shares were chosen on FAUST_r 000-079 and every other TOSCA_r shape
-    (alphabetically) from the coarse candidates' errors against ``*.sym.vts``; the rule the
-    sessions before used (the farthest-moving within 1.5x the least distortion) let the
-    near-identity win on 8 TOSCA_r shapes. Candidates without "orientation" count as
+    (alphabetically) from the coarse candidates' errors against ``*.sym.vts``; the earlier
+    rule (the farthest-moving within 1.5x the least distortion) let the near-identity win on
+    8 TOSCA_r shapes. Candidates without "orientation" count as
     reversing.
     """
     if not cands:
@@ -661,8 +661,8 @@ def _candidate_patterns(evals: np.ndarray, even: np.ndarray, margin: np.ndarray,
     with that 2x2 block replaced by a reflection [[cos t, sin t], [sin t, -cos t]] for
     t = 2 pi j / n_angles (j = 1 .. n_angles-1, t != pi), described by {"mixed": [i, i+1],
     "angle": t}. Near-degenerate eigenfunctions need not be even or odd one by one: the
-    symmetry may map one into a mix of both (measured on FAUST_r's outstretched-arm pose,
-    modes 6 and 7: no sign pattern comes within 7 of the true symmetry there).
+    symmetry may map one into a mix of both (on FAUST_r's outstretched-arm pose the ground
+    truth mixes modes 6 and 7, and no sign pattern got below an error of 7 there).
     """
     k0 = len(even) + 1
     base = np.where(even, 1.0, -1.0)
