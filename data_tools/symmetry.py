@@ -631,20 +631,22 @@ def choose_candidate(cands: list[dict], distortion_slack: float = 2.0,
     The three shares were chosen on FAUST_r 000-079 and every other TOSCA_r shape
     (alphabetically) from the coarse candidates' errors against ``*.sym.vts``; the earlier
     rule (the farthest-moving within 1.5x the least distortion) let the near-identity win on
-    8 TOSCA_r shapes. Candidates without "orientation" count as
-    reversing.
+    8 TOSCA_r shapes. Candidates without "orientation" count as reversing.
     """
     if not cands:
         raise ValueError("no candidates to choose from")
-    ori = [c.get("orientation", -1.0) for c in cands]
+
+    def orientation(c):
+        return c.get("orientation", -1.0)
+
     far = max(c["displacement"] for c in cands)
-    keep = [c for c, o in zip(cands, ori)
-            if not (o > 0 and c["displacement"] < near_identity_share * far)] or list(cands)
+    keep = [c for c in cands if not (orientation(c) > 0 and
+                                     c["displacement"] < near_identity_share * far)] or list(cands)
     d_min = min(c["distortion"] for c in keep)
     pool = [c for c in keep if c["distortion"] <= distortion_slack * d_min]
     far = max(c["displacement"] for c in pool)
     pool = [c for c in pool if c["displacement"] >= displacement_share * far]
-    pool = [c for c in pool if c.get("orientation", -1.0) < 0] or pool
+    pool = [c for c in pool if orientation(c) < 0] or pool
     return min(pool, key=lambda c: c["distortion"])
 
 
@@ -726,16 +728,15 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
        from even the ground truth's first 8-12 modes the upsampling drifts to an
        orientation-preserving map on FAUST's outstretched-arm pose), then projected onto the
        nearest orthogonal involution; each is scored by isometric distortion, displacement
-       (graph geodesics from 32 sources) and orientation; :func:`choose_candidate` drops the near-identity, keeps those within
-       ``distortion_slack`` times the least distortion that move points nearly as far as the
-       farthest (partial symmetries — legs swapped, an outstretched arm mapped onto itself —
+       (graph geodesics from 32 sources) and orientation; :func:`choose_candidate` drops the
+       near-identity, keeps those within ``distortion_slack`` times the least distortion that
+       move points nearly as far as the farthest (partial symmetries — legs swapped, an outstretched arm mapped onto itself —
        are about as isometric as the true one but move points less), prefers the
        orientation-reversing ones, and takes the least distorted;
     4. the best candidate is upsampled to ``k`` modes by a plain symmetric ZoomOut, once per
        step size in ``final_steps``, keeping the least distorted result (the raw map T), and
-       turned into an
-       involution by one minimum-cost assignment over all vertices, pairing each vertex with
-       one near its image both on the surface and in the spectral embedding
+       turned into an involution by one minimum-cost assignment over all vertices, pairing
+       each vertex with one near its image both on the surface and in the spectral embedding
        (:func:`_assignment_involution`); on meshes above ``dense_max`` vertices, where the
        dense (n, n) costs do not fit, by :func:`make_involution` (``method="local"``) in the
        spectral embedding instead.
