@@ -77,7 +77,8 @@ def template_reflection(points: np.ndarray, axis: int = 0, center: float | None 
 # ----------------------------------------------------------------------------- 2. given
 
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
-                          ref_map: np.ndarray, points: np.ndarray | None = None) -> np.ndarray:
+                          ref_map: np.ndarray, points: np.ndarray | None = None,
+                          faces: np.ndarray | None = None, dense_max: int = 8000) -> np.ndarray:
     """Extend a symmetry given on reference samples to every vertex.
 
     n: number of vertices; corr: (s,) vertex of each sample (``-1`` = missing); sym_samples:
@@ -93,10 +94,21 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     half an edge); on TOSCA_r 54% and 5.9e-3 (``python -m data_tools.symmetry --given-stats
     DIR`` measures it).
 
-    With ``points`` (n, 3), the result is made an exact involution instead: vertices are
-    paired greedily so that each one's partner stays near its given counterpart
-    (:func:`make_involution` on positions; ``-1`` entries stay ``-1``). That moves the
-    counterpart of some sample vertices by about an edge.
+    With ``points`` (n, 3) and ``faces`` (m, 3), the result is made an exact involution
+    instead (``-1`` entries stay ``-1``), by one minimum-cost assignment over the vertices
+    that have a counterpart (:func:`_given_assignment_involution`): sending a sample vertex
+    to j costs the graph geodesic distances from j to its samples' given counterparts, any
+    other vertex to j the distance from j to its extended counterpart. An exact involution
+    cannot keep every given counterpart where a mesh is not sampled symmetrically (FAUST_r
+    tr_reg_028 has ~440 more vertices on one side than on the other), so some vertices
+    must be paired within one side; the assignment puts that where it costs least. Against
+    the given ``*.sym.vts`` it errs on the samples by 1.86 (x100, / sqrt(area), graph
+    geodesics) on FAUST_r on average, worst tr_reg_028 3.31, and by 1.13 on TOSCA_r, worst
+    michael9 4.19 (the greedy pairing on positions used before: 3.42, worst 7.74; 1.60, worst
+    4.95), and on FAUST_r's other vertices, against their extended counterpart, by 4.62
+    (greedy 7.93). Dense: (n, n) float64 costs, 5-20 s on a 5000-vertex mesh; above
+    ``dense_max`` vertices (or without ``faces``) the vertices are paired greedily on
+    positions instead (:func:`make_involution`, ``method="greedy"``).
     """
     corr = np.asarray(corr, np.int64)
     sym_samples = np.asarray(sym_samples, np.int64)
@@ -115,14 +127,47 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     P = np.asarray(points, np.float64)
     if P.shape != (n, 3):
         raise ValueError(f"points has shape {P.shape}, expected ({n}, 3)")
-    ok = np.flatnonzero(sym >= 0)
-    # pair only among vertices whose counterpart exists (both ends)
-    ok = ok[sym[ok] >= 0]
+    ok = np.flatnonzero(sym >= 0)  # pair only among vertices whose counterpart exists
     out = np.full(n, -1, np.int64)
-    if len(ok):
-        local = make_involution(P[sym[ok]], P[ok], k=8, method="greedy")
-        out[ok] = ok[local]
+    if len(ok) == 0:
+        return out
+    if faces is not None and len(ok) <= dense_max:
+        graph = _edge_graph(P, np.asarray(faces, np.int64))
+        out[ok] = ok[_given_assignment_involution(graph, ok, corr, sym_samples, sym)]
+    else:
+        out[ok] = ok[make_involution(P[sym[ok]], P[ok], k=8, method="greedy")]
     return out
+
+
+def _given_assignment_involution(graph: sp.csr_matrix, ok: np.ndarray, corr: np.ndarray,
+                                 sym_samples: np.ndarray, sym: np.ndarray) -> np.ndarray:
+    """Pair the vertices ``ok`` (m,) into an involution that keeps given counterparts.
+
+    graph: (n, n) mesh edge graph; corr, sym_samples: (s,) each sample's vertex and its given
+    counterpart (``-1`` = missing); sym: (n,) the extension (counterpart of the nearest
+    sample). Sending vertex ok[a] to ok[b] costs ``sum_s g(ok[b], sym_samples[s])`` over the
+    samples s on ok[a] with a counterpart, or, for a vertex carrying none, ``g(ok[b],
+    sym[ok[a]])`` (g the graph geodesic distance); :func:`_pair_by_assignment` pairs them.
+    Returns (m,) int64, indices into ``ok``: an involution.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    n = graph.shape[0]
+    has = (corr >= 0) & (sym_samples >= 0)
+    targets, inv = np.unique(np.concatenate([sym_samples[has], sym[ok]]), return_inverse=True)
+    D = dijkstra(graph, indices=targets)[:, ok]  # (u, m): g(target, ok[b])
+    row = np.full(n, -1, np.int64)
+    row[ok] = np.arange(len(ok))
+    a = np.zeros((len(ok), len(ok)))
+    carried = np.zeros(len(ok), bool)
+    s_rows = row[corr[has]]
+    s_keep = s_rows >= 0  # samples whose vertex is itself in ok
+    np.add.at(a, s_rows[s_keep], D[inv[:has.sum()][s_keep]])
+    carried[s_rows[s_keep]] = True
+    rest = np.flatnonzero(~carried)
+    a[rest] = D[inv[has.sum():][rest]]
+    del D
+    return _pair_by_assignment(a)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -388,7 +433,6 @@ def _assignment_involution(graph: sp.csr_matrix, query: np.ndarray, base: np.nda
     sampled symmetrically); the assignment spreads that mismatch at the least cost instead
     of leaving it to the last vertices, which a local repair pairs far away.
     """
-    from scipy.optimize import linear_sum_assignment
     from scipy.sparse.csgraph import dijkstra
 
     geod = dijkstra(graph)[np.asarray(T, np.int64)]  # geod[v, j] = g(T v, j)
@@ -396,8 +440,19 @@ def _assignment_involution(graph: sp.csr_matrix, query: np.ndarray, base: np.nda
     spec = _sq_dists(np.asarray(query, np.float64), np.asarray(base, np.float64))
     a = geod + spec / max(float(spec.mean()), 1e-30)
     del geod, spec
+    return _pair_by_assignment(a)
+
+
+def _pair_by_assignment(a: np.ndarray) -> np.ndarray:
+    """Involution from directed costs a: (m, m), a[i, j] the cost of sending i to j.
+
+    Pairing {i, j} costs ``a[i, j] + a[j, i]`` (a fixed point i: ``2 a[i, i]``); the
+    minimum-cost permutation under that symmetric cost (``linear_sum_assignment``) is cut
+    into pairs by :func:`_cut_cycles`. Returns (m,) int64; holds one more (m, m) float64.
+    """
+    from scipy.optimize import linear_sum_assignment
+
     cost = a + a.T
-    del a
     r, c = linear_sum_assignment(cost)
     perm = np.empty(len(cost), np.int64)
     perm[r] = c
@@ -749,11 +804,13 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
     Known limits (measured on FAUST_r, TOSCA_r): a few shapes still get a wrong,
     orientation-reversing symmetry (cat9, cat5); the head and forearms
     (near-cylindrical, little spectral detail) carry most of the residual error. An exact
-    vertex involution costs accuracy where the mesh is not sampled symmetrically: built from
-    the ground truth itself, it errs by about 2 (x100) on the FAUST_r shapes tried (3 on
-    tr_reg_044). The assignment step costs on average 0.50 (x100) over the raw map on
-    FAUST_r and 0.61 on TOSCA_r, up to 2-4.7 on the least symmetrically sampled shapes, and
-    takes most of the run time.
+    vertex involution costs accuracy where the mesh is not sampled symmetrically (FAUST_r
+    tr_reg_028 has ~440 more vertices on one side than on the other): built from the ground
+    truth itself (:func:`symmetry_from_samples` with faces), it errs by 1.86 (x100) on the
+    FAUST_r samples on average, 3.31 on tr_reg_028. The assignment step costs on average
+    0.50 (x100) over the raw map on FAUST_r and 0.61 on TOSCA_r, up to 2-4.7 on the least
+    symmetrically sampled shapes (the vertices it pairs far from their image lie on the side
+    with more vertices), and takes most of the run time.
     """
     import time as _time
 
@@ -992,21 +1049,42 @@ def given_stats(root: Path, out=sys.stdout) -> dict:
     from .io import read_mesh, read_vts
     from .shape import nearest_sample_map
 
-    fr, md = [], []
+    fr, md, es, eo, names = [], [], [], [], []
     for off, vts, symf in _dataset_shapes(root):
+        names.append(off.stem)
         V, F = read_mesh(off)
         corr = read_vts(vts, n_vertices=len(V))
         symv = read_vts(symf, n_vertices=len(V), length=len(corr))
-        sym = symmetry_from_samples(len(V), corr, symv, nearest_sample_map(V, corr))
-        st = involution_stats(sym, V / np.sqrt(igl.doublearea(V, F).sum() / 2))
+        ref_map = nearest_sample_map(V, corr)
+        sym = symmetry_from_samples(len(V), corr, symv, ref_map)
+        Vn = V / np.sqrt(igl.doublearea(V, F).sum() / 2)
+        st = involution_stats(sym, Vn)
         fr.append(st["fraction"])
         md.append(st["mean_dist"])
+        # the exact involution prepared datasets store, against the given counterparts on
+        # the samples and against the extension on the other vertices
+        inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V, faces=F)
+        G = _edge_graph(Vn, F)
+        ok = (corr >= 0) & (symv >= 0)
+        es.append(100 * _geodesic_pairs(G, inv[corr[ok]], symv[ok], limit=0.15).mean())
+        other = np.setdiff1d(np.flatnonzero(sym >= 0), corr[corr >= 0])
+        line = f"  {off.stem}: involution error {es[-1]:.2f} on the samples"
+        if len(other):  # on TOSCA_r every vertex is a sample
+            eo.append(100 * _geodesic_pairs(G, inv[other], sym[other], limit=0.15).mean())
+            line += f", {eo[-1]:.2f} on the other vertices"
+        print(line, file=out, flush=True)
     res = {"shapes": len(fr), "fraction": float(np.mean(fr)), "min_fraction": float(np.min(fr)),
-           "mean_dist": float(np.mean(md))}
+           "mean_dist": float(np.mean(md)), "involution_error_samples": float(np.mean(es)),
+           "involution_error_others": float(np.mean(eo)) if eo else None,
+           "worst": names[int(np.argmax(es))], "worst_error": float(np.max(es))}
     print(f"{Path(root).name}: given symmetry extended to all vertices: sym[sym[v]] == v for "
           f"{100 * res['fraction']:.1f}% of vertices on average (worst shape "
           f"{100 * res['min_fraction']:.1f}%), mean |P[sym[sym[v]]] - P[v]| = "
-          f"{res['mean_dist']:.2e} sqrt(area)", file=out)
+          f"{res['mean_dist']:.2e} sqrt(area); made an exact involution it errs by "
+          f"{res['involution_error_samples']:.2f} (x100, / sqrt(area), graph geodesics) on "
+          f"the samples (worst {res['worst']} {res['worst_error']:.2f})"
+          + (f" and by {res['involution_error_others']:.2f} on the other vertices (against "
+             "their extended counterpart)" if eo else ""), file=out)
     return res
 
 

@@ -231,12 +231,66 @@ def _vts_folder(root, icosphere, n_shapes=3, bad=None):
 def test_vts_source_without_split_file(tmp_path, icosphere):
     samples = _vts_folder(tmp_path / "raw", icosphere)
     prepare.main(["vts", "--root", str(tmp_path / "raw"), "--out", str(tmp_path / "d"),
-                  "--no-progress"])
+                  "--symmetry", "none", "--no-progress"])
     ds = PreparedDataset(tmp_path / "d")
     assert ds.splits == {"test": ["shape0", "shape1", "shape2"]}
     s = ds.shape("shape1")
     np.testing.assert_array_equal(s.corr, samples)
     assert s.ref_map[samples[4]] == 4 and s.sym is None
+    assert ds.manifest["symmetry"] == {"method": "none"}
+
+
+def _pear(icosphere):
+    """The icosphere bent into a mirror-symmetric pear (x -> -x its only symmetry)."""
+    from data_tools.sources.toy import icosphere as make
+
+    V, F = make(3)
+    P = V * [1.0, 1.7, 0.8]
+    P[:, 1] += 0.8 * np.exp(-((V - [0, 1, 0]) ** 2).sum(1) / 0.15)
+    P[:, 2] += 0.5 * np.exp(-((V - [0, 0.3, 1]) ** 2).sum(1) / 0.25)
+    P[:, 0] *= 1 + 0.3 * V[:, 1]
+    return P, F
+
+
+def test_vts_source_computes_the_symmetry_when_none_is_given(tmp_path, icosphere):
+    """No corres/*.sym.vts: auto computes the intrinsic symmetry of every mesh (recorded in
+    the manifest); a folder where only some shapes have one is refused, naming the file."""
+    from data_tools.symmetry import template_reflection
+
+    V, F = _pear(icosphere)
+    raw = tmp_path / "raw"
+    (raw / "off").mkdir(parents=True)
+    (raw / "corres").mkdir()
+    samples = np.arange(0, len(V), 3)
+    for i in range(2):
+        write_mesh(raw / "off" / f"shape{i}.off", V * (1 + 0.1 * i), F)
+        write_vts(raw / "corres" / f"shape{i}.vts", samples)
+    prepare.main(["vts", "--root", str(raw), "--out", str(tmp_path / "d"), "--no-progress"])
+    ds = PreparedDataset(tmp_path / "d")
+    assert ds.manifest["symmetry"]["method"] == "intrinsic"
+    assert ds.manifest["params"]["symmetry"] == "intrinsic"
+    truth, _ = template_reflection(V, axis=0, center=0.0)
+    for name in ("shape0", "shape1"):
+        sym = ds.shape(name).sym
+        assert np.array_equal(sym[sym], np.arange(len(V)))
+        assert np.mean(sym == truth) > 0.8  # the mirror, not the identity
+    sym_vts = raw / "corres" / "shape0.sym.vts"
+    write_vts(sym_vts, truth[samples])
+    with pytest.raises(SystemExit, match=r"shape1\.sym\.vts: missing, while 1 of the 2"):
+        prepare.main(["vts", "--root", str(raw), "--out", str(tmp_path / "e"), "--no-progress"])
+    with pytest.raises(SystemExit, match=r"shape1\.sym\.vts: missing \(1 of the 2 shapes"):
+        prepare.main(["vts", "--root", str(raw), "--out", str(tmp_path / "e"),
+                      "--symmetry", "given", "--no-progress"])
+    # a mesh the intrinsic method cannot handle: the error names it and how to go on
+    sym_vts.unlink()
+    write_mesh(raw / "off" / "shape1.off", np.concatenate([V, V + [5.0, 0, 0]]),
+               np.concatenate([F, F + len(V)]))
+    from data_tools.io import MeshWarning
+
+    with pytest.warns(MeshWarning, match="2 connected components"), \
+            pytest.raises(ShapeFileError, match=r"shape1\.off: no intrinsic symmetry \(mesh has "
+                                                r"2 connected components.*--symmetry none"):
+        prepare.main(["vts", "--root", str(raw), "--out", str(tmp_path / "e"), "--no-progress"])
 
 
 @pytest.mark.parametrize("bad, message", [("range", "the mesh's vertex count"),
@@ -264,10 +318,12 @@ def test_faust_r(tmp_path, faust_r_root):
 
 
 def test_tosca_r(tmp_path, tosca_r_root):
+    # splits and classes only (the given symmetry's assignment, ~10 s a shape, is covered on
+    # FAUST_r above and by test_symmetry.py)
     prepare.main(["tosca_r", "--root", str(tosca_r_root), "--out", str(tmp_path / "t"),
-                  "--jobs", "2", "--no-progress"])
+                  "--jobs", "2", "--symmetry", "none", "--no-progress"])
     ds = PreparedDataset(tmp_path / "t")
-    assert len(ds.names()) == 76
+    assert len(ds.names()) == 76 and ds.manifest["symmetry"] == {"method": "none"}
     classes = {ds.shape_class(n) for n in ds.names()}
     assert classes == {"cat", "centaur", "david", "dog", "horse", "michael", "victoria", "wolf"}
     pairs = ds.pairs("test")

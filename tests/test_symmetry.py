@@ -80,6 +80,61 @@ def test_symmetry_from_samples_extends_through_the_nearest_sample():
         symmetry_from_samples(5, corr, sym_samples[:2], ref_map)
 
 
+def test_given_involution_keeps_the_given_counterparts(blob):
+    """Made an exact involution with the mesh's faces (one geodesic assignment), the given
+    symmetry keeps more of the given counterparts than the greedy pairing on positions
+    (measured: 86% vs 75% of the samples, mean error 0.0048 vs 0.0090), and vertices whose
+    nearest sample has no counterpart stay -1."""
+    from data_tools.shape import nearest_sample_map
+
+    V, F, sym_true = blob
+    n = len(V)
+    rng = np.random.default_rng(0)
+    corr = rng.choice(n, size=n // 2, replace=True)  # samples with repeats, as on FAUST_r
+    given = sym_true[corr]
+    ref_map = nearest_sample_map(V, corr)
+    dense = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F)
+    greedy = symmetry_from_samples(n, corr, given, ref_map, points=V)
+    assert np.array_equal(dense[dense], np.arange(n))
+    assert np.mean(dense[corr] == given) > 0.8 > np.mean(greedy[corr] == given)
+    assert _mean_error(V, F, dense[corr], given) < 0.7 * _mean_error(V, F, greedy[corr], given)
+    # a mesh above dense_max falls back to the greedy pairing
+    assert np.array_equal(symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F,
+                                                dense_max=n - 1), greedy)
+    missing = given.copy()
+    missing[:20] = -1
+    part = symmetry_from_samples(n, corr, missing, ref_map, points=V, faces=F)
+    ext = symmetry_from_samples(n, corr, missing, ref_map)
+    assert (part < 0).any() and np.array_equal(part < 0, ext < 0)
+    have = np.flatnonzero(part >= 0)
+    assert np.array_equal(part[part[have]], have)
+
+
+def test_given_stats_scores_the_stored_involution(blob, tmp_path):
+    """--given-stats on a folder whose sym.vts is the exact mirror: the extension is an
+    involution on the sampled vertices, and the stored involution errs little."""
+    import io
+
+    from data_tools.io import write_mesh, write_vts
+    from data_tools.symmetry import given_stats
+
+    V, F, sym_true = blob
+    (tmp_path / "off").mkdir()
+    (tmp_path / "corres").mkdir()
+    samples = np.arange(0, len(V), 2)
+    for i in range(2):
+        write_mesh(tmp_path / "off" / f"pear{i}.off", V * (1 + 0.1 * i), F)
+        write_vts(tmp_path / "corres" / f"pear{i}.vts", samples)
+        write_vts(tmp_path / "corres" / f"pear{i}.sym.vts", sym_true[samples])
+    buf = io.StringIO()
+    res = given_stats(tmp_path, out=buf)
+    assert res["shapes"] == 2 and 0.2 < res["fraction"] < 1.0  # measured 0.35
+    # measured 0.68 and 2.99 (x100): the extension off the samples is off by about an edge
+    assert res["involution_error_samples"] < 1.0 and res["involution_error_others"] < 5.0
+    assert res["worst"] in ("pear0", "pear1")
+    assert "pear1: involution error" in buf.getvalue()
+
+
 def test_given_symmetry_on_faust_r(faust_r_root):
     from data_tools.io import read_mesh, read_vts
     from data_tools.shape import nearest_sample_map
@@ -96,9 +151,10 @@ def test_given_symmetry_on_faust_r(faust_r_root):
     st = involution_stats(sym, V / np.sqrt(igl.doublearea(V, F).sum() / 2))
     assert 0.2 < st["fraction"] < 1.0 and st["mean_dist"] < 0.03  # near, not exactly, one
     assert (sym == np.arange(len(V))).mean() < 0.1  # not the identity
-    inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V)
+    inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V, faces=F)
     assert np.array_equal(inv[inv], np.arange(len(V)))
-    assert _mean_error(V, F, inv[corr], symv) < 0.04
+    # measured 0.0158 (graph geodesics); the greedy pairing on positions errs by 0.031
+    assert _mean_error(V, F, inv[corr], symv) < 0.02
 
 
 # ----------------------------------------------------------------------------- involution

@@ -14,9 +14,13 @@ Sources:
 - ``tosca_r``: classes from the name prefix, correspondences only within a class; every shape
   in ``test`` (TOSCA_r has no learning split of its own).
 
-The symmetry is the given ``*.sym.vts`` on samples, extended to every vertex through
-:func:`data_tools.symmetry.symmetry_from_samples` and made an exact involution (vertices
-paired greedily so that each partner stays near its given counterpart).
+The symmetry (``--symmetry``): ``given`` is the ``*.sym.vts`` on samples, extended to every
+vertex through :func:`data_tools.symmetry.symmetry_from_samples` and made an exact
+involution (one minimum-cost assignment on graph geodesics: each sample vertex paired near
+its samples' given counterparts, every other vertex near its nearest sample's counterpart);
+``intrinsic`` computes it from each mesh alone (:func:`data_tools.symmetry.intrinsic_symmetry`,
+about 15 s per 5000-vertex mesh); ``none`` stores none; ``auto`` (default) takes ``given``
+when every shape has a ``*.sym.vts`` and ``intrinsic`` when none has.
 """
 from __future__ import annotations
 
@@ -34,7 +38,11 @@ from . import Plan, ShapeTask
 
 # how the given sample symmetry becomes a per-vertex involution; part of every shape's input
 # key, so a change here rebuilds the shapes (their geodesic matrices stay: same meshes)
-SYM_EXTENSION = "nearest-sample, greedy involution on positions"
+SYM_EXTENSION = "nearest-sample, geodesic assignment involution"
+# the intrinsic method's version, part of the input key of the shapes whose symmetry it computes:
+# bump it whenever intrinsic_symmetry's result changes
+SYM_INTRINSIC = "intrinsic v5: sign/mixed-mode candidates, orientation-aware ZoomOut, assignment"
+SYMMETRY_CHOICES = ("auto", "given", "intrinsic", "none")
 
 HELP = "a folder of off/*.off + corres/*.vts (presets: faust_r, tosca_r)"
 HELPS = {
@@ -58,6 +66,10 @@ def add_arguments(parser) -> None:
                         help="JSON {split: [names]} (vts only; default: all shapes in 'test')")
     parser.add_argument("--classes", choices=["none", "prefix"], default=None,
                         help="group shapes into classes by name prefix (default per preset)")
+    parser.add_argument("--symmetry", choices=SYMMETRY_CHOICES, default="auto",
+                        help="self-symmetry maps: the given corres/*.sym.vts, computed from each "
+                             "mesh (intrinsic, ~15 s a shape), or none; auto: given when every "
+                             "shape has a .sym.vts, intrinsic when none has")
 
 
 def class_of(name: str) -> str:
@@ -101,9 +113,12 @@ def _sample_file(root: Path, cls: str) -> Path | None:
     return None
 
 
-def build_shape(name: str, root: str, cls: str) -> Shape:
-    """Read one shape of a vts folder (mesh, samples, symmetry) into a :class:`Shape`."""
-    from ..symmetry import symmetry_from_samples
+def build_shape(name: str, root: str, cls: str, symmetry: str = "given") -> Shape:
+    """Read one shape of a vts folder (mesh, samples, symmetry) into a :class:`Shape`.
+
+    symmetry: ``"given"`` (the ``*.sym.vts`` when present), ``"intrinsic"`` or ``"none"``.
+    """
+    from ..symmetry import intrinsic_symmetry, symmetry_from_samples
 
     root = Path(root)
     V, F = read_mesh(root / "off" / f"{name}.off")
@@ -118,11 +133,37 @@ def build_shape(name: str, root: str, cls: str) -> Shape:
     ref_map = nearest_sample_map(V, corr)
     sym = None
     sym_path = root / "corres" / f"{name}.sym.vts"
-    if sym_path.is_file():
+    if symmetry == "given" and sym_path.is_file():
         sym_samples = read_vts(sym_path, n_vertices=n, length=len(corr))
-        sym = symmetry_from_samples(n, corr, sym_samples, ref_map, points=V)
+        sym = symmetry_from_samples(n, corr, sym_samples, ref_map, points=V, faces=F)
+    elif symmetry == "intrinsic":
+        try:
+            sym = intrinsic_symmetry(V, F)
+        except ValueError as e:  # e.g. a mesh in several pieces
+            raise ShapeFileError(root / "off" / f"{name}.off",
+                                 f"no intrinsic symmetry ({e}); prepare with --symmetry none "
+                                 "or give corres/*.sym.vts") from e
     return Shape(name=name, points=V.astype(np.float32), faces=F, corr=corr, ref_map=ref_map,
                  sym=sym, area=mesh_area(V, F), cls=cls)
+
+
+def _symmetry_method(root: Path, names: list[str], choice: str) -> str:
+    """``--symmetry`` resolved for a folder: auto is given when every shape in ``names`` has
+    a ``corres/NAME.sym.vts``, intrinsic when none has; a given choice needs every file."""
+    missing = [n for n in names if not (root / "corres" / f"{n}.sym.vts").is_file()]
+    if choice == "auto":
+        if missing and len(missing) < len(names):
+            raise ShapeFileError(root / "corres" / f"{missing[0]}.sym.vts",
+                                 f"missing, while {len(names) - len(missing)} of the "
+                                 f"{len(names)} shapes have a .sym.vts; add it, or choose "
+                                 "--symmetry intrinsic (computed for every shape) or "
+                                 "--symmetry none")
+        return "intrinsic" if missing else "given"
+    if choice == "given" and missing:
+        raise ShapeFileError(root / "corres" / f"{missing[0]}.sym.vts",
+                             f"missing ({len(missing)} of the {len(names)} shapes lack "
+                             "one); --symmetry given needs a .sym.vts for every shape")
+    return choice
 
 
 def _file_bytes(*paths: Path) -> list[bytes]:
@@ -140,22 +181,34 @@ def plan(args) -> Plan:
     split_of = {n: s for s, ns in splits.items() for n in ns}
     params = {"root": str(root), "classes": classes, "splits": "preset" if args.split_file is None
               else str(args.split_file)}
+    method = _symmetry_method(root, [n for n in names if n in split_of],
+                              getattr(args, "symmetry", "auto"))
+    params["symmetry"] = method
+    how = {"given": SYM_EXTENSION, "intrinsic": SYM_INTRINSIC, "none": "none"}[method]
     tasks = []
     for name in names:
         if name not in split_of:
             continue
         cls = class_of(name) if classes == "prefix" else ""
         c = root / "corres"
-        files = _file_bytes(root / "off" / f"{name}.off", c / f"{name}.vts", c / f"{name}.sym.vts")
-        key = input_key(source, name, cls, SYM_EXTENSION, *files)
+        inputs = [root / "off" / f"{name}.off", c / f"{name}.vts"]
+        files = _file_bytes(*inputs, *([c / f"{name}.sym.vts"] if method == "given" else []))
+        key = input_key(source, name, cls, how, *files)
         tasks.append(ShapeTask(name=name, split=split_of[name], key=key, cls=cls,
-                               build=partial(build_shape, name, str(root), cls)))
-    has_sym = all((root / "corres" / f"{t.name}.sym.vts").is_file() for t in tasks)
-    symmetry = ({"method": "given", "from": "corres/*.sym.vts",
-                 "extension": "each vertex takes the counterpart of its nearest sample; then "
-                              "vertices are paired greedily so that sym is an exact "
-                              "involution with each partner near that counterpart"}
-                if has_sym else {"method": "none"})
+                               build=partial(build_shape, name, str(root), cls, method)))
+    symmetry = {
+        "given": {"method": "given", "from": "corres/*.sym.vts",
+                  "extension": "each vertex takes the counterpart of its nearest sample; then "
+                               "one minimum-cost assignment on graph geodesics pairs the "
+                               "vertices into an exact involution, sample vertices near "
+                               "their samples' given counterparts, the others near that "
+                               "extended counterpart"},
+        "intrinsic": {"method": "intrinsic", "version": SYM_INTRINSIC,
+                      "how": "data_tools.symmetry.intrinsic_symmetry on each mesh alone: an "
+                             "orientation-reversing functional map refined to an exact "
+                             "vertex involution"},
+        "none": {"method": "none"},
+    }[method]
     return Plan(tasks=tasks, splits=splits, pairing="class" if classes == "prefix" else "all",
                 params=params, symmetry=symmetry,
                 eval_splits=tuple(s for s in ("val", "test") if s in splits))
