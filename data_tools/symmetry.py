@@ -1069,7 +1069,7 @@ def given_stats(root: Path, out=sys.stdout) -> dict:
         es.append(100 * _geodesic_pairs(G, inv[corr[ok]], symv[ok], limit=0.15).mean())
         other = np.setdiff1d(np.flatnonzero(sym >= 0), corr[corr >= 0])
         line = f"  {off.stem}: involution error {es[-1]:.2f} on the samples"
-        if len(other):  # on TOSCA_r every vertex is a sample
+        if len(other):  # on some TOSCA_r shapes every vertex is a sample
             eo.append(100 * _geodesic_pairs(G, inv[other], sym[other], limit=0.15).mean())
             line += f", {eo[-1]:.2f} on the other vertices"
         print(line, file=out, flush=True)
