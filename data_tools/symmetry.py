@@ -1041,6 +1041,34 @@ def run_benchmark(roots, limit: int | None = None, jobs: int = 1, out=sys.stdout
     return rows
 
 
+def _side_counts(graph: sp.csr_matrix, anchors: np.ndarray, sym: np.ndarray,
+                 n_anchors: int = 200, margin: float = 0.02) -> tuple[int, int]:
+    """How many vertices lie on each side of a symmetry (an exact one has equal counts on a
+    symmetrically sampled mesh). graph: (n, n) edge graph, unit-area scale; anchors: vertices
+    with a counterpart; sym: (n,) the counterpart of each vertex (-1: none).
+
+    Side function h(v) = mean over anchors a of g(v, a) - g(sym v, a) (each anchor's term
+    signed so they all agree with the first), g graph geodesics: antisymmetric under the
+    symmetry; vertices with h < -margin and h > margin are counted. Returns (left, right).
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    ok = np.flatnonzero(sym >= 0)
+    idx = np.linspace(0, len(anchors) - 1, min(n_anchors, len(anchors))).astype(np.int64)
+    D = dijkstra(graph, indices=np.unique(anchors[idx]))[:, ok]
+    col = np.full(len(sym), -1, np.int64)
+    col[ok] = np.arange(len(ok))
+    inside = col[sym[ok]] >= 0
+    with np.errstate(invalid="ignore"):  # inf - inf: another connected component
+        H = D[:, inside] - D[:, col[sym[ok][inside]]]  # (a, m): g(v, a) - g(sym v, a)
+    H = np.where(np.isfinite(H), H, 0.0)  # no evidence across components
+    H = H[np.abs(H).max(1) > 0.5 * np.abs(H).max()]  # anchors far enough from the midline
+    if len(H) == 0:
+        return 0, 0
+    h = (H * np.sign(H @ H[0])[:, None]).mean(0)
+    return int((h < -margin).sum()), int((h > margin).sum())
+
+
 def given_stats(root: Path, out=sys.stdout) -> dict:
     """How far the given-symmetry extension (:func:`symmetry_from_samples`) is from an
     involution on a dataset folder; prints and returns the averages."""
@@ -1072,7 +1100,8 @@ def given_stats(root: Path, out=sys.stdout) -> dict:
         if len(other):  # on some TOSCA_r shapes every vertex is a sample
             eo.append(100 * _geodesic_pairs(G, inv[other], sym[other], limit=0.15).mean())
             line += f", {eo[-1]:.2f} on the other vertices"
-        print(line, file=out, flush=True)
+        sides = _side_counts(G, corr[ok], sym)
+        print(line + f"; vertices on the two sides {sides[0]} / {sides[1]}", file=out, flush=True)
     res = {"shapes": len(fr), "fraction": float(np.mean(fr)), "min_fraction": float(np.min(fr)),
            "mean_dist": float(np.mean(md)), "involution_error_samples": float(np.mean(es)),
            "involution_error_others": float(np.mean(eo)) if eo else None,

@@ -132,7 +132,33 @@ def test_given_stats_scores_the_stored_involution(blob, tmp_path):
     # measured 0.68 and 2.99 (x100): the extension off the samples is off by about an edge
     assert res["involution_error_samples"] < 1.0 and res["involution_error_others"] < 5.0
     assert res["worst"] in ("pear0", "pear1")
-    assert "pear1: involution error" in buf.getvalue()
+    assert "pear1: involution error" in buf.getvalue() and "on the two sides" in buf.getvalue()
+
+
+def test_side_counts_see_an_asymmetric_sampling(blob):
+    """The pear's vertex set is mirror-symmetric: equal counts on both sides. Drop every
+    fourth vertex of its far right (x > 0.3, their faces with them; the mesh stays
+    connected) and the counts part by about as many vertices as were dropped (measured:
+    53 dropped, 305 / 252)."""
+    import igl
+    from scipy.spatial import cKDTree
+
+    from data_tools.symmetry import _side_counts
+
+    V, F, sym = blob
+    G = _edge_graph(V / np.sqrt(igl.doublearea(V, F).sum() / 2), F)
+    left, right = _side_counts(G, np.arange(len(V)), sym)
+    assert left == right and left > 0.4 * len(V)
+    drop = (V[:, 0] > 0.3) & (np.arange(len(V)) % 4 == 0)
+    F2 = F[~drop[F].any(1)]
+    used = np.unique(F2)
+    remap = np.full(len(V), -1)
+    remap[used] = np.arange(len(used))
+    V2, F2 = V[used], remap[F2]
+    sym2 = cKDTree(V2).query(V2 * [-1.0, 1.0, 1.0])[1]  # nearest vertex to each mirror image
+    G2 = _edge_graph(V2 / np.sqrt(igl.doublearea(V2, F2).sum() / 2), F2)
+    l2, r2 = _side_counts(G2, np.arange(len(V2)), sym2)
+    assert abs(l2 - r2) > 0.5 * (len(V) - len(V2))
 
 
 def test_given_symmetry_on_faust_r(faust_r_root):
