@@ -39,6 +39,10 @@ __all__ = [
     "involution_stats", "symmetry_quality", "laplace_beltrami", "main",
 ]
 
+#: the largest mesh (vertices) on which the dense (n, n) assignments run (a few (n, n)
+#: float64 arrays: 512 MB each at 8000); above it both methods pair locally instead
+DENSE_MAX = 8000
+
 
 # ----------------------------------------------------------------------------- 1. template
 
@@ -78,7 +82,7 @@ def template_reflection(points: np.ndarray, axis: int = 0, center: float | None 
 
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
                           ref_map: np.ndarray, points: np.ndarray | None = None,
-                          faces: np.ndarray | None = None, dense_max: int = 8000) -> np.ndarray:
+                          faces: np.ndarray | None = None, dense_max: int = DENSE_MAX) -> np.ndarray:
     """Extend a symmetry given on reference samples to every vertex.
 
     n: number of vertices; corr: (s,) vertex of each sample (``-1`` = missing); sym_samples:
@@ -754,7 +758,7 @@ def intrinsic_symmetry(V: np.ndarray, F: np.ndarray, *, k: int = 100, k0: int = 
                        k_coarse: int = 30, n_candidates: int = 8, n_sub: int = 1500,
                        involution: bool = True, distortion_slack: float = 2.0,
                        degenerate_ratio: float = 1.15, orientation_weight: float = 10.0,
-                       final_steps: tuple = (4, 10), dense_max: int = 8000, seed: int = 0,
+                       final_steps: tuple = (4, 10), dense_max: int = DENSE_MAX, seed: int = 0,
                        return_info: bool = False):
     """Left-right (orientation-reversing) intrinsic self-symmetry of a connected mesh.
 
