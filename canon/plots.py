@@ -1,4 +1,5 @@
-"""Figures of an evaluation: PCK curves and colour transfer through maps.
+"""Figures: PCK curves and colour transfer through maps (evaluation), validation curves
+(training).
 
 Figures are built on :class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI
 backend), so they can be drawn from worker processes and tests alike.
@@ -41,6 +42,33 @@ def plot_pck(curves: dict, path, title: str = "", xlabel: str | None = None) -> 
         ax.set_title(title, fontsize=10)
     if curves:
         ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    return path
+
+
+def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation error") -> Path:
+    """Write a PNG of training curves to ``path``, one line per run.
+
+    curves: ``{label: (steps (t,), values (t,))}``, drawn in order; each line's lowest value
+    is marked with a dot. y is the mean geodesic error the training loop logs.
+    """
+    fig = _figure(6.0, 4.0)
+    ax = fig.add_subplot()
+    for label, (steps, values) in curves.items():
+        steps, values = np.asarray(steps), np.asarray(values, dtype=np.float64)
+        (line,) = ax.plot(steps, values, lw=1.3, label=label)
+        if len(values):
+            i = int(np.argmin(values))
+            ax.plot(steps[i], values[i], "o", ms=4, color=line.get_color())
+    ax.set_xlabel("step")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    if curves:
+        ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)
