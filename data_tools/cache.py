@@ -45,11 +45,11 @@ import hashlib
 import itertools
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .io import temporary_sibling
 from .shape import Shape
 
 FORMAT_VERSION = 1
@@ -139,10 +139,9 @@ def input_key(*parts) -> str:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = temporary_sibling(path, suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -177,9 +176,7 @@ def write_shape(path: Path, shape: Shape, key: str) -> str:
     arrays = _shape_arrays(shape)
     digest = array_hash(arrays)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(fd)
+    tmp = temporary_sibling(path, suffix=".npz")
     try:
         np.savez(tmp, key=np.asarray(key), hash=np.asarray(digest), **arrays)
         os.replace(tmp, path)

@@ -369,10 +369,28 @@ def read_mesh(path, *, check_topology: bool = True):
     return validate_mesh(path, V, F, check_topology=check_topology)
 
 
-def _atomic_target(path: Path):
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
+def temporary_sibling(path, suffix: str | None = None) -> str:
+    """A new empty file in ``path``'s folder for an atomic write (write it, then
+    ``os.replace`` it onto ``path``); creates the folder. The file gets the permissions a
+    plain ``open`` would give (0o666 less the umask), not ``mkstemp``'s owner-only 0o600, so
+    the renamed result is as readable as any other output. suffix: default ``path``'s."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.",
+                               suffix=path.suffix if suffix is None else suffix)
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)
+    finally:
+        os.close(fd)
     return tmp
 
 
@@ -387,7 +405,7 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray) -> None:
     ext = path.suffix.lower()
     if ext not in MESH_FORMATS:
         raise ShapeFileError(path, f"unknown mesh format {ext!r}; use one of {MESH_FORMATS}")
-    tmp = _atomic_target(path)
+    tmp = temporary_sibling(path)
     try:
         if ext == ".off":
             with open(tmp, "w") as f:
@@ -447,7 +465,7 @@ def write_points(path, P: np.ndarray) -> None:
     ext = path.suffix.lower()
     if ext not in CLOUD_FORMATS:
         raise ShapeFileError(path, f"unknown point-cloud format {ext!r}; use one of {CLOUD_FORMATS}")
-    tmp = _atomic_target(path)
+    tmp = temporary_sibling(path)
     try:
         with open(tmp, "w") as f:
             if ext == ".ply":
@@ -503,7 +521,7 @@ def write_vts(path, idx: np.ndarray) -> None:
     idx = np.asarray(idx, np.int64)
     if idx.size and idx.min() < 0:
         raise ValueError(f"{path}: negative index cannot be written to .vts")
-    tmp = _atomic_target(path)
+    tmp = temporary_sibling(path)
     try:
         np.savetxt(tmp, idx + 1, fmt="%d")
         os.replace(tmp, path)
@@ -559,7 +577,7 @@ def read_baryc(path, faces: np.ndarray | None = None, tol: float = 1e-3):
 def write_baryc(path, tri: np.ndarray, weights: np.ndarray) -> None:
     """Write a ``.baryc_gt`` file from 0-based ``tri: (s,)`` and ``weights: (s, 3)``, atomically."""
     path = Path(path)
-    tmp = _atomic_target(path)
+    tmp = temporary_sibling(path)
     try:
         with open(tmp, "w") as f:
             for t, w in zip(np.asarray(tri, np.int64), np.asarray(weights, np.float64)):

@@ -198,3 +198,26 @@ def test_truncated_binary_ply(tmp_path, icosphere):
     _binary_ply(tmp_path / "t.ply", *icosphere, truncate=7)
     with pytest.raises(ShapeFileError, match="t.ply: truncated"):
         read_mesh(tmp_path / "t.ply")
+
+
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
+    """Files written through a temporary sibling end up with 0o666 less the umask, as a
+    plain open() gives, not mkstemp's 0o600 (reports on a shared machine stay readable)."""
+    import os
+    import stat
+
+    from data_tools.cache import atomic_write_json
+    from data_tools.io import write_mesh
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    want = stat.S_IMODE(plain.stat().st_mode)
+    assert want == 0o666 & ~mask
+    atomic_write_json(tmp_path / "a" / "summary.json", {"mean": 1.0})
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    write_mesh(tmp_path / "m.off", V, np.array([[0, 1, 2]]))
+    for p in (tmp_path / "a" / "summary.json", tmp_path / "m.off"):
+        assert stat.S_IMODE(p.stat().st_mode) == want, p
+    assert not [p for p in tmp_path.rglob(".*") if p.is_file()]      # no temporary left
