@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 #: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
-#: one; on FAUST_r val (56 pairs, checkpoints/faust_r_full.pt) steps of 10 and of 5 score the
-#: same (6.57 vs 6.59 mean, from 8.40 unrefined) and 10 costs half as much.
+#: one; on FAUST_r val (56 pairs, an early FAUST_r model with lambda = gamma = 5) steps of
+#: 10 and of 5 score the same (6.57 vs 6.59 mean, from 8.40 unrefined) and 10 costs half as
+#: much.
 DEFAULT_SCHEDULE = (20, 100, 10)
 
 
