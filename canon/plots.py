@@ -14,6 +14,20 @@ import numpy as np
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
+def _save(fig, path) -> Path:
+    """Write ``fig`` as a PNG to ``path`` atomically (an interrupted write leaves no half
+    image behind); returns the path."""
+    import io
+
+    from data_tools.cache import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
 def _figure(width: float, height: float):
     from matplotlib.figure import Figure
 
@@ -43,9 +57,7 @@ def plot_pck(curves: dict, path, title: str = "", xlabel: str | None = None) -> 
     if curves:
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
 
 
 def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation error") -> Path:
@@ -70,9 +82,7 @@ def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation e
     if curves:
         ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
 
 
 def coordinate_colors(points: np.ndarray) -> np.ndarray:
@@ -177,6 +187,4 @@ def render_pairs(items: Sequence[tuple], path, up: str = "y", title: str = "") -
         fig.suptitle(title, fontsize=9)
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.92 if title else 0.97,
                         wspace=0.0, hspace=0.08)
-    path = Path(path)
-    fig.savefig(path)
-    return path
+    return _save(fig, path)
