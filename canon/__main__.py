@@ -1,6 +1,6 @@
 """``python -m canon COMMAND``: the project's jobs (``quickstart``; ``train`` and ``evaluate``
 are also ``python -m canon.train`` / ``python -m canon.evaluate``; ``curves`` plots runs'
-validation curves)."""
+validation curves, ``compare`` puts evaluation reports side by side)."""
 import sys
 
 
@@ -8,13 +8,15 @@ def main(argv=None) -> int:
     """Dispatch ``python -m canon COMMAND [...]``."""
     argv = sys.argv[1:] if argv is None else list(argv)
     commands = {"quickstart": "canon.quickstart", "train": "canon.train",
-                "evaluate": "canon.evaluate", "curves": "canon.curves"}
+                "evaluate": "canon.evaluate", "curves": "canon.curves",
+                "compare": "canon.compare"}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: python -m canon {quickstart,train,evaluate,curves} [--help]\n\n"
+        print("usage: python -m canon {quickstart,train,evaluate,curves,compare} [--help]\n\n"
               "  quickstart  prepare synthetic humans, train the CPU preset, evaluate, report\n"
               "  train       train a model on a prepared dataset (python -m canon.train)\n"
               "  evaluate    score a checkpoint on a prepared dataset (python -m canon.evaluate)\n"
-              "  curves      plot and compare the validation curves of training runs")
+              "  curves      plot and compare the validation curves of training runs\n"
+              "  compare     PCK curves and numbers of several evaluation reports together")
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     from importlib import import_module
 
