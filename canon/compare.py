@@ -96,8 +96,9 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     first = next(iter(reports.values()))[1]
-    curves = {f"{label}, mean {s['mean']:.2f}": (np.asarray(s["pck"]["thresholds_fraction_of_sqrt_area"]),
-                                                 np.asarray(s["pck"]["fraction"]))
+    curves = {f"{label}, mean {s['mean']:.2f}":
+              (np.asarray(s["pck"]["thresholds_fraction_of_sqrt_area"]),
+               np.asarray(s["pck"]["fraction"]))
               for label, (_, s) in reports.items()}
     out = Path(args.out)
     title = args.title or f"PCK, split {first['split']}, {first['n_pairs']} pairs"

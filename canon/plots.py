@@ -28,6 +28,18 @@ def _save(fig, path) -> Path:
     return path
 
 
+def _finish(fig, ax, path, title: str, legend: str | None) -> Path:
+    """The line plots' common end: light grid, optional title and legend (at ``legend``,
+    a matplotlib location), tight layout, atomic PNG write to ``path``."""
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=10)
+    if legend:
+        ax.legend(loc=legend, fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def _figure(width: float, height: float):
     from matplotlib.figure import Figure
 
@@ -51,13 +63,7 @@ def plot_pck(curves: dict, path, title: str = "", xlabel: str | None = None) -> 
               max(float(t[-1]) for t, _ in curves.values())) if curves else (0.0, 0.25)
     ax.set_xlim(lo, hi)
     ax.set_ylim(0.0, 1.0)
-    ax.grid(alpha=0.3)
-    if title:
-        ax.set_title(title, fontsize=10)
-    if curves:
-        ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, title, legend="lower right" if curves else None)
 
 
 def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation error") -> Path:
@@ -76,13 +82,7 @@ def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation e
             ax.plot(steps[i], values[i], "o", ms=4, color=line.get_color())
     ax.set_xlabel("step")
     ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    if title:
-        ax.set_title(title, fontsize=10)
-    if curves:
-        ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, ax, path, title, legend="upper right" if curves else None)
 
 
 def coordinate_colors(points: np.ndarray) -> np.ndarray:
