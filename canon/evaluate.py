@@ -40,6 +40,8 @@ from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck
 
 #: PCK thresholds, as fractions of sqrt(target area) (errors / 100).
 PCK_THRESHOLDS = np.linspace(0.0, 0.25, 51)
+#: largest number of shapes whose pair matrix (pairs.png) a report draws
+MATRIX_MAX_SHAPES = 150
 
 ERROR_UNIT = "geodesic distance on the target / sqrt(total surface area of the target) x 100"
 UNREACHABLE = ("an unreachable (inf) geodesic distance counts as the target shape's largest "
@@ -163,6 +165,17 @@ class Report:
                 "flip_rate": flip_rate([self.results[i].flipped for i in idx]),
             }
         return out
+
+    def pair_matrix(self) -> tuple[list, np.ndarray]:
+        """Per-pair mean errors as a matrix: ``(names, M)``, names the sorted shapes met as
+        source or target, M (n, n) float64 with ``M[i, j]`` the mean error of the pair
+        names[i] -> names[j] and NaN where that pair was not evaluated."""
+        names = sorted({r.source for r in self.results} | {r.target for r in self.results})
+        index = {name: i for i, name in enumerate(names)}
+        m = np.full((len(names), len(names)), np.nan)
+        for r in self.results:
+            m[index[r.source], index[r.target]] = r.mean
+        return names, m
 
     def summary(self) -> dict:
         """A JSON-able summary (NaN written as null)."""
@@ -452,6 +465,8 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
       n_points, flip_mean_direct_err, n_unreachable (empty = not available);
     - ``summary.json``: :meth:`Report.summary`;
     - ``pck.png``: the PCK curve (overall, and per class when there are several);
+    - ``pairs.png``: every pair's mean error as a source x target matrix (when the pairs
+      involve 2 to :data:`MATRIX_MAX_SHAPES` shapes);
     - ``render.png`` when ``render`` > 0: that many of the kept maps as colour transfer
       (needs ``dataset`` for the shapes).
     """
@@ -491,6 +506,12 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
         curves, out / "pck.png",
         title=f"PCK, split {report.split}, {report.n_pairs} pairs, "
               f"geodesics: {report.geodesics_method or 'unknown'}")
+
+    names, matrix = report.pair_matrix()
+    if 2 <= len(names) <= MATRIX_MAX_SHAPES:
+        files["matrix"] = plots.plot_pair_matrix(
+            names, matrix, out / "pairs.png",
+            title=f"mean error per pair, split {report.split} (blank: not evaluated)")
 
     if render > 0 and report.maps:
         if dataset is None:

@@ -1,5 +1,5 @@
-"""Figures: PCK curves and colour transfer through maps (evaluation), validation curves
-(training).
+"""Figures: PCK curves, per-pair error matrices and colour transfer through maps
+(evaluation), validation curves (training).
 
 Figures are built on :class:`matplotlib.figure.Figure` directly (no pyplot state, no GUI
 backend), so they can be drawn from worker processes and tests alike.
@@ -83,6 +83,40 @@ def plot_curves(curves: dict, path, title: str = "", ylabel: str = "validation e
     ax.set_xlabel("step")
     ax.set_ylabel(ylabel)
     return _finish(fig, ax, path, title, legend="upper right" if curves else None)
+
+
+def plot_pair_matrix(names: Sequence[str], matrix: np.ndarray, path, title: str = "",
+                     label: str = "mean geodesic error (x100)") -> Path:
+    """Write a PNG heatmap of a per-pair quantity to ``path``.
+
+    names: (n,) shape names; matrix: (n, n) float, ``matrix[i, j]`` the value of the pair
+    names[i] -> names[j] (source row, target column), NaN where the pair was not evaluated
+    (drawn blank). The colour scale runs from 0 to the 98th percentile, so one broken pair
+    does not wash out the rest; cells above it take the top colour.
+    """
+    matrix = np.asarray(matrix, dtype=np.float64)
+    n = len(names)
+    if matrix.shape != (n, n):
+        raise ValueError(f"matrix must be ({n}, {n}) for {n} names, got {matrix.shape}")
+    finite = matrix[np.isfinite(matrix)]
+    top = float(np.percentile(finite, 98)) if finite.size else 1.0
+    side = min(3.0 + 0.22 * n, 14.0)
+    fig = _figure(side + 1.2, side)
+    ax = fig.add_subplot()
+    im = ax.imshow(np.ma.masked_invalid(matrix), cmap="viridis", vmin=0.0,
+                   vmax=max(top, 1e-9), interpolation="nearest")
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=label)
+    if n <= 60:
+        ticks = np.arange(n)
+        size = 7 if n <= 30 else 5
+        ax.set_xticks(ticks, labels=list(names), rotation=90, fontsize=size)
+        ax.set_yticks(ticks, labels=list(names), fontsize=size)
+    ax.set_xlabel("target")
+    ax.set_ylabel("source")
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def coordinate_colors(points: np.ndarray) -> np.ndarray:

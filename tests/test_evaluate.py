@@ -122,8 +122,18 @@ def test_cli_report_files_saved_maps_and_rescore(ds, saved, tmp_path, capsys):
     assert len(f) == len(summary["pck"]["thresholds_fraction_of_sqrt_area"])
     assert all(a <= b for a, b in zip(f, f[1:]))
 
-    for png in ("pck.png", "render.png"):
+    for png in ("pck.png", "pairs.png", "render.png"):
         assert (out / png).read_bytes()[:8] == PNG
+
+    # The pair matrix: each evaluated pair's mean at (source row, target column), NaN elsewhere.
+    names, m = report.pair_matrix()
+    assert names == sorted({n for pair in ds.pairs("test") for n in pair})
+    seen = np.zeros(m.shape, dtype=bool)
+    for res in report.results:
+        i, j = names.index(res.source), names.index(res.target)
+        assert m[i, j] == res.mean
+        seen[i, j] = True
+    assert np.isnan(m[~seen]).all() and np.isnan(np.diag(m)).all()
 
     # Saved maps: one int64 array per pair, named SOURCE__TARGET, over all source vertices.
     with np.load(resaved) as z:
@@ -254,3 +264,14 @@ def test_zoomout_refinement_improves_noisy_maps_and_is_reported(ds, saved, tmp_p
     with pytest.raises(SystemExit, match="K0:K1:STEP"):
         main(["--maps", str(maps_path), "--data", str(ds.root), "--out", str(out),
               "--refine", "zoomout", "--zoomout", "30", "--no-progress"])
+
+
+def test_pair_matrix_plot_refuses_a_matrix_of_the_wrong_size(tmp_path):
+    from canon import plots
+
+    with pytest.raises(ValueError, match=r"\(3, 3\) for 3 names"):
+        plots.plot_pair_matrix(["a", "b", "c"], np.zeros((2, 2)), tmp_path / "m.png")
+    assert not (tmp_path / "m.png").exists()
+    m = np.array([[np.nan, 1.0], [np.nan, np.nan]])       # one pair evaluated, the rest blank
+    png = plots.plot_pair_matrix(["a", "b"], m, tmp_path / "m.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
