@@ -170,12 +170,9 @@ class Report:
         """Per-pair mean errors as a matrix: ``(names, M)``, names the sorted shapes met as
         source or target, M (n, n) float64 with ``M[i, j]`` the mean error of the pair
         names[i] -> names[j] and NaN where that pair was not evaluated."""
-        names = sorted({r.source for r in self.results} | {r.target for r in self.results})
-        index = {name: i for i, name in enumerate(names)}
-        m = np.full((len(names), len(names)), np.nan)
-        for r in self.results:
-            m[index[r.source], index[r.target]] = r.mean
-        return names, m
+        from .pair_matrix import group_matrix
+
+        return group_matrix((r.source, r.target, r.mean) for r in self.results)
 
     def summary(self) -> dict:
         """A JSON-able summary (NaN written as null)."""
