@@ -37,6 +37,7 @@ from data_tools.shape import Shape, sample_ground_truth
 
 from .refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
 from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck_curve
+from .pair_matrix import group_matrix
 
 #: PCK thresholds, as fractions of sqrt(target area) (errors / 100).
 PCK_THRESHOLDS = np.linspace(0.0, 0.25, 51)
@@ -170,8 +171,6 @@ class Report:
         """Per-pair mean errors as a matrix: ``(names, M)``, names the sorted shapes met as
         source or target, M (n, n) float64 with ``M[i, j]`` the mean error of the pair
         names[i] -> names[j] and NaN where that pair was not evaluated."""
-        from .pair_matrix import group_matrix
-
         return group_matrix((r.source, r.target, r.mean) for r in self.results)
 
     def summary(self) -> dict:

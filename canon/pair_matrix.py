@@ -115,9 +115,8 @@ def format_table(labels: list, m: np.ndarray) -> str:
 
     lines.append(f"within a group {mean(m[eye])}, across groups {mean(m[~eye])} "
                  "(means of the cells)")
-    with np.errstate(all="ignore"):
-        as_source = [mean(row) for row in m]
-        as_target = [mean(col) for col in m.T]
+    as_source = [mean(row) for row in m]
+    as_target = [mean(col) for col in m.T]
     lines.append("as source: " + ", ".join(f"{a} {v}" for a, v in zip(labels, as_source)))
     lines.append("as target: " + ", ".join(f"{a} {v}" for a, v in zip(labels, as_target)))
     return "\n".join(lines)
