@@ -11,7 +11,7 @@ From Python, :func:`evaluate` takes either an ``embed_fn`` (points (n, 3) -> (n,
 ``map_fn`` (shape_x, shape_y -> map_xy) and returns a :class:`Report`;
 :func:`rescore_maps` scores a saved ``.npz`` through the same code path.
 
-Conventions (``shared/docs/METHOD.md``): a map ``map_xy`` is (n_x,) int64, x_i |-> y_j with
+Conventions (``docs/conventions.md``): a map ``map_xy`` is (n_x,) int64, x_i |-> y_j with
 ``j = map_xy[i]``, over *every* vertex of the source. The evaluation points of a pair are the
 dataset's reference samples (:func:`data_tools.shape.sample_ground_truth`): vertex ``src[i]``
 of X truly maps to ``dst[i]`` of Y, and ``err_i = D_Y[map_xy[src_i], dst_i] / sqrt(area_Y)

@@ -1,6 +1,6 @@
 """The flip, the symmetry functional map and the three losses of the paper.
 
-Conventions are those of ``../shared/docs/METHOD.md``: rows are points, Φ_X is (n_x, k),
+Conventions are those of ``docs/conventions.md``: rows are points, Φ_X is (n_x, k),
 ``sym`` is an index array over X's points (``-1`` = no counterpart), and X_f has X's
 indexing (point j of X_f is the mirror of x_j), so ``sym`` is also the map X -> X_f.
 Every function takes a leading batch axis b (one row per pair) and soft maps are only ever

@@ -1,6 +1,6 @@
 """Correspondence metrics as plain functions on arrays.
 
-Conventions (``shared/docs/METHOD.md``, Evaluation):
+Conventions (``docs/conventions.md``, Evaluation):
 
 - ``map_xy``: (n_x,) int, a pointwise map X -> Y: ``map_xy[i] = j`` means x_i |-> y_j.
 - ``src``, ``dst``: (s,) int, the evaluation points of a pair: vertex ``src[i]`` of X truly

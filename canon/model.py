@@ -1,6 +1,6 @@
 """The embedding network f_θ: a PointNet segmentation backbone, points -> R^k per point.
 
-Architecture (``../shared/docs/METHOD.md``; widths before the multiplier)::
+Architecture (``docs/conventions.md``; widths before the multiplier)::
 
     P (b, n, 3) ─ 64 ─ 64 ──────────────────────┬─ local (b, n, 64)
                          └─ 64 ─ 128 ─ 1024 ─ max over n ─ global (b, 1024)

@@ -1,7 +1,7 @@
 """Exact Euclidean nearest neighbours between two point sets (any dimension).
 
 ``nearest_neighbors(A, B)[i]`` is the row of B closest to row i of A: used as
-map_xy = nearest_neighbors(Phi_X, Phi_Y) (x_i -> y_{map_xy[i]}, METHOD.md, "Test").
+map_xy = nearest_neighbors(Phi_X, Phi_Y) (x_i -> y_{map_xy[i]}, docs/conventions.md, "Test").
 Blocked brute force: a float32 BLAS product ranks the candidates, a float64 re-check on the
 original coordinates picks the winner (see :mod:`canon._kernels.neighbors`), so the result
 is the float64 argmin — what ``scipy.spatial.cKDTree(B).query(A)[1]`` returns, except that

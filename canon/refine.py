@@ -12,7 +12,7 @@ alternates, for a growing spectral size k:
 2. the pointwise map it induces, ``map_xy[i] = argmin_j |Phi_X[i, :k] C - Phi_Y[j, :k]|``
    (exact nearest neighbours, :func:`canon.neighbors.nearest_neighbors`).
 
-Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (METHOD.md).
+Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (docs/conventions.md).
 
 It needs both shapes as meshes (cotangent Laplacian and Voronoi mass matrix from libigl, via
 :func:`data_tools.symmetry.laplace_beltrami`) and is meant for full shapes: on a partial

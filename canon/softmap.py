@@ -4,7 +4,7 @@ S(A, B)_ij = exp(-|A_i - B_j|_2) / sum_l exp(-|A_i - B_l|_2)   (Euclidean, not s
 
 Row i of S is a probability distribution over the rows of B, so ``softmap_apply(A, B, F)``
 pulls a function F on B's points back to A's points, like Pi_XY F for a pointwise map
-(METHOD.md). On CPU tensors the work is done by numba kernels
+(docs/conventions.md). On CPU tensors the work is done by numba kernels
 (:mod:`canon._kernels.softmap`) that stream over blocks of rows of A, one parallel region
 per pass: scratch is O(threads x block x m), autograd keeps only the output and one
 log-sum-exp per row, and the backward pass recomputes S block by block. On CUDA tensors the

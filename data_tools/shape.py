@@ -1,6 +1,6 @@
 """The in-memory shape every package agrees on, and ground-truth maps between shapes.
 
-Conventions (``../shared/docs/METHOD.md``):
+Conventions (``docs/conventions.md``):
 
 - ``points``: (n, 3) float32, the vertices (or cloud points) of the shape.
 - ``faces``: (m, 3) int64 into ``points``, or ``None`` for a point cloud.
