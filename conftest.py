@@ -49,7 +49,9 @@ def square():
 
 @pytest.fixture(scope="session")
 def shape_pair():
-    """Two toy bodies sharing topology (642 vertices), exact symmetry, identity ground truth."""
+    """Two toy bodies (642 vertices each) of one mesh in different vertex orders, exact
+    symmetry; the ground-truth map ``ground_truth_map(x, y)`` is a permutation that is not
+    the identity (nor its own inverse), so a map read the wrong way round scores badly."""
     from data_tools.sources.toy import build_shape
 
     return build_shape(0, 0, 3, "test"), build_shape(1, 0, 3, "test")
@@ -59,8 +61,9 @@ def shape_pair():
 def tiny_dataset(tmp_path_factory):
     """Path of a small prepared dataset made by the real pipeline (``prepare toy``).
 
-    Splits train 12 / val 3 / test 3; 642-vertex shapes sharing one topology; exact ``sym``;
-    graph geodesics for val and test.
+    Splits train 12 / val 3 / test 3; 642-vertex shapes of one mesh, each in a vertex order
+    of its own (ground truth not the identity); exact ``sym``; graph geodesics for val and
+    test.
     """
     from data_tools.prepare import main
 

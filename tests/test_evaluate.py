@@ -54,6 +54,45 @@ def test_oracle_map_scores_zero_and_is_not_flipped(ds):
     assert r.pck()[0] == 1.0
 
 
+def true_images(x, y) -> np.ndarray:
+    """The true map X -> Y of two toy shapes from the generator's vertex orders alone (not
+    from the stored corr / ref_map): stored vertex k of toy shape i is rest vertex
+    ``vertex_order(i, 0, n)[k]``."""
+    from data_tools.sources.toy import vertex_order
+
+    ox = vertex_order(int(x.name[4:]), 0, x.n)
+    oy = vertex_order(int(y.name[4:]), 0, y.n)
+    inv_y = np.empty_like(oy)
+    inv_y[oy] = np.arange(y.n)
+    return inv_y[ox]
+
+
+def test_truth_is_not_the_identity_and_a_backwards_map_scores_badly(ds):
+    """The fixture's vertex orders differ per shape, so the truth (checked against the
+    generator) is no identity; the same maps read the wrong way round (map_yx as map_xy, or
+    the identity a shared vertex order would make true) score large errors, equal to an
+    independent gather D_Y[wrong[src], dst] through the real code path."""
+    wrong_ways = {"backwards": lambda x, y: ground_truth_map(y, x),
+                  "identity": lambda x, y: np.arange(x.n)}
+    for xn, yn in ds.pairs("test"):
+        x, y = ds.shape(xn), ds.shape(yn)
+        truth = true_images(x, y)
+        np.testing.assert_array_equal(ground_truth_map(x, y), truth)
+        assert np.mean(truth == np.arange(x.n)) < 0.05
+        assert np.mean(ground_truth_map(y, x) == truth) < 0.05
+    assert evaluate(ds, "test", map_fn=lambda x, y: true_images(x, y), progress=False).mean == 0
+    for name, fn in wrong_ways.items():
+        r = evaluate(ds, "test", map_fn=fn, progress=False, keep_maps=True)
+        assert r.mean > 20.0 and min(res.mean for res in r.results) > 10.0, name
+        for res, err in zip(r.results, r.pair_errors):
+            x, y = ds.shape(res.source), ds.shape(res.target)
+            D = np.asarray(ds.geodesics(y.name), dtype=np.float64)
+            # sample i sits at x.corr[i] on X; its true image is truth[x.corr[i]] on Y
+            dst = true_images(x, y)[x.corr]
+            expect = D[fn(x, y)[x.corr], dst] * 100 / np.sqrt(y.area)
+            np.testing.assert_allclose(err, expect, rtol=1e-9)
+
+
 def test_symmetry_map_is_always_flipped(ds):
     r = evaluate(ds, "test", map_fn=mirrored, progress=False)
     assert r.flip_rate == 1.0 and r.mean > 5.0

@@ -24,10 +24,22 @@ def test_toy_dataset_reads_back(tmp_path):
     assert ds.pairs("test") == [("toy_005", "toy_006"), ("toy_006", "toy_005")]
     x, y = ds.shape("toy_000"), ds.shape("toy_001")
     assert x.points.dtype == np.float32 and x.faces.dtype == np.int64
-    np.testing.assert_array_equal(ground_truth_map(x, y), np.arange(x.n))
+    # each shape stores the rest mesh in a vertex order of its own (toy.vertex_order): the
+    # truth is that permutation, not the identity
+    from data_tools.sources.toy import rest_body, vertex_order
+
+    ox, oy = vertex_order(0, 0, x.n), vertex_order(1, 0, y.n)
+    truth = np.argsort(oy)[ox]
+    np.testing.assert_array_equal(ground_truth_map(x, y), truth)
+    assert np.mean(truth == np.arange(x.n)) < 0.05
+    V, F, sym = rest_body(2)
+    # faces and symmetry renumbered consistently: the rest mesh's, in x's order
+    np.testing.assert_array_equal(ox[x.faces], F)
+    np.testing.assert_array_equal(ox[x.sym], sym[ox])
     assert np.array_equal(x.sym[x.sym], np.arange(x.n)) and (x.sym != np.arange(x.n)).any()
     src, dst = sample_ground_truth(x, y)
-    assert len(src) == x.n
+    np.testing.assert_array_equal(src, np.argsort(ox))     # sample i is rest vertex i
+    np.testing.assert_array_equal(dst, truth[src])
     assert ds.manifest["symmetry"]["method"] == "template-reflection"
     assert ds.manifest["params"]["count"] == 4
 

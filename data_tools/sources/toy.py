@@ -1,9 +1,13 @@
 """Tiny deformed "bodies" for tests and smoke runs: no download, built in milliseconds.
 
-Every shape is the same icosphere (shared topology, so the correspondence is the identity)
-stretched into a mirror-symmetric ellipsoid with a "head" bump, then bent and twisted by a
-random smooth deformation, so the pose breaks the extrinsic left-right symmetry while the
-vertex symmetry ``sym`` (reflection x -> -x of the rest shape) stays exact.
+Every shape is the same icosphere stretched into a mirror-symmetric ellipsoid with a "head"
+bump, then bent and twisted by a random smooth deformation, so the pose breaks the extrinsic
+left-right symmetry while the vertex symmetry ``sym`` (reflection x -> -x of the rest shape)
+stays exact. Each shape's vertices are then stored in an order of its own (a permutation
+seeded by the shape's index and seed; faces, reference samples and ``sym`` renumbered with
+it), so the ground-truth map between two shapes is *not* the identity and a map read the
+wrong way round (``map_yx`` for ``map_xy``) scores a large error. Reference sample ``i`` is
+rest-shape vertex ``i``.
 """
 from __future__ import annotations
 
@@ -77,8 +81,35 @@ def rest_body(subdivisions: int):
     return V, F, reflection_symmetry(V)
 
 
+#: part of every toy shape's input key: bump when build_shape's output changes
+VERSION = "toy v2: per-shape vertex order"
+
+
+def vertex_order(index: int, seed: int, n: int) -> np.ndarray:
+    """The vertex order of toy shape ``index``: (n,) int64 permutation, stored vertex ``k``
+    is rest-shape vertex ``order[k]``."""
+    return np.random.default_rng([seed, index, 1]).permutation(n).astype(np.int64)
+
+
+def permute_shape(order: np.ndarray, points, faces, sym):
+    """Renumber a mesh so that new vertex ``k`` is old vertex ``order[k]``.
+
+    Returns ``(points[order], faces', sym', corr)``: faces and the involution ``sym``
+    (``-1`` kept) renumbered, and ``corr`` (n,) the new index of each old vertex (so old
+    vertex ``i`` as reference sample ``i`` sits at ``corr[i]``).
+    """
+    inv = np.empty_like(order)
+    inv[order] = np.arange(order.shape[0])
+    new_sym = None
+    if sym is not None:
+        s = sym[order]
+        new_sym = np.where(s >= 0, inv[np.maximum(s, 0)], -1).astype(np.int64)
+    return points[order], inv[faces], new_sym, inv
+
+
 def build_shape(index: int, seed: int, subdivisions: int, split: str) -> Shape:
-    """Shape ``index`` of the toy set: a randomly bent and twisted rest body."""
+    """Shape ``index`` of the toy set: a randomly bent and twisted rest body, its vertices in
+    an order of its own (:func:`vertex_order`)."""
     V, F, sym = rest_body(subdivisions)
     rng = np.random.default_rng([seed, index])
     bend, twist, lean = rng.normal(0, 0.5, 3)
@@ -89,10 +120,10 @@ def build_shape(index: int, seed: int, subdivisions: int, split: str) -> Shape:
     P[:, 2] = V[:, 0] * np.sin(a) + V[:, 2] * np.cos(a)
     P[:, 0] += bend * 0.3 * y ** 2 + lean * 0.2 * np.maximum(y, 0) ** 3
     P *= rng.uniform(0.9, 1.1)
-    n = len(V)
-    ids = np.arange(n, dtype=np.int64)
-    return Shape(name=f"toy_{index:03d}", points=P.astype(np.float32), faces=F, corr=ids,
-                 ref_map=ids, sym=sym, area=mesh_area(P, F), cls="")
+    order = vertex_order(index, seed, len(V))
+    P, F, sym, corr = permute_shape(order, P, F, sym)
+    return Shape(name=f"toy_{index:03d}", points=P.astype(np.float32), faces=F, corr=corr,
+                 ref_map=order.copy(), sym=sym, area=mesh_area(P, F), cls="")
 
 
 def plan(args) -> Plan:
@@ -107,7 +138,7 @@ def plan(args) -> Plan:
         splits[split] = []
         for _ in range(count):
             name = f"toy_{index:03d}"
-            key = input_key("toy", index, args.seed, args.subdivisions)
+            key = input_key("toy", VERSION, index, args.seed, args.subdivisions)
             tasks.append(ShapeTask(name=name, split=split, key=key, build=partial(
                 build_shape, index, args.seed, args.subdivisions, split)))
             splits[split].append(name)
