@@ -111,3 +111,171 @@ def test_unwritable_folder(tmp_path):
 def test_joint_names_exist_in_the_rig(cache_dir):
     rig = source.body_model(cache_dir).bone_labels
     assert set(source.JOINT_LIMITS) <= set(rig)
+
+
+# ----------------------------------------------------------------------------- pose families
+
+def _within(value, lo, hi):
+    return lo - 1e-6 <= value <= hi + 1e-6
+
+
+def test_family_ranges_lie_within_the_joint_limits():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        for name, (_, sampler) in source.POSE_FAMILIES.items():
+            override, _ = sampler(rng)
+            for joint, r in (override or {}).items():
+                for k, (lo, hi) in r.items():
+                    a, b = source.JOINT_LIMITS[joint][k]
+                    assert a <= lo <= hi <= b, (name, joint, k, (lo, hi), (a, b))
+    for joint, lim in source.JOINT_LIMITS.items():
+        for k, (lo, hi) in source.FREE_RANGES[source._group(joint)].items():
+            assert lim[k][0] <= lo <= hi <= lim[k][1], (joint, k)
+
+
+@pytest.mark.parametrize("amplitude", [1.0, 2.0])
+def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude):
+    seen = set()
+    for seed in range(400):
+        rng = np.random.default_rng([seed, 11])
+        name, ranges, _ = source.sample_family(rng)
+        seen.add(name)
+        pose = source.random_pose(rng, amplitude, cache_dir, ranges)
+        assert set(pose) == set(source.JOINT_LIMITS)
+        angles = source.joint_angles(pose, cache_dir)
+        for joint, axes in angles.items():
+            lim = source.JOINT_LIMITS[joint]
+            for k, a in axes.items():
+                assert _within(a, *lim[k]), (name, joint, k, a, lim[k])
+                if amplitude == 1.0:  # and within the family's own range
+                    assert _within(a, *ranges[joint][k]), (name, joint, k, a)
+            # the elbow is a pure hinge; knees have no ab-/adduction
+            if "hinge" in lim:
+                axis = source._elbow_axes(cache_dir)[joint]
+                rv = pose[joint]
+                assert np.linalg.norm(rv - (rv @ axis) * axis) < 1e-9
+            if joint.startswith("lowerleg"):
+                assert pose[joint][1] == 0.0
+    assert seen == set(source.POSE_FAMILIES)  # every family occurs in 400 draws
+
+
+def _find(family, seed, count, limit=200):
+    """The first ``count`` indices of shapes of ``family`` (by the same draws posed_body makes)."""
+    found = []
+    for index in range(limit):
+        if source.draw(index, seed, {})[2][0] == family:
+            found.append(index)
+            if len(found) == count:
+                return found
+    raise AssertionError(f"{family}: fewer than {count} in {limit}")
+
+
+@pytest.fixture(scope="module")
+def regions(cache_dir):
+    """Template vertex sets: each hand (outermost 8 cm in x of the A-pose), the head top, the
+    pelvis (midline band at half the height), each knee (band at 28% of the height), each
+    shoulder (within 7 cm of the shoulder joint)."""
+    V, _, _, _ = template(cache_dir)
+    y = V[:, 1]
+    hands = {"L": np.flatnonzero(V[:, 0] > V[:, 0].max() - 0.08),
+             "R": np.flatnonzero(V[:, 0] < V[:, 0].min() + 0.08)}
+    top = int(np.argmax(y))
+    height = y.max() - y.min()
+    pelvis = np.flatnonzero((np.abs(V[:, 0]) < 0.12)
+                            & (np.abs(y - (y.min() + 0.5 * height)) < 0.06))
+    knee_y = y.min() + 0.28 * height
+    knees = {"L": np.flatnonzero((V[:, 0] > 0.02) & (np.abs(y - knee_y) < 0.03)),
+             "R": np.flatnonzero((V[:, 0] < -0.02) & (np.abs(y - knee_y) < 0.03))}
+    import torch
+
+    model = source.body_model(cache_dir)
+    with torch.no_grad():
+        H = model()["bone_poses"][0, :, :3, 3].numpy().astype(np.float64) @ source.TO_CANON.T
+    shoulders = {s: np.flatnonzero(np.linalg.norm(
+        V - H[model.bone_labels.index(f"upperarm01.{s}")], axis=1) < 0.07) for s in "LR"}
+    return {"hands": hands, "top": top, "pelvis": pelvis, "knees": knees,
+            "shoulders": shoulders}
+
+
+def test_arms_raised_puts_the_hand_above_the_head(cache_dir, regions):
+    for index in _find("arms_raised", 0, 4):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir)
+        assert meta["family"] == "arms_raised" and meta["family_info"]["sides"]
+        for side in meta["family_info"]["sides"]:
+            hand = V[regions["hands"][side], 1].mean()
+            assert hand > V[regions["top"], 1], (index, side, hand, V[regions["top"], 1])
+
+
+def test_arms_forward_puts_the_hand_in_front(cache_dir, regions):
+    for index in _find("arms_forward", 0, 4):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir)
+        for side in meta["family_info"]["sides"]:
+            hand = V[regions["hands"][side]].mean(0)
+            assert hand[2] > V[regions["pelvis"], 2].mean() + 0.25, (index, side, hand)
+
+
+@pytest.mark.parametrize("family, ratio", [("crouch", 0.7), ("kneel", 0.85)])
+def test_crouch_and_kneel_lower_the_pelvis(cache_dir, regions, family, ratio):
+    for index in _find(family, 0, 3):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir)
+        rest, _ = source.posed_body(index, 0, 0.0, {}, 0.002, cache_dir)  # same body, standing
+        low, stand = V[regions["pelvis"], 1].mean(), rest[regions["pelvis"], 1].mean()
+        assert low < ratio * stand, (family, index, low, stand)
+
+
+def test_leg_lifted_raises_one_knee(cache_dir, regions):
+    for index in _find("leg_lifted", 0, 4):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir)
+        (up,) = meta["family_info"]["sides"]
+        down = "R" if up == "L" else "L"
+        lift = V[regions["knees"][up], 1].mean() - V[regions["knees"][down], 1].mean()
+        assert lift > 0.12, (index, up, lift)
+
+
+def test_torso_turns_the_shoulders(cache_dir, regions):
+    for index in _find("torso", 0, 4):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir)
+        rest, _ = source.posed_body(index, 0, 0.0, {}, 0.002, cache_dir)
+        turn = []
+        for P in (V, rest):  # the shoulder line's direction about the vertical
+            d = P[regions["shoulders"]["L"]].mean(0) - P[regions["shoulders"]["R"]].mean(0)
+            turn.append(np.degrees(np.arctan2(d[2], d[0])))
+        assert abs(turn[0] - turn[1]) > 12, (index, turn)
+
+
+def test_family_is_in_the_meta_and_deterministic(cache_dir):
+    a = source.posed_body(9, 4, 1.0, {}, 0.002, cache_dir)
+    b = source.posed_body(9, 4, 1.0, {}, 0.002, cache_dir)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1]["family"] == b[1]["family"] == source.draw(9, 4, {})[2][0]
+    assert a[1]["family"] in source.POSE_FAMILIES and a[1]["pose_deg"] == b[1]["pose_deg"]
+    r1, r2 = np.random.default_rng([4, 9]), np.random.default_rng([4, 9])
+    p1, p2 = source.random_pose(r1, 1.0, cache_dir), source.random_pose(r2, 1.0, cache_dir)
+    assert all(np.array_equal(p1[j], p2[j]) for j in p1)
+
+
+def test_collision_check_redraws_with_a_smaller_amplitude(cache_dir, monkeypatch):
+    import torch
+
+    real = source._collisions(cache_dir)
+    calls = []
+
+    class Fake:
+        def detect_self_intersections(self, verts):
+            calls.append(1)
+            hit = real.detect_self_intersections(verts)
+            # the first two tries "intersect" everywhere, then the real check decides
+            return torch.zeros_like(hit) if len(calls) <= 2 else hit
+
+    monkeypatch.setattr(source, "_collisions", lambda cd: Fake())
+    V, meta = source.posed_body(2, 0, 1.0, {}, 0.002, cache_dir)
+    assert meta["tries"] >= 3 and len(calls) == meta["tries"]
+    assert meta["amplitude"] == pytest.approx(0.8 ** (meta["tries"] - 1))
+    assert meta["family"] == source.draw(2, 0, {})[2][0]  # redraws keep the family
+    assert meta["intersecting_faces"] <= 0.002
+    # and the real check is applied: everything intersecting is refused up to MAX_TRIES
+    monkeypatch.setattr(source, "_collisions", lambda cd: type(
+        "All", (), {"detect_self_intersections": lambda self, v: torch.zeros(26692)})())
+    _, meta = source.posed_body(2, 0, 1.0, {}, 0.002, cache_dir)
+    assert meta["tries"] == source.MAX_TRIES and meta["intersecting_faces"] == 1.0
+    assert meta["amplitude"] == pytest.approx(0.8 ** (source.MAX_TRIES - 1))

@@ -7,13 +7,23 @@
   proportions) drawn uniformly in [0, 1], except age in [0.5, 1] (teenager to old adult;
   anny's age anchors are newborn -1/3, baby 0, child 1/3, young 2/3, old 1); ``--fix
   NAME=VALUE`` pins one.
-- **Poses**: the major joints (spine, neck, head, clavicles, shoulders, elbows, wrists, hips,
-  knees, ankles) rotated within anatomical per-axis ranges (:data:`JOINT_LIMITS`: flexion /
-  extension, ab- / adduction, twist, in degrees), left and right drawn independently, so the
-  pose breaks left-right symmetry. Fingers, toes and face stay at rest. A sample whose
-  self-intersection (anny's collision module: triangle pairs of different bones that cross)
-  exceeds ``--max-intersect`` of the faces is redrawn with a smaller pose amplitude (x0.8 per
-  try, up to 8 tries; the tries are recorded in the shape's meta).
+- **Poses** (generator version 3): a mixture of pose families (:data:`POSE_FAMILIES`), each a
+  distribution of per-axis angles of the major joints (spine, neck, head, clavicles,
+  shoulders, elbows, wrists, hips, knees, ankles), inside anatomical limits
+  (:data:`JOINT_LIMITS`: flexion / extension, ab- / adduction, twist, in degrees; shoulder
+  flexion to 170 and abduction to ~178 from the body, hip flexion 120, knee flexion 140).
+  ``free`` (25%) draws every joint uniformly in :data:`FREE_RANGES` (version 2's ranges);
+  ``arms_raised`` (17%, one or both arms above the head), ``arms_forward`` (13%),
+  ``crouch`` (10%, squat), ``kneel`` (8%, on both knees or on one), ``leg_lifted`` (12%, one
+  thigh up) and ``torso`` (15%, turned 20-45 deg and bent forward or sideways) set the
+  joints that make their pose, every other joint taking free jitter (:data:`FREE_RANGES`
+  times :data:`JITTER`); left and right are drawn independently (a family picks its sides),
+  so the pose breaks left-right symmetry. ``--pose-scale`` multiplies every angle (0: rest
+  pose; above 1 clipped to the limits). Fingers, toes and face stay at rest. The family is in
+  the shape's meta (``family``, ``family_info``). A sample whose self-intersection (anny's
+  collision module: triangle pairs of different bones that cross) exceeds
+  ``--max-intersect`` of the faces is redrawn in the same family with a smaller amplitude
+  (x0.8 per try, up to 8 tries; the tries are recorded in the shape's meta).
 - **Topology**: anny's ``anny-noeyes-notongue`` mesh: 13348 vertices, 26692 triangles, one
   closed connected component (genus 0). The default 13718-vertex mesh carries the eyeballs
   and the tongue as three separate components, which would make geodesics infinite and the
@@ -39,10 +49,12 @@ Every shape is seeded from ``(seed, index)`` (index running over train, then val
 test), so the set is the same whatever ``--jobs``. anny's model is built once per process (a
 module-level cache); its data is cached under ``--cache-dir`` (default
 ``~/.cache/canon/anny``, or ``$CANON_CACHE/anny``): the first build takes about a minute.
-Throughput (measured on the 2-core dev machine while it was shared, load ~8): 0.11 s per
-training shape in one process (pose, skinning, collision check); ``--jobs 2 --count 100``
-took 63 s end to end (model loads, 16-shape preview included), so 5000 training shapes take
-about 5-10 minutes with ``--jobs 2``. A remeshed val/test shape takes ~8 s (pymeshlab).
+Throughput (measured on the 2-core dev machine while it was shared, load ~5): generator
+version 3 takes 0.24 s per training shape in one process (pose, skinning, collision check;
+4 of 100 shapes redrawn once by the collision check, none more), and ``--jobs 1 --count 100
+--val-count 0 --test-count 0`` took 46 s end to end (model load included); version 2 was
+measured at 0.11 s per shape at load ~8, and ``--jobs 2 --count 100`` at 63 s (16-shape
+preview included), so 5000 training shapes take about 5-20 minutes with ``--jobs 2``. A remeshed val/test shape takes ~8 s (pymeshlab).
 """
 from __future__ import annotations
 
@@ -64,38 +76,169 @@ PHENOTYPES = ("gender", "age", "muscle", "weight", "height", "proportions")
 PHENOTYPE_RANGES = {"gender": (0.0, 1.0), "age": (0.5, 1.0), "muscle": (0.0, 1.0),
                     "weight": (0.0, 1.0), "height": (0.0, 1.0), "proportions": (0.0, 1.0)}
 #: bump when the generator changes what it makes (part of every shape's input key)
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 
-#: Joint -> per-axis rotation ranges in degrees, for the LEFT side (bones ``*.L``; a
+#: Joint -> per-axis anatomical limits in degrees, for the LEFT side (bones ``*.L``; a
 #: ``*.R`` bone uses the mirrored ranges). Rotations are anny's "local-ref" deltas: a rotation
 #: vector in world-aligned axes of the rest pose (anny frame: x to the body's left, y to its
 #: back, z up). Measured signs: +x flexes the spine and neck forward, extends hip and shoulder
-#: (moves thigh / upper arm backwards), flexes the knee, plantar-flexes the ankle; +y adducts
-#: a left hip or shoulder (towards the body); z twists about the vertical. The elbow is a
-#: hinge about its rest axis (upper arm x forearm), ``"hinge"``; +hinge flexes.
-#: Spine and neck ranges are for the whole chain, split evenly over its bones.
+#: (moves thigh / upper arm backwards; -x flexes them: arm forward and up, thigh forward),
+#: flexes the knee, plantar-flexes the ankle; +y adducts a left hip or shoulder (towards the
+#: body; -y abducts: the arm goes out and up); z twists about the vertical. The elbow is a
+#: hinge about its rest axis (upper arm x forearm), ``"hinge"``; +hinge flexes. Spine and neck
+#: ranges are for the whole chain, split evenly over its bones. anny's rest pose is an A-pose
+#: (upper arm ~48 deg from the body, elbow ~42 deg flexed), so shoulder abduction -130 puts the
+#: arm vertical above the head (~178 deg from the body) and hinge -40 straightens the elbow.
+#: Every sampled angle (any family, any ``--pose-scale`` <= 1) lies within these.
 JOINT_LIMITS = {
-    "spine04": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
-    "spine03": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
-    "spine02": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
-    "spine01": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35), "chain": 4},
-    "neck01": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
-    "neck02": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
-    "head": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50), "chain": 3},
-    "clavicle.L": {"x": (-10, 10), "y": (-15, 5), "z": (-10, 10)},
-    "clavicle.R": {"x": (-10, 10), "y": (-15, 5), "z": (-10, 10)},
-    "upperarm01.L": {"x": (-100, 40), "y": (-100, 30), "z": (-35, 35)},
-    "upperarm01.R": {"x": (-100, 40), "y": (-100, 30), "z": (-35, 35)},
-    "lowerarm01.L": {"hinge": (-35, 100)},
-    "lowerarm01.R": {"hinge": (-35, 100)},
-    "wrist.L": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
-    "wrist.R": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
-    "upperleg01.L": {"x": (-90, 20), "y": (-30, 12), "z": (-30, 30)},
-    "upperleg01.R": {"x": (-90, 20), "y": (-30, 12), "z": (-30, 30)},
-    "lowerleg01.L": {"x": (0, 120), "z": (-8, 8)},
-    "lowerleg01.R": {"x": (0, 120), "z": (-8, 8)},
-    "foot.L": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},
-    "foot.R": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},
+    "spine04": {"x": (-30, 75), "y": (-35, 35), "z": (-45, 45), "chain": 4},
+    "spine03": {"x": (-30, 75), "y": (-35, 35), "z": (-45, 45), "chain": 4},
+    "spine02": {"x": (-30, 75), "y": (-35, 35), "z": (-45, 45), "chain": 4},
+    "spine01": {"x": (-30, 75), "y": (-35, 35), "z": (-45, 45), "chain": 4},
+    "neck01": {"x": (-40, 50), "y": (-35, 35), "z": (-70, 70), "chain": 3},
+    "neck02": {"x": (-40, 50), "y": (-35, 35), "z": (-70, 70), "chain": 3},
+    "head": {"x": (-40, 50), "y": (-35, 35), "z": (-70, 70), "chain": 3},
+    "clavicle.L": {"x": (-15, 15), "y": (-30, 5), "z": (-15, 15)},
+    "clavicle.R": {"x": (-15, 15), "y": (-30, 5), "z": (-15, 15)},
+    "upperarm01.L": {"x": (-170, 50), "y": (-130, 40), "z": (-60, 60)},
+    "upperarm01.R": {"x": (-170, 50), "y": (-130, 40), "z": (-60, 60)},
+    "lowerarm01.L": {"hinge": (-40, 100)},
+    "lowerarm01.R": {"hinge": (-40, 100)},
+    "wrist.L": {"x": (-60, 60), "y": (-20, 20), "z": (-30, 30)},
+    "wrist.R": {"x": (-60, 60), "y": (-20, 20), "z": (-30, 30)},
+    "upperleg01.L": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 40)},
+    "upperleg01.R": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 40)},
+    "lowerleg01.L": {"x": (0, 140), "z": (-8, 8)},
+    "lowerleg01.R": {"x": (0, 140), "z": (-8, 8)},
+    "foot.L": {"x": (-30, 45), "y": (-20, 20), "z": (-20, 20)},
+    "foot.R": {"x": (-30, 45), "y": (-20, 20), "z": (-20, 20)},
+}
+_AXES = ("x", "y", "z", "hinge")
+#: the "free" family's per-axis ranges (generator version 2's, everything uniform): also,
+#: times :data:`JITTER`, the distribution of every joint a family does not set
+FREE_RANGES = {
+    "spine": {"x": (-20, 45), "y": (-25, 25), "z": (-35, 35)},
+    "neck": {"x": (-30, 40), "y": (-25, 25), "z": (-50, 50)},
+    "clavicle": {"x": (-10, 10), "y": (-15, 5), "z": (-10, 10)},
+    "upperarm01": {"x": (-100, 40), "y": (-100, 30), "z": (-35, 35)},
+    "lowerarm01": {"hinge": (-35, 100)},
+    "wrist": {"x": (-40, 40), "y": (-15, 15), "z": (-25, 25)},
+    "upperleg01": {"x": (-90, 20), "y": (-30, 12), "z": (-30, 30)},
+    "lowerleg01": {"x": (0, 120), "z": (-8, 8)},
+    "foot": {"x": (-20, 35), "y": (-15, 15), "z": (-15, 15)},
+}
+#: scale of the free ranges on the joints a family leaves alone
+JITTER = 0.4
+
+
+def _group(joint: str) -> str:
+    """FREE_RANGES key of a joint: spine01..04 -> spine, neck01/02/head -> neck, else the
+    bone name without its side."""
+    if joint.startswith("spine"):
+        return "spine"
+    if joint.startswith("neck") or joint == "head":
+        return "neck"
+    return joint.split(".")[0]
+
+
+def _sides(rng, p_both: float):
+    """Both sides with probability ``p_both``, else one side at random."""
+    if rng.uniform() < p_both:
+        return ("L", "R")
+    return ("L",) if rng.uniform() < 0.5 else ("R",)
+
+
+def _signed(rng, lo: float, hi: float):
+    """(lo, hi) or (-hi, -lo) with equal chance (a range for either direction)."""
+    return (lo, hi) if rng.uniform() < 0.5 else (-hi, -lo)
+
+
+def _family_arms_raised(rng):
+    """One or both arms above the head (abducted 143-178 deg from the body), elbows mostly
+    straight; the clavicle elevated."""
+    sides = _sides(rng, 0.6)
+    o = {}
+    for s in sides:
+        o[f"upperarm01.{s}"] = {"x": (-40, 15), "y": (-130, -100), "z": (-20, 20)}
+        o[f"clavicle.{s}"] = {"x": (-10, 10), "y": (-30, -10), "z": (-10, 10)}
+        o[f"lowerarm01.{s}"] = {"hinge": (-40, 30)}
+    return o, {"sides": list(sides)}
+
+
+def _family_arms_forward(rng):
+    """One or both arms flexed forward (60-110 deg), brought in towards the front."""
+    sides = _sides(rng, 0.6)
+    o = {}
+    for s in sides:
+        o[f"upperarm01.{s}"] = {"x": (-110, -60), "y": (0, 40), "z": (-15, 15)}
+        o[f"lowerarm01.{s}"] = {"hinge": (-40, 80)}
+    return o, {"sides": list(sides)}
+
+
+def _family_crouch(rng):
+    """Squat: hips flexed 80-120, knees 100-140, ankles dorsiflexed, torso leaning forward."""
+    o = {f"spine0{i}": {"x": (10, 50)} for i in range(1, 5)}
+    for s in "LR":
+        o[f"upperleg01.{s}"] = {"x": (-120, -80), "y": (-35, 0), "z": (-15, 15)}
+        o[f"lowerleg01.{s}"] = {"x": (100, 140), "z": (-5, 5)}
+        o[f"foot.{s}"] = {"x": (-30, 0), "y": (-10, 10), "z": (-10, 10)}
+    return o, {}
+
+
+def _family_kneel(rng):
+    """Kneeling on both knees (thighs upright, shins back), or on one knee with the other foot
+    planted forward."""
+    o = {f"spine0{i}": {"x": (-10, 30)} for i in range(1, 5)}
+    both = rng.uniform() < 0.5
+    front = "L" if rng.uniform() < 0.5 else "R"
+    for s in "LR":
+        if both or s != front:
+            o[f"upperleg01.{s}"] = {"x": (-15, 10), "y": (-15, 5), "z": (-10, 10)}
+            o[f"lowerleg01.{s}"] = {"x": (100, 125), "z": (-5, 5)}  # shin ~level: on the knee
+            o[f"foot.{s}"] = {"x": (10, 45), "y": (-10, 10), "z": (-10, 10)}
+        else:
+            o[f"upperleg01.{s}"] = {"x": (-95, -75), "y": (-25, 5), "z": (-10, 10)}
+            o[f"lowerleg01.{s}"] = {"x": (75, 100), "z": (-5, 5)}  # shin ~upright: foot down
+            o[f"foot.{s}"] = {"x": (-20, 10), "y": (-10, 10), "z": (-10, 10)}
+    return o, {"kneel": "both" if both else "one", "front": None if both else front}
+
+
+def _family_leg_lifted(rng):
+    """One thigh lifted forward (hip flexed 40-100 deg), knee bent 10-120."""
+    s = "L" if rng.uniform() < 0.5 else "R"
+    o = {f"upperleg01.{s}": {"x": (-100, -40), "y": (-30, 5), "z": (-20, 20)},
+         f"lowerleg01.{s}": {"x": (10, 120), "z": (-5, 5)}}
+    return o, {"sides": [s]}
+
+
+def _family_torso(rng):
+    """Torso turned 20-45 deg about the vertical (either way), and bent forward (0-70) or to
+    a side (15-35); the head turning along."""
+    twist = _signed(rng, 20, 45)
+    if rng.uniform() < 0.5:
+        spine = {"x": (0, 70), "y": (-10, 10), "z": twist}
+    else:
+        spine = {"x": (-10, 30), "y": _signed(rng, 15, 35), "z": twist}
+    o = {f"spine0{i}": spine for i in range(1, 5)}
+    o.update({j: {"x": (-20, 30), "y": (-20, 20), "z": (-50, 50)}
+              for j in ("neck01", "neck02", "head")})
+    return o, {}
+
+
+def _family_free(rng):
+    """Every joint uniform in :data:`FREE_RANGES` (generator version 2's distribution)."""
+    return None, {}
+
+
+#: pose families: name -> (probability, sampler of the per-axis ranges it sets)
+POSE_FAMILIES = {
+    "free": (0.25, _family_free),
+    "arms_raised": (0.17, _family_arms_raised),
+    "arms_forward": (0.13, _family_arms_forward),
+    "crouch": (0.10, _family_crouch),
+    "kneel": (0.08, _family_kneel),
+    "leg_lifted": (0.12, _family_leg_lifted),
+    "torso": (0.15, _family_torso),
 }
 #: anny (x right-left, y back-front, z up) -> canon's frame (x, y up, z front)
 TO_CANON = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
@@ -252,29 +395,68 @@ def _elbow_axes(cache_dir: str) -> dict:
     return axes
 
 
-def random_pose(rng: np.random.Generator, amplitude: float, cache_dir: str) -> dict:
+def sample_family(rng: np.random.Generator):
+    """Draw a pose family: ``(name, ranges, info)``; ranges maps each joint to its per-axis
+    ``(lo, hi)`` degrees (left-side convention, whole-chain ranges for spine and neck)."""
+    names = list(POSE_FAMILIES)
+    p = np.array([POSE_FAMILIES[n][0] for n in names])
+    name = names[int(rng.choice(len(names), p=p / p.sum()))]
+    override, info = POSE_FAMILIES[name][1](rng)
+    scale = 1.0 if override is None else JITTER
+    ranges = {}
+    for joint in JOINT_LIMITS:  # the family's axes; the free jitter on every other axis
+        ranges[joint] = {k: (lo * scale, hi * scale)
+                         for k, (lo, hi) in FREE_RANGES[_group(joint)].items()}
+        if override is not None:
+            ranges[joint].update(override.get(joint, {}))
+    return name, ranges, info
+
+
+def random_pose(rng: np.random.Generator, amplitude: float, cache_dir: str,
+                ranges: dict | None = None) -> dict:
     """A random pose: {joint: (3,) rotation vector in radians (anny's local-ref axes)}.
 
-    Each axis angle is uniform in its :data:`JOINT_LIMITS` range times ``amplitude``; chain
-    joints (spine, neck) take an even share; right-side joints mirror the left ranges
-    ((x, y, z) -> (x, -y, -z)).
+    Each axis angle is uniform in its range (``ranges``, from :func:`sample_family`; a family
+    is drawn from ``rng`` when None) times ``amplitude``, clipped to :data:`JOINT_LIMITS`;
+    chain joints (spine, neck) take an
+    even share; right-side joints mirror the left ranges ((x, y, z) -> (x, -y, -z)).
     """
+    if ranges is None:
+        ranges = sample_family(rng)[1]
     hinge_axes = _elbow_axes(cache_dir)
     pose = {}
     for joint, lim in JOINT_LIMITS.items():
         share = 1.0 / lim.get("chain", 1)
+        r = ranges[joint]
         rv = np.zeros(3)
         for k, axis in (("x", 0), ("y", 1), ("z", 2)):
-            if k in lim:
-                lo, hi = lim[k]
-                rv[axis] = np.deg2rad(rng.uniform(lo, hi)) * amplitude * share
-        if "hinge" in lim:
-            lo, hi = lim["hinge"]
-            rv = rv + np.deg2rad(rng.uniform(lo, hi)) * amplitude * hinge_axes[joint]
+            if k in r:
+                a = np.clip(rng.uniform(*r[k]) * amplitude, *lim[k])  # --pose-scale > 1
+                rv[axis] = np.deg2rad(a) * share
+        if "hinge" in r:
+            a = np.clip(rng.uniform(*r["hinge"]) * amplitude, *lim["hinge"])
+            rv = rv + np.deg2rad(a) * hinge_axes[joint]
         elif joint.endswith(".R"):
             rv = rv * [1.0, -1.0, -1.0]
         pose[joint] = rv
     return pose
+
+
+def joint_angles(pose: dict, cache_dir: str) -> dict:
+    """Inverse of :func:`random_pose`'s parametrisation: {joint: {axis: whole-chain degrees,
+    left-side convention}}, comparable with :data:`JOINT_LIMITS`."""
+    hinge_axes = _elbow_axes(cache_dir)
+    out = {}
+    for joint, rv in pose.items():
+        lim = JOINT_LIMITS[joint]
+        rv = np.rad2deg(np.asarray(rv, float)) * lim.get("chain", 1)
+        if "hinge" in lim:
+            out[joint] = {"hinge": float(rv @ hinge_axes[joint])}
+            continue
+        if joint.endswith(".R"):
+            rv = rv * [1.0, -1.0, -1.0]
+        out[joint] = {k: float(rv[i]) for i, k in enumerate("xyz") if k in lim}
+    return out
 
 
 def _pose_tensors(pose: dict):
@@ -289,16 +471,24 @@ def _pose_tensors(pose: dict):
     return out
 
 
+def draw(index: int, seed: int, fixed: dict):
+    """The random draws of shape ``index`` before its pose angles: ``(rng, phenotype,
+    (family, ranges, info))``; ``rng`` then draws the angles (and any redraws)."""
+    rng = np.random.default_rng([seed, index])
+    pheno = {k: fixed.get(k, float(rng.uniform(*PHENOTYPE_RANGES[k]))) for k in PHENOTYPES}
+    return rng, pheno, sample_family(rng)
+
+
 def posed_body(index: int, seed: int, pose_scale: float, fixed: dict, max_intersect: float,
                cache_dir: str):
     """Shape ``index``: vertices (n, 3) float64 in canon's frame (metres), and a meta dict
-    (phenotype, pose, self-intersecting fraction of faces, tries)."""
+    (phenotype, pose family and its sides, pose, self-intersecting fraction of faces, tries,
+    final amplitude)."""
     import torch
 
     model = body_model(cache_dir)
     collide = _collisions(cache_dir)
-    rng = np.random.default_rng([seed, index])
-    pheno = {k: fixed.get(k, float(rng.uniform(*PHENOTYPE_RANGES[k]))) for k in PHENOTYPES}
+    rng, pheno, (family, ranges, info) = draw(index, seed, fixed)
     coeffs = torch.tensor([[pheno[k] for k in model.phenotype_labels]], dtype=torch.float64)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny problems: threads only contend (and prepare has --jobs)
@@ -306,20 +496,21 @@ def posed_body(index: int, seed: int, pose_scale: float, fixed: dict, max_inters
         with torch.no_grad():
             amplitude = pose_scale
             for attempt in range(1, MAX_TRIES + 1):
-                pose = random_pose(rng, amplitude, cache_dir)
+                pose = random_pose(rng, amplitude, cache_dir, ranges)
                 out = model(pose_parameters=_pose_tensors(pose), phenotype_kwargs=coeffs)
                 verts = out["vertices"][0]
                 hit = collide.detect_self_intersections(verts)
                 frac = float((hit >= 0).float().mean())
-                if frac <= max_intersect:
+                if frac <= max_intersect or attempt == MAX_TRIES:
                     break
-                amplitude *= 0.8
+                amplitude *= 0.8  # redraw, same family, smaller angles
             V = verts.detach().cpu().numpy().astype(np.float64)
     finally:
         torch.set_num_threads(threads)
     V = V @ TO_CANON.T
     V -= [V[:, 0].mean(), V[:, 1].min(), V[:, 2].mean()]  # feet on y = 0, centred in x, z
-    meta = {"phenotype": pheno, "intersecting_faces": frac, "tries": attempt,
+    meta = {"phenotype": pheno, "family": family, "family_info": info,
+            "intersecting_faces": frac, "tries": attempt,
             "amplitude": amplitude, "pose_deg": {j: np.rad2deg(r).round(2).tolist()
                                                  for j, r in pose.items()}}
     return V, meta
@@ -395,6 +586,8 @@ def plan(args) -> Plan:
               "count": args.count, "val_count": args.val_count, "test_count": args.test_count,
               "seed": args.seed, "pose_scale": args.pose_scale, "fixed": fixed,
               "phenotype_ranges": PHENOTYPE_RANGES, "joint_limits_deg": JOINT_LIMITS,
+              "pose_families": {n: p for n, (p, _) in POSE_FAMILIES.items()},
+              "free_ranges_deg": FREE_RANGES, "jitter": JITTER,
               "max_intersect": args.max_intersect, "remesh_vertices": args.remesh_vertices,
               "reference_sampling": "every template vertex",
               "units": "metres", "frame": "y up, facing +z, x left-right"}
@@ -416,7 +609,9 @@ def plan(args) -> Plan:
     if args.preview is not None:
         from ..preview import contact_sheet
 
-        contact_sheet([t.build() for t in tasks[:16]], args.preview,
+        shapes = [t.build() for t in tasks[:16]]
+        contact_sheet([(s.points, s.faces, f"{s.name} {s.meta['family']}") for s in shapes],
+                      args.preview,
                       title=f"anny synthetic humans (seed {args.seed})")
     return Plan(tasks=tasks, splits=splits, pairing="all", params=params,
                 symmetry={"method": "template-reflection",
