@@ -314,19 +314,49 @@ def test_vts_source_bad_index_file(tmp_path, icosphere, bad, message):
                       "--no-progress"])
 
 
+# ----------------------------------------------------------------------------- FAUST_r, TOSCA_r
+# The same assertions on the real benchmarks (skipped where ../shared/datasets is absent) and
+# on generated stand-ins laid out like them (conftest.py: write_standin), which run everywhere.
+
+def check_faust_r(ds, n_samples):
+    """FAUST_r's split rule: 000-071 train, 072-079 val, 080-099 test, all 380 test pairs."""
+    assert ds.names() == [f"tr_reg_{i:03d}" for i in range(100)]
+    assert all(ds.manifest["shapes"][n]["s"] == n_samples for n in ds.names())
+    assert ds.names("train") == [f"tr_reg_{i:03d}" for i in range(72)]
+    assert ds.names("val") == [f"tr_reg_{i:03d}" for i in range(72, 80)]
+    assert ds.names("test") == [f"tr_reg_{i:03d}" for i in range(80, 100)]
+    assert ds.pairs("test") == [(x, y) for x in ds.names("test") for y in ds.names("test")
+                                if x != y] and len(ds.pairs("test")) == 380
+    assert ds.manifest["pairing"] == "all"
+    s = ds.shape("tr_reg_080")
+    assert s.corr.shape == (n_samples,) and s.sym is not None
+    assert ds.manifest["symmetry"]["method"] == "given"
+    assert all(np.array_equal(ds.shape(n).sym[ds.shape(n).sym], np.arange(ds.shape(n).n))
+               for n in ds.names("test"))
+
+
+TOSCA_COUNTS = {"cat": 11, "centaur": 6, "david": 7, "dog": 9, "horse": 8, "michael": 20,
+                "victoria": 12, "wolf": 3}
+
+
+def check_tosca_r(ds):
+    """TOSCA_r's rule: 76 shapes in test, 8 classes from the name prefix, pairs within a
+    class (both directions)."""
+    assert ds.splits.keys() == {"test"} and len(ds.names("test")) == 76
+    classes = {n: ds.shape_class(n) for n in ds.names()}
+    assert set(classes.values()) == set(TOSCA_COUNTS)
+    assert all(n.rstrip("0123456789") == c for n, c in classes.items())
+    pairs = ds.pairs("test")
+    assert sorted(pairs) == sorted((x, y) for x in classes for y in classes
+                                   if x != y and classes[x] == classes[y])
+    assert len(pairs) == sum(k * (k - 1) for k in TOSCA_COUNTS.values())
+    assert ds.manifest["pairing"] == "class"
+
+
 def test_faust_r(tmp_path, faust_r_root):
     prepare.main(["faust_r", "--root", str(faust_r_root), "--out", str(tmp_path / "f"),
                   "--jobs", "2", "--no-progress"])
-    ds = PreparedDataset(tmp_path / "f")
-    assert len(ds.names()) == 100
-    assert all(ds.manifest["shapes"][n]["s"] == 5000 for n in ds.names())
-    assert len(ds.names("train")) == 72 and ds.names("val") == [f"tr_reg_{i:03d}" for i in range(72, 80)]
-    assert ds.names("test") == [f"tr_reg_{i:03d}" for i in range(80, 100)]
-    assert len(ds.pairs("test")) == 380
-    s = ds.shape("tr_reg_080")
-    assert s.corr.shape == (5000,) and s.sym is not None and ds.manifest["symmetry"]["method"] == "given"
-    assert all(np.array_equal(ds.shape(n).sym[ds.shape(n).sym], np.arange(ds.shape(n).n))
-               for n in ds.names("test"))
+    check_faust_r(PreparedDataset(tmp_path / "f"), 5000)
 
 
 def test_tosca_r(tmp_path, tosca_r_root):
@@ -335,12 +365,83 @@ def test_tosca_r(tmp_path, tosca_r_root):
     prepare.main(["tosca_r", "--root", str(tosca_r_root), "--out", str(tmp_path / "t"),
                   "--jobs", "2", "--symmetry", "none", "--no-progress"])
     ds = PreparedDataset(tmp_path / "t")
-    assert len(ds.names()) == 76 and ds.manifest["symmetry"] == {"method": "none"}
-    classes = {ds.shape_class(n) for n in ds.names()}
-    assert classes == {"cat", "centaur", "david", "dog", "horse", "michael", "victoria", "wolf"}
-    pairs = ds.pairs("test")
-    assert all(ds.shape_class(x) == ds.shape_class(y) for x, y in pairs)
-    assert len(pairs) == sum(k * (k - 1) for k in (11, 6, 7, 9, 8, 20, 12, 3))
+    check_tosca_r(ds)
+    assert ds.manifest["symmetry"] == {"method": "none"}
+
+
+def _check_against_truth(ds, standin, pairs):
+    """The reader's correspondences and symmetry against the stand-in's generator truth."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    for x_name, y_name in pairs:
+        x, y = ds.shape(x_name), ds.shape(y_name)
+        src, dst = sample_ground_truth(x, y)
+        truth = standin.true_map(x_name, y_name)
+        assert len(src) == len(standin.samples[standin.cls[x_name]])
+        np.testing.assert_array_equal(dst, truth[src])          # exact on the samples
+        assert np.mean(truth[src] == src) < 0.05                # and not the identity
+        # every vertex: its nearest sample's image, so within an edge or so of the truth
+        gt = ground_truth_map(x, y)
+        e = np.concatenate([y.faces[:, [0, 1]], y.faces[:, [1, 2]], y.faces[:, [2, 0]]])
+        w = np.linalg.norm(y.points[e[:, 0]] - y.points[e[:, 1]], axis=1)
+        D = shortest_path(coo_matrix((w, (e[:, 0], e[:, 1])), shape=(y.n, y.n)).tocsr(),
+                          directed=False)                      # edge-graph distances
+        assert np.median(D[gt, truth]) == 0 and D[gt, truth].max() < 0.25 * D.max()
+    for name in {n for p in pairs for n in p}:
+        s, true_sym = ds.shape(name), standin.true_sym(name)
+        assert np.array_equal(s.sym[s.sym], np.arange(s.n))
+        # the given counterparts of the samples, made an involution: nearly all kept
+        assert np.mean(s.sym[s.corr] == true_sym[s.corr]) > 0.95
+        assert np.mean(s.sym == true_sym) > 0.9
+
+
+def test_faust_r_standin(tmp_path, faust_r_standin):
+    """FAUST_r's layout and split rule on a generated stand-in; samples and the given
+    symmetry read back as the generator made them (1-based files, per-shape vertex
+    orders)."""
+    out = tmp_path / "f"
+    prepare.main(["faust_r", "--root", str(faust_r_standin.root), "--out", str(out),
+                  "--no-progress"])
+    ds = PreparedDataset(out)
+    check_faust_r(ds, len(faust_r_standin.samples[""]))
+    _check_against_truth(ds, faust_r_standin, [("tr_reg_000", "tr_reg_099"),
+                                              ("tr_reg_081", "tr_reg_080")])
+
+
+def test_tosca_r_standin(tmp_path, tosca_r_standin):
+    """TOSCA_r's rule on a stand-in whose classes have different sample counts (so a
+    cross-class pair has no ground truth, and is never paired)."""
+    out = tmp_path / "t"
+    prepare.main(["tosca_r", "--root", str(tosca_r_standin.root), "--out", str(out),
+                  "--no-progress"])
+    ds = PreparedDataset(out)
+    check_tosca_r(ds)
+    assert ds.manifest["symmetry"]["method"] == "given"
+    for n in ds.names():
+        assert ds.manifest["shapes"][n]["s"] == len(tosca_r_standin.samples[ds.shape_class(n)])
+    _check_against_truth(ds, tosca_r_standin, [("cat0", "cat10"), ("wolf2", "wolf0")])
+    with pytest.raises(ValueError, match="different reference samplings"):
+        ground_truth_map(ds.shape("cat0"), ds.shape("dog0"))
+    # --symmetry none, as the real-data test runs it
+    prepare.main(["tosca_r", "--root", str(tosca_r_standin.root), "--out", str(tmp_path / "n"),
+                  "--symmetry", "none", "--no-progress"])
+    ds = PreparedDataset(tmp_path / "n")
+    check_tosca_r(ds)
+    assert ds.manifest["symmetry"] == {"method": "none"} and ds.shape("cat3").sym is None
+
+
+def test_standin_index_files_are_one_based(faust_r_standin):
+    """The stand-in's files are what the readers are written for: 1-based, in range."""
+    from data_tools.io import read_mesh, read_vts
+
+    root = faust_r_standin.root
+    raw = np.loadtxt(root / "corres" / "tr_reg_005.vts", dtype=np.int64)
+    V, F = read_mesh(root / "off" / "tr_reg_005.off")
+    assert raw.min() >= 1 and raw.max() <= len(V)
+    np.testing.assert_array_equal(read_vts(root / "corres" / "tr_reg_005.vts"), raw - 1)
+    inv = faust_r_standin.inverse("tr_reg_005")
+    np.testing.assert_array_equal(raw - 1, inv[faust_r_standin.samples[""]])
 
 
 def test_a_new_solver_version_recomputes_heat_matrices(tmp_path, icosphere, monkeypatch):
