@@ -113,7 +113,6 @@ def test_errors_match_a_direct_computation(ds, saved):
 
 
 def test_embed_fn_path_embeds_each_shape_once(ds):
-    pytest.importorskip("canon.neighbors")
     calls = []
 
     def embed_fn(points):
@@ -264,10 +263,9 @@ def test_targets_without_symmetry_report_flips_unavailable(ds, tmp_path):
 
 
 def test_cli_with_a_checkpoint(ds, tmp_path):
-    pytest.importorskip("canon.neighbors")
-    api = pytest.importorskip("canon.api")
     import torch
 
+    from canon import api
     from canon.config import Config
     from canon.model import PointNetSeg
 
