@@ -230,9 +230,25 @@ def test_pair_losses_weights_and_ablation():
              "p_xf": t(b, n, 3), "p_yf": t(b, n, 3), "sym_x": sym, "sym_y": sym,
              "lin_target_x": t(b, n, 3), "lin_target_y": t(b, n, 3),
              "lin_mask_x": torch.ones(b, n, dtype=bool), "lin_mask_y": torch.ones(b, n, dtype=bool)}
-    full = pair_losses(*phi, batch, lam=5.0, gam=2.0)
+    full = pair_losses(*phi, batch, lam=5.0, gam=2.0, ridge=0.0)
     assert torch.allclose(full["loss"], full["euc"] + 5.0 * full["lin"] + 2.0 * full["comm"])
-    assert full["lin"] > 0 and full["comm"] > 0
+    # each term against the paper's formulas with dense soft maps and numpy least squares
+    phi_x, phi_xf, phi_y, phi_yf = phi
+    S_xy = dense_softmap(phi_x, phi_y)
+    euc = (((S_xy @ batch["p_y"] - batch["euc_target"]) ** 2).sum(-1).sum(1) / n).mean()
+    lin, hats = 0.0, {}
+    for key, ph, phf in (("x", phi_x, phi_xf), ("y", phi_y, phi_yf)):
+        hat = torch.empty_like(ph)
+        for i in range(b):                                  # Φ C^T ≈ Φ_f[sym], least squares
+            Ct = np.linalg.lstsq(ph[i].numpy(), phf[i].numpy()[sym[i].numpy()], rcond=None)[0]
+            hat[i] = ph[i] @ torch.from_numpy(Ct)
+        hats[key] = hat
+        err = ((dense_softmap(hat, phf) @ batch[f"p_{key}f"] - batch[f"lin_target_{key}"]) ** 2)
+        lin = lin + (err.sum(-1).sum(1) / n).mean()
+    Sig_x, Sig_y = dense_softmap(hats["x"], phi_xf), dense_softmap(hats["y"], phi_yf)
+    comm = (torch.linalg.matrix_norm((S_xy @ Sig_y - Sig_x @ S_xy) @ batch["p_y"]) / n).mean()
+    for term, want in (("euc", euc), ("lin", lin), ("comm", comm)):
+        assert torch.allclose(full[term], want, rtol=1e-7), term
     euc = pair_losses(phi[0], None, phi[2], None, batch, lam=0.0, gam=0.0)
     assert euc["lin"] == 0 and euc["comm"] == 0 and torch.allclose(euc["loss"], full["euc"])
     ec = pair_losses(*phi, batch, lam=0.0, gam=2.0)

@@ -70,14 +70,16 @@ def test_pck_exact_monotone_and_reaches_one():
     e = rng.exponential(0.05, 1000)
     t = np.linspace(0, 0.25, 51)
     f = pck_curve(e, t)
-    assert np.all(np.diff(f) >= 0) and 0 <= f[0] and f[-1] <= 1
+    np.testing.assert_array_equal(f, (e[:, None] <= t[None, :]).mean(0))   # counted directly
+    np.testing.assert_allclose(f, 1 - np.exp(-t / 0.05), atol=0.05)       # the exponential's CDF
     assert pck_curve(e, [e.max()])[0] == 1.0 and pck_curve(e, [1e9])[0] == 1.0
     assert np.isnan(pck_curve([], t)).all()
 
 
 def test_flip_score_symmetry_identity_and_missing():
     flipped = flip_score(D, SYM, IDX, IDX, SYM, AREA)     # the map *is* the symmetry
-    assert flipped.flipped is True and flipped.sym_mean == 0.0 and flipped.direct_mean > 0
+    assert flipped.flipped is True and flipped.sym_mean == 0.0
+    assert flipped.direct_mean == pytest.approx(np.abs(2 * POS).mean() * 50)   # 240
     ident = flip_score(D, IDX, IDX, IDX, SYM, AREA)
     assert ident.flipped is False and ident.direct_mean == 0.0
     assert ident.sym_mean == pytest.approx(np.abs(2 * POS).mean() * 50)
@@ -98,6 +100,22 @@ def test_flip_score_skips_samples_without_counterpart():
     # passing precomputed errors gives the same answer
     err = geodesic_errors(D, map_xy, IDX, IDX, 1.0)
     assert flip_score(D, map_xy, IDX, IDX, sym, 1.0, errors=err) == s
+
+
+def test_flip_score_reads_map_at_src_and_mirrors_dst():
+    """X has 3 vertices, evaluation points src -> dst of Y not the identity: the map is read
+    at src, the mirror taken of dst (on the target), the means worked out by hand."""
+    src, dst = np.array([2, 0, 1]), np.array([0, 3, 4])
+    mirror = np.array([1, 0, 4])                         # map[src] = SYM[dst] = [4, 1, 0]
+    s = flip_score(D, mirror, src, dst, SYM, AREA)
+    assert s.sym_mean == 0.0 and s.flipped is True
+    assert s.direct_mean == pytest.approx((4 + 2 + 4) / 3 * 50)   # D[[4,1,0], [0,3,4]]
+    truth = np.array([3, 4, 0])                          # map[src] = dst
+    t = flip_score(D, truth, src, dst, SYM, AREA)
+    assert t.direct_mean == 0.0 and t.flipped is False
+    assert t.sym_mean == pytest.approx((4 + 2 + 4) / 3 * 50)      # D[[0,3,4], [4,1,0]]
+    with pytest.raises(ValueError, match="src"):        # src and dst swapped: out of X
+        flip_score(D, truth, dst, src, SYM, AREA)
 
 
 def test_flip_rate():
