@@ -15,16 +15,22 @@ alternates, for a growing spectral size k:
 Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (docs/conventions.md).
 
 It needs both shapes as meshes (cotangent Laplacian and Voronoi mass matrix from libigl, via
-:func:`data_tools.symmetry.laplace_beltrami`) and is meant for full shapes: on a partial
+:func:`data_tools.spectral.laplace_beltrami`; the basis and the ZoomOut loop live in
+:mod:`data_tools.spectral`, shared with the intrinsic symmetry; this module checks the user's
+input and caches bases) and is meant for full shapes: on a partial
 shape the Laplacian spectrum no longer corresponds to the full one's. It keeps a symmetric
 flip a flip: it fixes local errors, not the global ambiguity the symmetry losses address.
 Reports say when it was used ("map" in ``summary.json``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from data_tools.spectral import SpectralBasis, mesh_basis
+from data_tools.spectral import zoomout as _spectral_zoomout
+
+__all__ = ["DEFAULT_SCHEDULE", "SpectralBasis", "spectral_basis", "parse_schedule", "zoomout",
+           "ZoomOutRefiner"]
 
 #: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
 #: one; on FAUST_r val (56 pairs, an early FAUST_r model with lambda = gamma = 5) steps of
@@ -33,35 +39,12 @@ import numpy as np
 DEFAULT_SCHEDULE = (20, 100, 10)
 
 
-@dataclass(frozen=True)
-class SpectralBasis:
-    """The first k eigenpairs of one mesh's Laplace–Beltrami operator.
-
-    evecs (n, k) float64, M-orthonormal (``evecs.T @ diag(mass) @ evecs = I``); evals (k,)
-    ascending; mass (n,) float64, the diagonal (Voronoi) mass matrix.
-    """
-
-    evals: np.ndarray
-    evecs: np.ndarray
-    mass: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return self.evecs.shape[0]
-
-    @property
-    def k(self) -> int:
-        return self.evecs.shape[1]
-
-
 def spectral_basis(points: np.ndarray, faces: np.ndarray, k: int = 100) -> SpectralBasis:
     """Laplace–Beltrami basis of a triangle mesh. points (n, 3), faces (m, 3) -> k eigenpairs.
 
     Raises ValueError for a point cloud (no faces), a mesh with fewer than k + 2 vertices, or
     non-finite coordinates.
     """
-    from data_tools.symmetry import laplace_beltrami
-
     V = np.asarray(points, dtype=np.float64)
     if faces is None or len(faces) == 0:
         raise ValueError("ZoomOut refinement needs a triangle mesh; this shape has no faces")
@@ -71,8 +54,7 @@ def spectral_basis(points: np.ndarray, faces: np.ndarray, k: int = 100) -> Spect
     if V.shape[0] < k + 2:
         raise ValueError(f"a {V.shape[0]}-vertex mesh has too few vertices for a "
                          f"{k}-function spectral basis")
-    evals, evecs, M = laplace_beltrami(V, F, k)
-    return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
+    return mesh_basis(V, F, k)
 
 
 def _check_schedule(schedule) -> tuple[int, int, int]:
@@ -112,13 +94,8 @@ def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
         raise ValueError(f"map_xy must be ({basis_x.n},) integers, got {m.shape} {m.dtype}")
     if m.size and (m.min() < 0 or m.max() >= basis_y.n):
         raise ValueError(f"map_xy has values outside [0, {basis_y.n})")
-    m = m.astype(np.int64)
-    weighted_x = basis_x.evecs * basis_x.mass[:, None]          # M_X Phi_X, (n_x, k1)
     sizes = list(range(k0, k1, step)) + [k1]
-    for k in sizes:
-        C = weighted_x[:, :k].T @ basis_y.evecs[m, :k]          # (k, k): Y coeffs -> X coeffs
-        m = nearest_neighbors(basis_x.evecs[:, :k] @ C, basis_y.evecs[:, :k])
-    return m
+    return _spectral_zoomout(m.astype(np.int64), basis_x, basis_y, sizes, nearest=nearest_neighbors)
 
 
 class ZoomOutRefiner:

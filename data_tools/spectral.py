@@ -1,0 +1,144 @@
+"""Spectral geometry of triangle meshes: the Laplace-Beltrami basis, heat and wave kernel
+signatures, and ZoomOut, shared by the intrinsic symmetry (:mod:`data_tools.symmetry.intrinsic`)
+and the test-time refinement (:mod:`canon.refine`).
+
+- :func:`laplace_beltrami`: the first k eigenpairs of the cotangent Laplacian (libigl
+  cotmatrix / Voronoi massmatrix, scipy ``eigsh`` shift-invert); :func:`mesh_basis` wraps them
+  as a :class:`SpectralBasis`. Meshes only: a point-cloud Laplacian is not implemented here
+  (none of the project's callers needs one; ZoomOut refuses point clouds).
+- :func:`hks`, :func:`wks`: heat / wave kernel signatures from an eigenbasis, functions every
+  intrinsic isometry preserves.
+- :func:`zoomout`: ZoomOut between two shapes (Melzi et al. 2019): a pointwise map refined by
+  spectral upsampling, the functional map re-estimated at each size.
+  :func:`self_zoomout`: the same for a self-map whose functional map is kept a symmetric
+  orthogonal involution (:func:`project_involution`), the intrinsic symmetry's upsampling.
+- :func:`nearest_rows`: nearest rows in a spectral embedding (brute force, float32).
+
+Map direction: ``map_xy`` (n_x,), x_i -> y_{map_xy[i]}; a functional map ``C`` (k, k) takes the
+coefficients of a function on Y to those of its pull-back on X.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SpectralBasis", "laplace_beltrami", "mesh_basis", "hks", "wks", "zoomout",
+           "self_zoomout", "project_involution", "nearest_rows"]
+
+
+@dataclass(frozen=True)
+class SpectralBasis:
+    """The first k eigenpairs of one mesh's Laplace–Beltrami operator.
+
+    evecs (n, k) float64, M-orthonormal (``evecs.T @ diag(mass) @ evecs = I``); evals (k,)
+    ascending; mass (n,) float64, the diagonal (Voronoi) mass matrix.
+    """
+
+    evals: np.ndarray
+    evecs: np.ndarray
+    mass: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.evecs.shape[0]
+
+    @property
+    def k(self) -> int:
+        return self.evecs.shape[1]
+
+
+def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
+    """First k eigenpairs of the cotangent Laplacian: ``L phi = lambda M phi``.
+
+    V: (n, 3) float64, F: (m, 3) int64. Returns ``(evals (k,), evecs (n, k) M-orthonormal,
+    M (n, n) sparse Voronoi mass matrix)``, eigenvalues ascending (shift-invert Lanczos).
+    """
+    import igl
+    from scipy.sparse.linalg import eigsh
+
+    L = -igl.cotmatrix(V, F)
+    M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+    k = min(k, len(V) - 2)
+    evals, evecs = eigsh(L, k, M, sigma=-1e-8, which="LM", v0=np.ones(len(V)))
+    order = np.argsort(evals)
+    return np.maximum(evals[order], 0.0), evecs[:, order], M
+
+
+def mesh_basis(V: np.ndarray, F: np.ndarray, k: int) -> SpectralBasis:
+    """:func:`laplace_beltrami` of a mesh as a :class:`SpectralBasis` (no input checks: see
+    :func:`canon.refine.spectral_basis` for the checked, user-facing version)."""
+    evals, evecs, M = laplace_beltrami(V, F, k)
+    return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
+
+
+def hks(evals: np.ndarray, evecs: np.ndarray, n: int) -> np.ndarray:
+    """(n_vertices, n) heat kernel signature at n log-spaced times (from the basis' first
+    non-constant mode to its last; the constant mode 0 is skipped)."""
+    lam = evals[1:]
+    ts = np.geomspace(4 * np.log(10) / lam[-1], 4 * np.log(10) / lam[0], n)
+    return (evecs[:, 1:] ** 2) @ np.exp(-np.outer(lam, ts))
+
+
+def wks(evals: np.ndarray, evecs: np.ndarray, n: int) -> np.ndarray:
+    """(n_vertices, n) wave kernel signature at n energies evenly spaced in log(lambda)
+    (Gaussian bands of width 7x their spacing, each normalised; mode 0 skipped)."""
+    lam = np.log(np.maximum(evals[1:], 1e-12))
+    e = np.linspace(lam[0], lam[-1], n + 2)[1:-1]
+    sig = 7 * (e[1] - e[0])
+    W = np.exp(-(e[None, :] - lam[:, None]) ** 2 / (2 * sig ** 2))
+    return (evecs[:, 1:] ** 2) @ W / W.sum(0)
+
+
+def project_involution(C: np.ndarray) -> np.ndarray:
+    """Nearest symmetric orthogonal involution (eigenvalues +-1) to a square matrix."""
+    w, Q = np.linalg.eigh((C + C.T) / 2)
+    return (Q * np.where(w >= 0, 1.0, -1.0)) @ Q.T
+
+
+def self_zoomout(T, evecs, M, k_from, k_to, step):
+    """Symmetric ZoomOut: spectral upsampling of a self-map, C kept an involution.
+
+    T: (n,) the self-map; evecs (n, >= k_to), M (n, n) mass matrix; sizes k_from,
+    k_from + step, ..., k_to. Returns ``(T, C)``: the final map and its (k_to, k_to)
+    functional map (a symmetric orthogonal involution).
+    """
+    C = None
+    for k in list(range(k_from, k_to, step)) + [k_to]:
+        P = evecs[:, :k]
+        C = project_involution(P.T @ (M @ P[T]))
+        T = nearest_rows(P @ C, P)
+    return T, C
+
+
+def zoomout(map_xy: np.ndarray, basis_x: SpectralBasis, basis_y: SpectralBasis, sizes,
+            nearest=None) -> np.ndarray:
+    """ZoomOut from X to Y over the spectral sizes ``sizes`` (increasing ints).
+
+    map_xy: (n_x,) int64, values in [0, n_y) (checked by the caller); at each k the functional
+    map ``C = Phi_X[:, :k]^T M_X Phi_Y[map_xy, :k]`` (k, k) and the map it induces,
+    ``map_xy[i] = nearest(Phi_X[i, :k] C, Phi_Y[:, :k])``. nearest(A, B) -> (len(A),) int64,
+    the nearest row of B for each row of A (default :func:`nearest_rows`; canon passes its
+    exact :func:`canon.neighbors.nearest_neighbors`). Returns the refined map_xy.
+    """
+    nn = nearest_rows if nearest is None else nearest
+    m = np.asarray(map_xy, np.int64)
+    weighted_x = basis_x.evecs * basis_x.mass[:, None]          # M_X Phi_X, (n_x, k1)
+    for k in sizes:
+        C = weighted_x[:, :k].T @ basis_y.evecs[m, :k]          # (k, k): Y coeffs -> X coeffs
+        m = nn(basis_x.evecs[:, :k] @ C, basis_y.evecs[:, :k])
+    return m
+
+
+def nearest_rows(query: np.ndarray, base: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Index of the nearest row of ``base`` for each row of ``query`` (brute force, float32)."""
+    q = np.ascontiguousarray(query, np.float32)
+    b = np.ascontiguousarray(base, np.float32)
+    if b.shape[1] <= 6:
+        from scipy.spatial import cKDTree
+        return cKDTree(b).query(q)[1].astype(np.int64)
+    bb = (b * b).sum(1)
+    out = np.empty(len(q), np.int64)
+    for s in range(0, len(q), chunk):
+        out[s:s + chunk] = np.argmin(bb[None, :] - 2.0 * (q[s:s + chunk] @ b.T), axis=1)
+    return out
