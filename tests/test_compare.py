@@ -27,9 +27,17 @@ def reports(tiny_dataset, tmp_path_factory):
     out = {}
     for name, fn, max_pairs in (("oracle", ground_truth_map, None), ("noisy", noisy, None),
                                 ("oracle3", ground_truth_map, 3)):
-        report = evaluate(ds, "test", map_fn=fn, max_pairs=max_pairs, progress=False)
+        report = evaluate(ds, "test", map_fn=fn, max_pairs=max_pairs, progress=False,
+                          keep_maps=True)
         write_report(report, root / name)
         out[name] = root / name
+        if name == "noisy":                   # its mean by hand, from the maps it scored
+            errs = []
+            for (xn, yn), m in report.maps.items():
+                x, y = ds.shape(xn), ds.shape(yn)
+                D = np.asarray(ds.geodesics(yn), dtype=np.float64)
+                errs.append(D[m[x.corr], y.corr] * 100 / np.sqrt(y.area))
+            out["noisy_mean"] = float(np.concatenate(errs).mean())
     return out
 
 
@@ -41,9 +49,9 @@ def test_compare_plots_and_tabulates_real_reports(reports, tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     oracle, noisy = lines[1].split(), lines[2].split()
     assert oracle[0] == "oracle" and float(oracle[2]) == 0.0 and oracle[4] == "0.0%"
-    want = json.loads((reports["noisy"] / "summary.json").read_text())
-    assert noisy[0] == "noisy" and float(noisy[2]) == pytest.approx(want["mean"], abs=0.006)
-    assert float(noisy[2]) > 0
+    assert noisy[0] == "noisy" and float(noisy[2]) == pytest.approx(reports["noisy_mean"],
+                                                                    abs=0.006)
+    assert reports["noisy_mean"] > 5.0                      # a third of each map sent anywhere
 
 
 def test_reports_of_different_pair_sets_are_refused(reports, tmp_path, capsys):

@@ -24,6 +24,25 @@ def write_log(path, rows):
             w.writerow({k: r.get(k, "") for k in LOG_FIELDS})
 
 
+def _val_error(ckpt, data, n_pairs):
+    """Mean over n evenly spaced val pairs of each pair's mean error x100 / sqrt(area_Y)."""
+    from canon.api import embed, load_model
+    from data_tools.cache import PreparedDataset
+
+    model, ds = load_model(ckpt), PreparedDataset(data)
+    pairs = ds.pairs("val")
+    pairs = [pairs[i] for i in np.linspace(0, len(pairs) - 1, n_pairs).round().astype(int)]
+    means = []
+    for xn, yn in pairs:
+        x, y = ds.shape(xn), ds.shape(yn)
+        px = embed(model, x.points).astype(np.float64)
+        py = embed(model, y.points).astype(np.float64)
+        m = ((px[:, None, :] - py[None, :, :]) ** 2).sum(-1).argmin(1)
+        D = np.asarray(ds.geodesics(yn), dtype=np.float64)
+        means.append((D[m[x.corr], y.corr] * 100 / np.sqrt(y.area)).mean())
+    return float(np.mean(means))
+
+
 def test_curve_of_a_real_run_finds_the_step_of_best_pt(tiny_dataset, tmp_path):
     cfg = tmp_path / "quick.yaml"
     cfg.write_text(yaml.safe_dump(QUICK))
@@ -32,8 +51,12 @@ def test_curve_of_a_real_run_finds_the_step_of_best_pt(tiny_dataset, tmp_path):
                        "--no-progress"]) == 0
     steps, values = read_curve(run)
     assert steps.tolist() == [2, 4, 6]                 # loss-only rows skipped
-    assert np.isfinite(values).all() and (values > 0).all()
     assert steps[np.argmin(values)] == read_checkpoint(run / "best.pt")["step"]
+    # the logged value of the last step is the validation error of last.pt, recomputed from
+    # the definitions (dense nearest neighbours, geodesics gathered by hand)
+    assert read_checkpoint(run / "last.pt")["step"] == 6
+    assert values[-1] == pytest.approx(_val_error(run / "last.pt", tiny_dataset, 3), rel=1e-5)
+    assert values.min() == pytest.approx(_val_error(run / "best.pt", tiny_dataset, 3), rel=1e-5)
     assert read_curve(run / "log.csv")[0].tolist() == [2, 4, 6]
 
 

@@ -16,6 +16,15 @@ from data_tools.shape import ground_truth_map, sample_ground_truth
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def by_hand(ds, x, y, map_xy=None, dst_of=None):
+    """(s,) errors of a map at the reference samples, gathered directly: sample i sits at
+    x.corr[i] and, truly, at y.corr[i]; ``dst_of`` replaces the true image (e.g. its mirror)."""
+    D = np.asarray(ds.geodesics(y.name), dtype=np.float64)
+    pred = y.corr if map_xy is None else map_xy[x.corr]
+    dst = y.corr if dst_of is None else dst_of(y.corr)
+    return D[pred, dst] * 100 / np.sqrt(y.area)
+
+
 def mirrored(x, y):
     """The ground truth followed by the target's symmetry: a perfectly flipped map."""
     return y.sym[ground_truth_map(x, y)]
@@ -48,7 +57,12 @@ def test_oracle_map_scores_zero_and_is_not_flipped(ds):
     assert r.n_pairs == len(ds.pairs("test")) == 6
     assert r.mean == 0.0 and r.median == 0.0 and r.flip_rate == 0.0
     for res in r.results:
-        assert res.mean == 0.0 and res.flipped is False and res.flip_mean_sym_err > 0
+        x, y = ds.shape(res.source), ds.shape(res.target)
+        assert res.mean == 0.0 and res.flipped is False
+        # distance from the truth to its mirror on the target, by hand
+        mirror = by_hand(ds, x, y, dst_of=lambda d: y.sym[d])
+        assert res.flip_mean_sym_err == pytest.approx(mirror.mean(), rel=1e-9)
+        assert mirror.mean() > 5.0
         assert res.n_points == len(sample_ground_truth(ds.shape(res.source),
                                                        ds.shape(res.target))[0])
     assert r.pck()[0] == 1.0
@@ -95,8 +109,19 @@ def test_truth_is_not_the_identity_and_a_backwards_map_scores_badly(ds):
 
 def test_symmetry_map_is_always_flipped(ds):
     r = evaluate(ds, "test", map_fn=mirrored, progress=False)
-    assert r.flip_rate == 1.0 and r.mean > 5.0
+    assert r.flip_rate == 1.0
     assert all(res.flip_mean_sym_err == 0.0 and res.flipped for res in r.results)
+    expect = np.concatenate([by_hand(ds, ds.shape(a), ds.shape(b), mirrored(ds.shape(a), ds.shape(b)))
+                             for a, b in ds.pairs("test")])
+    assert r.mean == pytest.approx(expect.mean(), rel=1e-9) and expect.mean() > 5.0
+    # T o sym_X is the same map (the symmetries commute with the truth); sym_X applied to
+    # Y's vertex ids (the wrong shape's symmetry) is not, with per-shape vertex orders
+    same = evaluate(ds, "test", map_fn=lambda x, y: ground_truth_map(x, y)[x.sym],
+                    progress=False)
+    assert same.flip_rate == 1.0 and same.mean == pytest.approx(r.mean)
+    wrong = evaluate(ds, "test", map_fn=lambda x, y: x.sym[ground_truth_map(x, y)],
+                     progress=False)
+    assert wrong.flip_rate < 1.0 and all(res.flip_mean_sym_err > 10.0 for res in wrong.results)
 
 
 def test_errors_match_a_direct_computation(ds, saved):
@@ -156,9 +181,10 @@ def test_cli_report_files_saved_maps_and_rescore(ds, saved, tmp_path, capsys):
     for key in ("per_class", "flip_rate", "pairing", "pair_selection", "data", "wall_time_s",
                 "canon_version", "unreachable", "pck"):
         assert key in summary
-    f = summary["pck"]["fraction"]
-    assert len(f) == len(summary["pck"]["thresholds_fraction_of_sqrt_area"])
-    assert all(a <= b for a, b in zip(f, f[1:]))
+    f = np.array(summary["pck"]["fraction"])
+    t = np.array(summary["pck"]["thresholds_fraction_of_sqrt_area"])
+    e = report.errors / 100                 # every point's error, counted at each threshold
+    np.testing.assert_allclose(f, (e[:, None] <= t[None, :]).mean(0), atol=1e-12)
 
     for png in ("pck.png", "pairs.png", "render.png"):
         assert (out / png).read_bytes()[:8] == PNG
@@ -281,12 +307,18 @@ def test_cli_with_a_checkpoint(ds, tmp_path):
                  "--save-maps", str(maps), "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["checkpoint_sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
-    assert summary["n_pairs"] == 6 and summary["mean"] > 0
+    assert summary["n_pairs"] == 6
     loaded = api.load_model(ckpt)
-    x, y = ds.pairs("test")[0]
+    errs = []
     with np.load(maps) as z:
-        np.testing.assert_array_equal(
-            z[pair_key(x, y)], api.match(ds.shape(x).points, ds.shape(y).points, loaded))
+        for xn, yn in ds.pairs("test"):     # maps: dense nearest neighbours in the embedding
+            x, y = ds.shape(xn), ds.shape(yn)
+            px = api.embed(loaded, x.points).astype(np.float64)
+            py = api.embed(loaded, y.points).astype(np.float64)
+            m = ((px[:, None, :] - py[None, :, :]) ** 2).sum(-1).argmin(1)
+            np.testing.assert_array_equal(z[pair_key(xn, yn)], m)
+            errs.append(by_hand(ds, x, y, m))
+    assert summary["mean"] == pytest.approx(np.concatenate(errs).mean(), rel=1e-6)
     assert rescore_maps(ds, maps, "test", progress=False).mean == pytest.approx(summary["mean"])
 
 

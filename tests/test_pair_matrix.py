@@ -39,7 +39,7 @@ def test_pairs_command_on_a_real_report(tiny_dataset, tmp_path, capsys):
         m = ground_truth_map(x, y)
         return rng.integers(0, y.n, x.n) if (x.name, y.name) == bad else m
 
-    report = evaluate(ds, "test", map_fn=map_fn, progress=False)
+    report = evaluate(ds, "test", map_fn=map_fn, progress=False, keep_maps=True)
     write_report(report, tmp_path / "report")
     png = tmp_path / "m.png"
     assert canon_main(["pairs", str(tmp_path / "report"), "--out", str(png)]) == 0
@@ -48,7 +48,10 @@ def test_pairs_command_on_a_real_report(tiny_dataset, tmp_path, capsys):
     assert f"{report.n_pairs} pairs" in out
     _, rows = read_pairs(tmp_path / "report")
     errors = {(s, t): e for s, t, e in rows}
-    assert errors[bad] == pytest.approx(report.results[0].mean, rel=1e-5) and errors[bad] > 0
+    x, y = ds.shape(bad[0]), ds.shape(bad[1])              # the bad pair's mean by hand
+    D = np.asarray(ds.geodesics(y.name), dtype=np.float64)
+    by_hand = (D[report.maps[bad][x.corr], y.corr] * 100 / np.sqrt(y.area)).mean()
+    assert errors[bad] == pytest.approx(by_hand, rel=1e-5) and by_hand > 20.0
     assert all(e == 0 for pair, e in errors.items() if pair != bad)
     # every shape is one group: "within a group" has no cell (no pair maps a shape to itself)
     assert "within a group -, across groups" in out
