@@ -198,10 +198,13 @@ def test_heat_finite_on_bad_meshes(kind):
         V[9] = V[10]
         V[27] = (V[26] + V[28]) / 2
     src = [0, 10, 30]
+    # the grid stays flat (the fin stands on an edge, the sliver lies in the plane): its
+    # geodesics are Euclidean distances
+    E = np.linalg.norm(V[src][:, None] - V[None, :64], axis=-1)
     for kw in ({}, {"extrapolate": False}, {"use_robust": False}):
         D = g.heat_geodesic(V, F, src, **kw)
-        assert np.all(np.isfinite(D)) and np.all(D >= 0)
-        assert np.all(D[np.arange(3), src] == 0) and D.max() < 2.5
+        assert np.all(np.isfinite(D)) and np.all(D[np.arange(3), src] == 0)
+        assert rel_err(D[:, :64], E) < 0.1, kw                # measured 3-7 %
 
 
 def test_heat_factor_solves_spd_system():
