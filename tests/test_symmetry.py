@@ -468,3 +468,31 @@ def test_cli_raw_writes_the_map_before_the_involution_step(blob, tmp_path, capsy
     assert np.array_equal(raw, expected)
     assert _mean_error(V, F, raw, sym_true) < 0.05
     assert "involution" in capsys.readouterr().out
+
+
+def test_sparse_given_involution_matches_the_dense_one_on_the_pear(blob):
+    """method="sparse" (candidates within 6 edges, an auction): an exact involution, -1 kept,
+    within 25% of the dense assignment's error against the given counterparts and well below
+    the greedy pairing's (measured on the pear: sparse 0.0057, dense 0.0048, greedy 0.0090)."""
+    from data_tools.shape import nearest_sample_map
+
+    V, F, sym_true = blob
+    n = len(V)
+    rng = np.random.default_rng(0)
+    corr = rng.choice(n, size=n // 2, replace=True)
+    given = sym_true[corr]
+    ref_map = nearest_sample_map(V, corr)
+    dense = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F)
+    sparse = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="sparse")
+    greedy = symmetry_from_samples(n, corr, given, ref_map, points=V)
+    assert sparse.dtype == np.int64 and np.array_equal(sparse[sparse], np.arange(n))
+    e_dense, e_sparse = (_mean_error(V, F, s[corr], given) for s in (dense, sparse))
+    assert e_sparse < 1.25 * e_dense and e_sparse < 0.7 * _mean_error(V, F, greedy[corr], given)
+    missing = given.copy()
+    missing[:20] = -1
+    part = symmetry_from_samples(n, corr, missing, ref_map, points=V, faces=F, method="sparse")
+    assert np.array_equal(part < 0, symmetry_from_samples(n, corr, missing, ref_map) < 0)
+    have = np.flatnonzero(part >= 0)
+    assert np.array_equal(part[part[have]], have)
+    with pytest.raises(ValueError, match="'sparse' or 'dense'"):
+        symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="fast")

@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     p.add_argument("--given-stats", nargs="+", type=Path, metavar="DIR",
                    help="how far the given symmetry, extended to every vertex, is from an "
                         "involution")
+    p.add_argument("--given-method", choices=["dense", "sparse"], default="dense",
+                   help="--given-stats: the involution step to score (dense: what prepared "
+                        "datasets store; sparse: the faster candidate-pair version)")
     p.add_argument("--k", type=int, default=100, help="eigenfunctions (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--raw", action="store_true",
@@ -62,7 +65,7 @@ def main(argv=None) -> int:
         return 0
     if args.given_stats:
         for d in args.given_stats:
-            given_stats(d)
+            given_stats(d, method=args.given_method)
         return 0
     if args.mesh is None:
         p.error("give a MESH, --benchmark DIR or --given-stats DIR")

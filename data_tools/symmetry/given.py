@@ -6,12 +6,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from .graph import _edge_graph
-from .involution import DENSE_MAX, _pair_by_assignment, make_involution
+from .involution import DENSE_MAX, _pair_by_assignment, _sparse_pair_by_assignment, make_involution
 
 
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
                           ref_map: np.ndarray, points: np.ndarray | None = None,
-                          faces: np.ndarray | None = None, dense_max: int = DENSE_MAX) -> np.ndarray:
+                          faces: np.ndarray | None = None, dense_max: int = DENSE_MAX,
+                          method: str = "dense") -> np.ndarray:
     """Extend a symmetry given on reference samples to every vertex.
 
     n: number of vertices; corr: (s,) vertex of each sample (``-1`` = missing); sym_samples:
@@ -39,7 +40,9 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     geodesics) on FAUST_r on average, worst tr_reg_028 3.31, and by 1.13 on TOSCA_r, worst
     michael9 4.19 (the greedy pairing on positions used before: 3.42, worst 7.74; 1.60, worst
     4.95), and on FAUST_r's other vertices, against their extended counterpart, by 4.62
-    (greedy 7.93). Dense: (n, n) float64 costs, 5-20 s on a 5000-vertex mesh; above
+    (greedy 7.93). Dense: (n, n) float64 costs, 5-20 s on a 5000-vertex mesh.
+    ``method="sparse"`` solves the same problem on candidate pairs within a few edges
+    (:func:`_given_sparse_involution`: several times faster, slightly less accurate). Above
     ``dense_max`` vertices (or without ``faces``) the vertices are paired greedily on
     positions instead (:func:`make_involution`, ``method="greedy"``).
     """
@@ -66,7 +69,12 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
         return out
     if faces is not None and len(ok) <= dense_max:
         graph = _edge_graph(P, np.asarray(faces, np.int64))
-        out[ok] = ok[_given_assignment_involution(graph, ok, corr, sym_samples, sym)]
+        if method == "dense":
+            out[ok] = ok[_given_assignment_involution(graph, ok, corr, sym_samples, sym)]
+        elif method == "sparse":
+            out[ok] = ok[_given_sparse_involution(graph, ok, corr, sym_samples, sym)]
+        else:
+            raise ValueError(f"method must be 'sparse' or 'dense', got {method!r}")
     else:
         out[ok] = ok[make_involution(P[sym[ok]], P[ok], k=8, method="greedy")]
     return out
@@ -101,3 +109,105 @@ def _given_assignment_involution(graph: sp.csr_matrix, ok: np.ndarray, corr: np.
     a[rest] = D[inv[has.sum():][rest]]
     del D
     return _pair_by_assignment(a)
+
+
+#: the sparse involution step's candidate radius, in mean edge lengths of the mesh, and the
+#: number of landmarks bounding the fixed points' costs (docs/symmetry.md has the measurements)
+SPARSE_RADIUS = 6.0
+SPARSE_LANDMARKS = 32
+
+
+def _directed_targets(n, ok, corr, sym_samples, sym):
+    """(rows, targets): for every vertex ok[a] with samples on it, one entry (a, counterpart)
+    per such sample with a given counterpart; for every other vertex of ok, (a, sym[ok[a]])."""
+    row = np.full(n, -1, np.int64)
+    row[ok] = np.arange(len(ok))
+    has = (corr >= 0) & (sym_samples >= 0)
+    s_rows = row[corr[has]]
+    keep = s_rows >= 0
+    carried = np.zeros(len(ok), bool)
+    carried[s_rows[keep]] = True
+    rest = np.flatnonzero(~carried)
+    return (np.concatenate([s_rows[keep], rest]),
+            np.concatenate([sym_samples[has][keep], sym[ok][rest]]))
+
+
+def _given_sparse_involution(graph: sp.csr_matrix, ok: np.ndarray, corr: np.ndarray,
+                             sym_samples: np.ndarray, sym: np.ndarray,
+                             radius: float = SPARSE_RADIUS,
+                             n_landmarks: int = SPARSE_LANDMARKS) -> np.ndarray:
+    """:func:`_given_assignment_involution`'s problem on sparse candidates: the default step.
+
+    Same directed costs (sending ok[a] to ok[b] costs the graph geodesic distances from ok[b]
+    to a's targets: its samples' given counterparts, or its extended counterpart), but only
+    for the pairs {a, b} where every distance involved is within ``radius`` mean edge lengths
+    (bounded Dijkstra from the targets); a fixed point costs twice the distances from the
+    vertex to its targets, exact within the radius and bounded above by the best of
+    ``n_landmarks`` farthest-point landmarks beyond it (g(v, t) <= g(v, L) + g(L, t)). The
+    minimum-cost permutation over those pairs comes from an auction
+    (:func:`_sparse_pair_by_assignment`). Not the default (``method="sparse"`` of
+    :func:`symmetry_from_samples`): measured at load ~6 on 2 cores, 3.3-3.8 s a FAUST_r shape
+    against the dense step's 25-70 s, but it errs a little more against the given
+    ``*.sym.vts`` (x100 on the samples: tr_reg_000 1.61 vs 1.58, tr_reg_028 3.37 vs 3.31,
+    tr_reg_054 2.68 vs 2.53; docs/symmetry.md). Returns (m,) int64, indices into ``ok``: an
+    involution.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    n, m = graph.shape[0], len(ok)
+    rows, tv = _directed_targets(n, ok, corr, sym_samples, sym)
+    targets, tinv = np.unique(tv, return_inverse=True)
+    u = len(targets)
+    limit = radius * float(graph.data.mean())
+    S = sp.csr_matrix((np.ones(len(rows)), (rows, tinv)), shape=(m, u))  # samples per target
+    cnt = np.asarray(S.sum(1)).ravel()
+    ri, ci, di = [], [], []
+    for s0 in range(0, u, 256):
+        D = dijkstra(graph, indices=targets[s0:s0 + 256], limit=limit)[:, ok]
+        r_, c_ = np.nonzero(np.isfinite(D))
+        ri.append(r_ + s0)
+        ci.append(c_)
+        di.append(D[r_, c_])
+    ri, ci, di = np.concatenate(ri), np.concatenate(ci), np.concatenate(di)
+    # a[a, b] = sum over a's targets t of g(t, ok[b]), kept where every term is known: each
+    # known term enters as g + Q (Q above any sum of distances), so the sum's multiple of Q
+    # counts the known terms (and explicit zeros cannot drop out)
+    Q = 4.0 * (float(cnt.max()) + 1.0) * max(limit, 1e-30)
+    A = (S @ sp.csr_matrix((di + Q, (ri, ci)), shape=(u, m))).tocoo()
+    k_known = np.rint(A.data / Q)
+    known = k_known == cnt[A.row]
+    a_r, a_c = A.row[known].astype(np.int64), A.col[known].astype(np.int64)
+    a_v = A.data[known] - Q * k_known[known]
+    # pair {a, b} costs a[a, b] + a[b, a], where both are known
+    key = a_r * m + a_c
+    key_t = a_c * m + a_r
+    order = np.argsort(key)
+    pos = np.searchsorted(key, key_t, sorter=order)
+    pos = np.minimum(pos, len(key) - 1)
+    both = key[order[pos]] == key_t
+    I, J = a_r[both], a_c[both]
+    w = a_v[both] + a_v[order[pos[both]]]
+    # fixed points: twice the distance to the targets, exact where known, else a landmark bound
+    diag = np.zeros(m, bool)
+    diag[I[I == J]] = True
+    free = np.flatnonzero(~diag)
+    if len(free):
+        start = int(ok[0])
+        lm_d = [dijkstra(graph, indices=[start])[0]]
+        dmin = lm_d[0].copy()
+        for _ in range(n_landmarks - 1):
+            dmin[~np.isfinite(dmin)] = -1.0  # other components: never a landmark
+            lm_d.append(dijkstra(graph, indices=[int(np.argmax(dmin))])[0])
+            dmin = np.minimum(np.where(dmin < 0, np.inf, dmin), lm_d[-1])
+        L = np.asarray(lm_d)
+        ub = (L[:, ok[rows]] + L[:, tv]).min(0)  # g(v, t) <= g(v, landmark) + g(landmark, t)
+        fixed = np.zeros(m)
+        np.add.at(fixed, rows, ub)
+        fin = np.isfinite(fixed)
+        big = 2.0 * max(float(fixed[fin].max()) if fin.any() else 0.0, float(w.max()) if len(w) else 0.0, limit)
+        fixed = np.where(fin, 2.0 * fixed, 2.0 * big)
+        I = np.concatenate([I, free])
+        J = np.concatenate([J, free])
+        w = np.concatenate([w, fixed[free]])
+    C = sp.csr_matrix((w + 1e-12 * limit, (I, J)), shape=(m, m))  # + eps: no explicit zeros
+    return _sparse_pair_by_assignment(C, eps_end=1e-3 * float(graph.data.mean()))

@@ -290,3 +290,81 @@ def _pair_by_assignment(a: np.ndarray) -> np.ndarray:
     perm = np.empty(len(cost), np.int64)
     perm[r] = c
     return _cut_cycles(perm, lambda i, j: cost[i, j])
+
+
+def _auction_kernel():
+    """The compiled auction (numba, cached on disk next to this module)."""
+    global _AUCTION
+    if _AUCTION is None:
+        import numba
+
+        @numba.njit(cache=True, nogil=True)
+        def auction(indptr, indices, cost, eps_start, eps_end, factor, cap):
+            n = len(indptr) - 1
+            price = np.zeros(n)
+            owner = np.full(n, -1, np.int64)
+            assign = np.full(n, -1, np.int64)
+            stack = np.empty(n, np.int64)
+            eps = eps_start
+            while True:
+                owner[:] = -1
+                assign[:] = -1
+                top = n
+                for i in range(n):
+                    stack[i] = n - 1 - i
+                while top > 0:
+                    top -= 1
+                    i = stack[top]
+                    best = np.inf
+                    second = np.inf
+                    bj = -1
+                    for e in range(indptr[i], indptr[i + 1]):
+                        v = cost[e] + price[indices[e]]
+                        if v < best:
+                            second = best
+                            best = v
+                            bj = indices[e]
+                        elif v < second:
+                            second = v
+                    if second == np.inf:
+                        second = best + cap
+                    price[bj] += second - best + eps
+                    old = owner[bj]
+                    owner[bj] = i
+                    assign[i] = bj
+                    if old >= 0:
+                        assign[old] = -1
+                        stack[top] = old
+                        top += 1
+                if eps <= eps_end:
+                    break
+                eps = max(eps / factor, eps_end)
+            return assign
+
+        _AUCTION = auction
+    return _AUCTION
+
+
+_AUCTION = None
+
+
+def _sparse_pair_by_assignment(C: sp.csr_matrix, eps_end: float) -> np.ndarray:
+    """:func:`_pair_by_assignment` for sparse symmetric pair costs C: (m, m) csr, every row
+    with at least one entry and a perfect matching among the entries (e.g. the diagonal
+    present). The minimum-cost permutation over the entries is found by an epsilon-scaling
+    auction (Bertsekas; Gauss-Seidel bids, eps divided by 6 a phase down to ``eps_end``: the
+    total cost is within ``m * eps_end`` of the optimum over these entries), then cut into
+    pairs by :func:`_cut_cycles`. Returns (m,) int64."""
+    C = sp.csr_matrix(C)
+    C.sort_indices()
+    cap = max(float(C.data.max()), 1e-30)
+    perm = _auction_kernel()(C.indptr.astype(np.int64), C.indices.astype(np.int64),
+                             C.data.astype(np.float64), cap / 4, max(eps_end, 1e-12 * cap), 6.0,
+                             cap)
+    m = len(perm)
+    row_cost = np.asarray(C[np.arange(m), perm]).ravel()  # pairs cut from a cycle are its edges
+
+    def pair_cost(i, j):
+        return row_cost[i]
+
+    return _cut_cycles(perm, pair_cost)

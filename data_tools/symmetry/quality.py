@@ -174,9 +174,11 @@ def _side_counts(graph: sp.csr_matrix, anchors: np.ndarray, sym: np.ndarray,
     return int((h < -margin).sum()), int((h > margin).sum())
 
 
-def given_stats(root: Path, out=sys.stdout) -> dict:
+def given_stats(root: Path, out=sys.stdout, method: str = "dense") -> dict:
     """How far the given-symmetry extension (:func:`symmetry_from_samples`) is from an
-    involution on a dataset folder; prints and returns the averages."""
+    involution on a dataset folder, and how far from the given counterparts its exact
+    involution (``method``: ``"dense"``, what prepared datasets store, or ``"sparse"``) is;
+    prints and returns the averages."""
     import igl
 
     from ..io import read_mesh, read_vts
@@ -196,7 +198,8 @@ def given_stats(root: Path, out=sys.stdout) -> dict:
         md.append(st["mean_dist"])
         # the exact involution prepared datasets store, against the given counterparts on
         # the samples and against the extension on the other vertices
-        inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V, faces=F)
+        inv = symmetry_from_samples(len(V), corr, symv, ref_map, points=V, faces=F,
+                                    method=method)
         G = _edge_graph(Vn, F)
         ok = (corr >= 0) & (symv >= 0)
         es.append(100 * _geodesic_pairs(G, inv[corr[ok]], symv[ok], limit=0.15).mean())
