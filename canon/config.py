@@ -17,9 +17,24 @@ Choices the paper leaves open:
   rotations; X_f is the mirror of the rotated X (any mirror plane gives the same ground
   truth, sym, since every reflection reverses orientation).
 - ``normalize``: ``"center"`` subtracts the mean of a shape's points, in training and in
-  :func:`canon.api.embed`; there is no scaling, because a scale computed from the points
-  alone (the area is unknown for a bare cloud) would differ between a partial shape and the
-  full one. Shapes are expected in consistent units (the data tools' job).
+  :func:`canon.api.embed`, and leaves the units as they are (the partial preset: a scale
+  computed from the visible points would differ between a partial shape and the full one).
+  ``"unit"`` (the full-shape presets) removes position and units: it subtracts a centroid and
+  divides by an RMS radius that are both measured on a voxel thinning of the points (one
+  point per occupied cell), so they depend neither on the units nor on how densely each
+  region is sampled (:func:`canon.data.normalize_points`).
+- ``sampling``: which points a training step sees. ``"vertex"`` draws vertices uniformly;
+  ``"area"`` draws them with probability proportional to their area (a third of the
+  adjacent faces'), i.e. uniformly over the surface, whatever the mesh's density (the anny
+  template is ~10x denser on the hands and face than on the body, FAUST_r's meshes are
+  uniform).
+- ``precision``: ``"float32"``, ``"bfloat16"`` (the network's forward and backward under
+  :func:`torch.autocast`; the losses, the symmetry solve and the soft-map kernels stay
+  float32 / float64), or ``"auto"``: bfloat16 where the CPU has native bfloat16 matrix
+  units (AMX or AVX512-BF16; on CUDA, where the device supports it), float32 elsewhere,
+  where bfloat16 only adds casts (measured slower on an AVX-512 CPU without them).
+- ``prefetch``: batches built ahead of the training step by a background thread (0: built
+  in the step). Batches depend on (seed, rank, step) alone, so it changes no number.
 """
 from __future__ import annotations
 
@@ -33,7 +48,9 @@ import yaml
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 NORMS = ("none", "layer", "batch")
-NORMALIZE = ("none", "center")
+NORMALIZE = ("none", "center", "unit")
+SAMPLINGS = ("vertex", "area")
+PRECISIONS = ("auto", "float32", "bfloat16")
 ROTATIONS = ("none", "up", "so3")
 LR_SCHEDULES = ("constant", "cosine")
 
@@ -54,6 +71,9 @@ class Config:
     # -- data
     n_points: int = 3000         # points per shape per step (symmetric-closed subsample)
     normalize: str = "center"    # input normalisation, applied in training and in embed()
+    sampling: str = "vertex"     # training subsample: SAMPLINGS (vertex: uniform; area: by area)
+    scale_aug: float = 0.0       # > 0: each training shape scaled by exp(U(-a, a)) after
+                                 # normalisation (for "center"; "unit" is scale-free already)
     rotation: str = "up"         # augmentation: none | up (about the up axis) | so3
     up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
     flip_axis: int = 0           # X_f = (X - centroid) * [-1, 1, 1] for axis 0
@@ -68,6 +88,8 @@ class Config:
     lr_schedule: str = "constant"  # LR_SCHEDULES; see lr_at()
     lr_min: float = 0.0          # cosine: the rate reached at lr_decay_steps, kept after
     lr_decay_steps: int = 0      # cosine: steps from lr to lr_min (independent of `steps`)
+    precision: str = "auto"      # PRECISIONS: the network's arithmetic in training
+    prefetch: int = 2            # batches built ahead by a background thread (0: off)
     ema_decay: float = 0.0       # > 0: validate and save an exponential moving average of the
                                  # weights (w_ema <- d w_ema + (1 - d) w each step); 0: off
     steps: int = 100_000
@@ -82,6 +104,9 @@ class Config:
         checks = [
             (self.norm in NORMS, f"norm must be one of {NORMS}, got {self.norm!r}"),
             (self.normalize in NORMALIZE, f"normalize must be one of {NORMALIZE}"),
+            (self.sampling in SAMPLINGS, f"sampling must be one of {SAMPLINGS}"),
+            (self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}"),
+            (self.prefetch >= 0 and self.scale_aug >= 0, "prefetch >= 0, scale_aug >= 0"),
             (self.rotation in ROTATIONS, f"rotation must be one of {ROTATIONS}"),
             (self.up_axis in (0, 1, 2) and self.flip_axis in (0, 1, 2), "axes are 0, 1 or 2"),
             (self.k >= 1 and self.width > 0, "k >= 1 and width > 0"),

@@ -5,8 +5,9 @@ for :func:`canon.losses.pair_losses`. Prepared data are read only through
 :class:`data_tools.cache.PreparedDataset`.
 
 Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
-test time (:func:`normalize_points`: minus the mean of the full-resolution points), then
-rotated (augmentation), then subsampled. X_f is the mirror of the network's input cloud
+test time (:func:`normalize_points`, on the full-resolution points), then rotated and, with
+``scale_aug``, scaled (augmentation), then subsampled (uniformly over the vertices or, with
+``sampling: area``, over the surface). X_f is the mirror of the network's input cloud
 through its centroid (:func:`canon.losses.flip`); full-resolution coordinates go through the
 same transforms, so targets P_Y[map_xy_gt[i]] and P_Xf[sym_x[i]] are exact even where the
 true image is not in the subsample.
@@ -24,18 +25,77 @@ from data_tools.cache import PreparedDataset
 from data_tools.shape import Shape, ground_truth_map
 
 
+#: cells along the longest side of the bounding box in :func:`voxel_thinning`
+VOXEL_CELLS = 32
+
+
+def voxel_thinning(points: np.ndarray, cells: int = VOXEL_CELLS) -> np.ndarray:
+    """One point per occupied cell of a grid over the bounding box: (n, 3) -> (c, 3) float64,
+    the mean of each cell's points.
+
+    Cubic cells, ``cells`` along the box's longest side, so a region holds about as many
+    representatives as it covers cells, however densely it is sampled; statistics of the
+    result are (up to the grid's resolution) independent of the sampling density and of
+    the units, since the grid scales with the shape.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    lo = p.min(axis=0)
+    side = float((p.max(axis=0) - lo).max())
+    if not side > 0:
+        return p[:1]
+    key = np.minimum((p - lo) * (cells / side), cells - 1).astype(np.int64)
+    flat = (key[:, 0] * cells + key[:, 1]) * cells + key[:, 2]
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    sums = np.zeros((counts.shape[0], 3))
+    np.add.at(sums, inv, p)
+    return sums / counts[:, None]
+
+
+def normalization(points: np.ndarray, mode: str) -> tuple[np.ndarray, float]:
+    """The model's input normalisation as (centre (3,) float64, scale): the network sees
+    ``(points - centre) / scale``. See :func:`normalize_points` for the modes."""
+    p = np.asarray(points, dtype=np.float64)
+    if mode == "none":
+        return np.zeros(3), 1.0
+    if mode == "center":
+        return p.mean(axis=0), 1.0
+    if mode == "unit":
+        rep = voxel_thinning(p)
+        c = rep.mean(axis=0)
+        r = float(np.sqrt(np.mean(np.sum((rep - c) ** 2, axis=1))))
+        if not (np.isfinite(r) and r > 0):
+            raise ValueError(f"cannot normalise {p.shape[0]} point(s) to unit size: they "
+                             "span no volume (all points equal?)")
+        return c, r
+    raise ValueError(f"unknown normalisation {mode!r} (none, center, unit)")
+
+
 def normalize_points(points: np.ndarray, mode: str) -> np.ndarray:
     """The model's input normalisation. points (n, 3) -> (n, 3) float32.
 
-    ``"center"``: subtract the mean of the points (no scaling: a scale computed from the
-    points alone would differ between a partial shape and the full one). ``"none"``: as is.
+    ``"center"``: subtract the mean of the points, keep the units (a scale computed from
+    the points alone would differ between a partial shape and the full one). ``"unit"``:
+    subtract the mean of a voxel thinning of the points (:func:`voxel_thinning`) and divide
+    by its RMS radius, so the result is the same in any units and nearly the same at any
+    sampling density (a body has RMS radius 1). ``"none"``: as is.
     """
-    points = np.asarray(points, dtype=np.float32)
-    if mode == "center":
-        return points - points.mean(axis=0, dtype=np.float64).astype(np.float32)
-    if mode == "none":
-        return points
-    raise ValueError(f"unknown normalisation {mode!r} (none, center)")
+    c, scale = normalization(points, mode)
+    p = np.asarray(points, dtype=np.float64)
+    return ((p - c) / scale).astype(np.float32)
+
+
+def vertex_areas(points: np.ndarray, faces: np.ndarray | None) -> np.ndarray | None:
+    """Lumped vertex areas: a third of each adjacent triangle's area. (n,) float64, or None
+    without faces."""
+    if faces is None or len(faces) == 0:
+        return None
+    p = np.asarray(points, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    a = 0.5 * np.linalg.norm(np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1)
+    out = np.zeros(p.shape[0])
+    for j in range(3):
+        np.add.at(out, f[:, j], a / 3.0)
+    return out
 
 
 def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1) -> np.ndarray:
@@ -59,15 +119,26 @@ def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1) -> np
     raise ValueError(f"unknown rotation {mode!r} (none, up, so3)")
 
 
+def _weighted_order(rng: np.random.Generator, weights: np.ndarray | None, n: int) -> np.ndarray:
+    """A random order of range(n): uniform, or (weights > 0) a draw without replacement with
+    probabilities proportional to ``weights`` (sorting by exponential keys E_i / w_i)."""
+    if weights is None:
+        return rng.permutation(n)
+    keys = rng.exponential(size=n) / np.maximum(weights, 1e-300)
+    return np.argsort(keys, kind="stable")
+
+
 def symmetric_subsample(sym: np.ndarray | None, m: int, rng: np.random.Generator,
-                        n: int | None = None) -> np.ndarray:
+                        n: int | None = None, weights: np.ndarray | None = None) -> np.ndarray:
     """m point indices closed under the symmetry: (m,) int64.
 
     sym: (n,) int64 involution, −1 where the counterpart is missing (or None: no symmetry).
     Orbits {i, sym[i]} (pairs, fixed points, and unpaired points) are drawn in random order
     and their points taken until m are reached: "draw half, add their counterparts". Only
     the last orbit can be cut, so at most one point lacks its counterpart. When m exceeds n
-    the orbits are drawn again (points repeat).
+    the orbits are drawn again (points repeat). weights: (n,) > 0 or None; when given, the
+    orbits are drawn without replacement with probability proportional to the weight of
+    their representative (e.g. vertex areas: uniform over the surface).
     """
     if sym is None:
         if n is None:
@@ -81,9 +152,10 @@ def symmetric_subsample(sym: np.ndarray | None, m: int, rng: np.random.Generator
         # one representative per orbit: the smaller index of a pair, or a lone point
         reps = ar[(sym < 0) | (sym >= ar)]
         partner = np.where(sym[reps] != reps, sym[reps], -1)
+    w = None if weights is None else np.asarray(weights, np.float64)[reps]
     out, have = [], 0
     while have < m:
-        order = rng.permutation(reps.shape[0])
+        order = _weighted_order(rng, w, reps.shape[0])
         a, p = reps[order], partner[order]
         flat = np.stack([a, p], axis=1).reshape(-1)
         flat = flat[flat >= 0]
@@ -129,6 +201,15 @@ class PairSampler:
         for i, name in enumerate(self.names):
             groups.setdefault(dataset.shape_class(name) if by_class else "", []).append(i)
         self._group_of = [groups[dataset.shape_class(nm) if by_class else ""] for nm in self.names]
+        self._areas: dict[str, np.ndarray | None] = {}
+
+    def _weights(self, s: Shape) -> np.ndarray | None:
+        """Sampling weights of a shape's points: None (uniform) or its vertex areas."""
+        if self.cfg.sampling != "area":
+            return None
+        if s.name not in self._areas:
+            self._areas[s.name] = vertex_areas(s.points, s.faces)
+        return self._areas[s.name]
 
     def draw_pairs(self, rng: np.random.Generator) -> list[tuple[str, str]]:
         """``per_rank`` random ordered pairs (x, y), y != x unless x is alone in its class."""
@@ -151,7 +232,9 @@ class PairSampler:
             raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
         full = normalize_points(s.points, cfg.normalize) @ random_rotation(
             rng, cfg.rotation, cfg.up_axis).T
-        idx = symmetric_subsample(s.sym, cfg.n_points, rng, n=s.n)
+        if cfg.scale_aug > 0:
+            full = full * np.float32(np.exp(rng.uniform(-cfg.scale_aug, cfg.scale_aug)))
+        idx = symmetric_subsample(s.sym, cfg.n_points, rng, n=s.n, weights=self._weights(s))
         return full.astype(np.float32), idx
 
     def pair(self, x: Shape, y: Shape, rng: np.random.Generator) -> dict:

@@ -280,14 +280,79 @@ def _check_map(map_xy, x: Shape, y: Shape) -> np.ndarray:
     return m.astype(np.int64, copy=False)
 
 
-def _embedder(embed_fn: Callable) -> Callable[[Shape], np.ndarray]:
-    """Wrap ``embed_fn`` so each shape is embedded once and checked."""
+PERTURB_ROTATIONS = ("none", "up", "so3")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """A seeded rigid motion and scaling of every test shape before it is embedded.
+
+    rotation: ``"none"``, ``"up"`` (uniform about the axis ``up_axis``) or ``"so3"``
+    (uniform on all rotations); scale: (lo, hi) with lo <= hi, a factor drawn log-uniformly
+    (``(1, 1)``: none). Each shape gets its own draw from ``(seed, crc32(name))``, so a
+    shape is moved the same way in every pair and every run; maps, geodesics and errors
+    are those of the unmoved shape (indices do not change). The points are turned about
+    their mean and scaled about it, so only the frame and the units change.
+    """
+
+    rotation: str = "none"
+    scale: tuple = (1.0, 1.0)
+    seed: int = 0
+    up_axis: int = 1
+
+    def __post_init__(self):
+        if self.rotation not in PERTURB_ROTATIONS:
+            raise ValueError(f"rotation must be one of {PERTURB_ROTATIONS}, got {self.rotation!r}")
+        lo, hi = self.scale
+        if not (0 < lo <= hi):
+            raise ValueError(f"scale range must satisfy 0 < lo <= hi, got {self.scale}")
+
+    @property
+    def active(self) -> bool:
+        return self.rotation != "none" or tuple(self.scale) != (1.0, 1.0)
+
+    def transform(self, name: str) -> tuple[np.ndarray, float]:
+        """(R (3, 3), s) of shape ``name``: it is embedded as s (P - c) Rᵀ + c."""
+        import zlib
+
+        from .data import random_rotation
+
+        rng = np.random.default_rng([self.seed, zlib.crc32(name.encode())])
+        R = random_rotation(rng, self.rotation, self.up_axis).astype(np.float64)
+        lo, hi = self.scale
+        s = float(np.exp(rng.uniform(np.log(lo), np.log(hi)))) if hi > lo else float(lo)
+        return R, s
+
+    def apply(self, name: str, points: np.ndarray) -> np.ndarray:
+        """points (n, 3) of shape ``name`` -> moved points (n, 3) float32."""
+        if not self.active:
+            return points
+        R, s = self.transform(name)
+        p = np.asarray(points, dtype=np.float64)
+        c = p.mean(axis=0)
+        return (s * (p - c) @ R.T + c).astype(np.float32)
+
+    def describe(self) -> str:
+        parts = []
+        if self.rotation != "none":
+            parts.append({"up": f"a random rotation about axis {'xyz'[self.up_axis]}",
+                          "so3": "a random rotation (uniform on SO(3))"}[self.rotation])
+        if tuple(self.scale) != (1.0, 1.0):
+            parts.append(f"a random scale in [{self.scale[0]:g}, {self.scale[1]:g}] "
+                         "(log-uniform)")
+        return "each shape moved by " + " and ".join(parts) + f" (seed {self.seed})"
+
+
+def _embedder(embed_fn: Callable, perturb: Perturbation | None = None
+              ) -> Callable[[Shape], np.ndarray]:
+    """Wrap ``embed_fn`` so each shape is embedded once (after ``perturb``) and checked."""
     cache: dict[str, np.ndarray] = {}
     dims: dict[str, int] = {}
 
     def embedding(shape: Shape) -> np.ndarray:
         if shape.name not in cache:
-            phi = np.asarray(embed_fn(shape.points))
+            points = shape.points if perturb is None else perturb.apply(shape.name, shape.points)
+            phi = np.asarray(embed_fn(points))
             if phi.ndim != 2 or phi.shape[0] != shape.n:
                 raise ValueError(f"embedding of {shape.name} has shape {phi.shape}, expected "
                                  f"({shape.n}, k): one row per point")
@@ -307,7 +372,8 @@ def _embedder(embed_fn: Callable) -> Callable[[Shape], np.ndarray]:
 def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
              map_fn: Callable | None = None, max_pairs: int | None = None,
              pairs: list | None = None, keep_maps: bool | int = False, progress: bool = True,
-             map_method: str | None = None, refine: Callable | None = None) -> Report:
+             map_method: str | None = None, refine: Callable | None = None,
+             perturb: Perturbation | None = None) -> Report:
     """Score maps on the evaluated pairs of a split.
 
     dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
@@ -323,7 +389,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     every map before it is scored (e.g. :class:`canon.refine.ZoomOutRefiner`; its
     ``describe()`` is added to the report's map method). Raises
     :class:`~data_tools.cache.CacheError` naming the command to run when a target has no
-    geodesic matrix, before anything is embedded.
+    geodesic matrix, before anything is embedded. perturb: a :class:`Perturbation` of every
+    shape before ``embed_fn`` sees it (robustness to frame and units; ``embed_fn`` only).
     """
     from tqdm.auto import tqdm
 
@@ -345,12 +412,16 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     else:
         keep = set()
 
+    if perturb is not None and perturb.active and embed_fn is None:
+        raise ValueError("perturb needs embed_fn (a map_fn sees the shapes unmoved)")
     if embed_fn is not None:
         from .neighbors import nearest_neighbors
 
-        embedding = _embedder(embed_fn)
+        embedding = _embedder(embed_fn, perturb)
         default_method = ("nearest neighbours in the learned embedding, full resolution: "
                           "map_xy[i] = argmin_j |Phi_X[i] - Phi_Y[j]|")
+        if perturb is not None and perturb.active:
+            default_method = perturb.describe() + "; then " + default_method
 
         def map_fn(x, y):
             return nearest_neighbors(embedding(x), embedding(y))
@@ -570,9 +641,28 @@ def build_parser() -> argparse.ArgumentParser:
                         "full meshes only; see canon.refine)")
     p.add_argument("--zoomout", default="%d:%d:%d" % DEFAULT_SCHEDULE, metavar="K0:K1:STEP",
                    help="ZoomOut spectral sizes (default %(default)s)")
+    p.add_argument("--rotate", choices=PERTURB_ROTATIONS, default="none",
+                   help="move every shape by a seeded random rotation before embedding it: "
+                        "about the model's up axis, or uniform on SO(3)")
+    p.add_argument("--scale", default="1:1", metavar="LO:HI",
+                   help="scale every shape by a seeded factor, log-uniform in [LO, HI], "
+                        "before embedding it (e.g. 0.2:5)")
+    p.add_argument("--perturb-seed", type=int, default=0,
+                   help="seed of --rotate / --scale (each shape's draw also depends on its name)")
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def _parse_scale(text: str) -> tuple:
+    """"LO:HI" -> (lo, hi) floats; errors name the option."""
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--scale {text!r}: expected LO:HI, e.g. 0.2:5") from None
+    if not (0 < lo <= hi):
+        raise ValueError(f"--scale {text!r}: need 0 < LO <= HI")
+    return (lo, hi)
 
 
 def main(argv=None) -> int:
@@ -585,6 +675,9 @@ def main(argv=None) -> int:
         ds = PreparedDataset(args.data)
         refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
                   if args.refine == "zoomout" else None)
+        if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):
+            raise ValueError("--rotate / --scale move shapes before a model embeds them; "
+                             "--maps re-scores maps already made")
         if args.maps is not None:
             report = rescore_maps(ds, args.maps, args.split, max_pairs=args.max_pairs,
                                   progress=not args.no_progress, keep_maps=keep,
@@ -598,9 +691,11 @@ def main(argv=None) -> int:
             model = load_model(args.checkpoint, device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
+            perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,
+                                   "xyz".index(up) if up in ("x", "y", "z") else 1)
             report = evaluate(ds, args.split, lambda pts: embed(model, pts),
                               max_pairs=args.max_pairs, keep_maps=keep,
-                              progress=not args.no_progress, refine=refine)
+                              progress=not args.no_progress, refine=refine, perturb=perturb)
             meta = {"checkpoint": str(args.checkpoint.resolve()),
                     "checkpoint_sha256": file_sha256(args.checkpoint),
                     "device": args.device}

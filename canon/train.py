@@ -69,15 +69,21 @@ log = logging.getLogger("canon.train")
 
 # ----------------------------------------------------------------------------- one step
 
-def forward_losses(model, batch: dict, cfg: Config, device) -> dict:
+def forward_losses(model, batch: dict, cfg: Config, device,
+                   dtype: torch.dtype = torch.float32) -> dict:
     """Embed a batch's clouds in one forward pass and compute every loss term.
 
     X, (X_f,) Y, (Y_f) are stacked into one (4b, n, 3) batch (2b for the "euc" ablation) so
-    that the Siamese weights see them in a single call (which DDP also needs).
+    that the Siamese weights see them in a single call (which DDP also needs). ``dtype``
+    bfloat16 runs the network under :func:`torch.autocast` (its backward follows); the
+    embeddings are cast back to float32 before the losses, which stay float32 / float64.
     """
     keys = ("p_x", "p_xf", "p_y", "p_yf") if cfg.uses_symmetry else ("p_x", "p_y")
     b = batch["p_x"].shape[0]
-    phi = model(torch.cat([batch[k] for k in keys]).to(device, non_blocking=True))
+    device = torch.device(device)
+    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=dtype == torch.bfloat16):
+        phi = model(torch.cat([batch[k] for k in keys]).to(device, non_blocking=True))
+    phi = phi.float()
     parts = dict(zip(keys, phi.split(b)))
     t = {k: v.to(device, non_blocking=True) for k, v in batch.items() if k != "names"}
     return pair_losses(parts["p_x"], parts.get("p_xf"), parts["p_y"], parts.get("p_yf"),
@@ -241,17 +247,132 @@ def _resolve_config(args, out: Path) -> tuple[Config, dict | None]:
     return cfg, ckpt
 
 
+# ----------------------------------------------------------------------------- speed
+
+def resolve_precision(precision: str, device: torch.device) -> torch.dtype:
+    """The network's training dtype for a config's ``precision`` on ``device``.
+
+    ``"auto"``: bfloat16 where the hardware multiplies bfloat16 natively (CPU: AMX or
+    AVX512-BF16, read from /proc/cpuinfo; CUDA: ``torch.cuda.is_bf16_supported()``), else
+    float32.
+    """
+    if precision == "float32":
+        return torch.float32
+    if precision == "bfloat16":
+        return torch.bfloat16
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float32
+    return torch.bfloat16 if cpu_has_native_bf16() else torch.float32
+
+
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU has bfloat16 matrix instructions (AMX-BF16 or AVX512-BF16)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return any(f in flags.split() for f in ("amx_bf16", "avx512_bf16"))
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's allocator to serve every allocation from its heap and never give freed
+    memory back (``mallopt``: M_MMAP_MAX = 0, M_TRIM_THRESHOLD = 2 GiB).
+
+    A paper-sized step allocates and frees tensors of ~1 GB; by default each is a fresh
+    ``mmap`` whose pages the kernel zeroes on first touch, every step. Keeping the memory
+    halved the network's forward + backward time at the paper's size on the 2-core CPU
+    (benchmarks/test_bench_train.py). Returns whether it was applied (glibc Linux only).
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        return bool(libc.mallopt(-4, 0)) and bool(libc.mallopt(-1, 2 ** 31 - 1))
+    except (OSError, AttributeError):
+        return False
+
+
+class BatchPrefetcher:
+    """Builds ``sampler.batch(step)`` for the coming steps in a background thread.
+
+    ``get(step)`` returns exactly what ``sampler.batch(step)`` returns (a batch depends on
+    (seed, rank, step) alone), ``depth`` steps ahead; ``depth = 0`` builds in the caller.
+    The numpy work of the sampler releases the GIL for most of its time, so it overlaps
+    the step's torch work. Use as a context manager (the thread stops on exit).
+    """
+
+    def __init__(self, sampler: PairSampler, first: int, last: int, depth: int = 2):
+        import queue
+        import threading
+
+        self.sampler, self.next, self.last, self.depth = sampler, first, last, depth
+        self._queue = queue.Queue(maxsize=max(depth, 1))
+        self._stop = threading.Event()
+        self._thread = None
+        if depth > 0 and first <= last:
+            self._thread = threading.Thread(target=self._work, args=(first,), daemon=True)
+            self._thread.start()
+
+    def _work(self, step: int) -> None:
+        import queue
+
+        while step <= self.last and not self._stop.is_set():
+            try:
+                item = (step, self.sampler.batch(step), None)
+            except Exception as e:  # handed to the training thread, raised there
+                item = (step, None, e)
+            while not self._stop.is_set():
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+            if item[2] is not None:
+                return
+            step += 1
+
+    def get(self, step: int) -> dict:
+        """The batch of ``step`` (steps must be asked for in order)."""
+        if self._thread is None:
+            return self.sampler.batch(step)
+        got, batch, err = self._queue.get()
+        if err is not None:
+            raise err
+        if got != step:
+            raise RuntimeError(f"prefetcher out of order: built step {got}, asked for {step}")
+        return batch
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def train_step(net, opt, batch: dict, cfg: Config, device, dtype: torch.dtype,
+               lr: float) -> dict:
+    """One optimisation step: set the rate, forward, losses, backward, Adam. Returns the
+    loss terms (detached scalars)."""
+    for group in opt.param_groups:
+        group["lr"] = lr
+    terms = forward_losses(net, batch, cfg, device, dtype)
+    opt.zero_grad(set_to_none=True)
+    terms["loss"].backward()
+    opt.step()
+    return {k: v.detach() for k, v in terms.items()}
+
+
 # ----------------------------------------------------------------------------- training
 
-def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
-          device: str | None = None, progress: bool = True,
-          seed: int | None = None, overrides=(), init=None) -> PointNetSeg:
-    """Run (or continue) training; returns the trained, unwrapped model (every rank).
-
-    Arguments as the command line's (``init``: ``--init``, a checkpoint path or None). Under
-    ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) it joins the process group and
-    trains with DDP.
-    """
+def _distributed(device: str | None):
+    """(device, rank, world): joins the process group under torchrun (WORLD_SIZE > 1)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
@@ -261,10 +382,132 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         torch.cuda.set_device(local_rank)
         device = f"cuda:{local_rank}"
     device = torch.device(device)
-    ddp = world > 1
-    if ddp and not dist.is_initialized():
+    if world > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return device, rank, world
 
+
+class _RunState:
+    """The model, its optimizer and averaged copy, and the counters a checkpoint holds."""
+
+    def __init__(self, cfg: Config, device, ckpt: dict | None, init, out: Path, resume: bool,
+                 rank: int):
+        torch.manual_seed(cfg.seed)
+        self.cfg = cfg
+        self.model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm).to(device)
+        self.model.config = cfg
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.start, self.best, self.origin = 0, float("inf"), None
+        self.ema = None  # the averaged copy validated and saved as "model" (ema_decay > 0)
+        if ckpt is not None:
+            self.origin = ckpt.get("init")
+            self._resume(ckpt, out, rank)
+        else:
+            if init is not None:
+                self.origin = _init_weights(self.model, init)
+                log.info("initialised from %s (step %d of that run)", self.origin["path"],
+                         self.origin["step"])
+            if resume:
+                log.info("--resume: no %s yet, starting a new run", out / "last.pt")
+        if cfg.ema_decay > 0 and self.ema is None:
+            self.ema = copy.deepcopy(self.model)  # starts at the initial (or --init) weights
+
+    def _resume(self, ckpt: dict, out: Path, rank: int) -> None:
+        try:
+            # an averaging run keeps its training weights apart, as "train_model"
+            self.model.load_state_dict(ckpt.get("train_model", ckpt["model"]))
+            self.opt.load_state_dict(ckpt["optimizer"])
+            if self.cfg.ema_decay > 0:
+                self.ema = copy.deepcopy(self.model)
+                self.ema.load_state_dict(ckpt["model"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as e:
+            raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({e})") from e
+        self.start, self.best = int(ckpt["step"]), float(ckpt["best_val"])
+        _set_rng_state(ckpt["rng"])
+        if rank == 0:
+            _truncate_log(out / "log.csv", self.start)
+        log.info("resumed %s at step %d (best val %.3f)", out / "last.pt", self.start, self.best)
+
+    @property
+    def infer(self) -> PointNetSeg:
+        """What is validated, saved as "model" and returned: the average, if any."""
+        return self.model if self.ema is None else self.ema
+
+    def after_step(self) -> None:
+        if self.ema is not None:
+            _update_average(self.ema, self.model, self.cfg.ema_decay)
+
+    def save(self, path: Path, step: int) -> None:
+        extra = {} if self.origin is None else {"init": self.origin}
+        if self.ema is not None:
+            extra["train_model"] = self.model.state_dict()
+        save_checkpoint(path, {
+            "config": self.cfg.to_dict(), "arch": self.model.arch(),
+            "model": self.infer.state_dict(), "optimizer": self.opt.state_dict(),
+            "step": step, "best_val": self.best, "rng": _rng_state(), **extra})
+
+
+class _RunLog:
+    """log.csv (and TensorBoard events when available) of rank 0; a no-op on other ranks."""
+
+    def __init__(self, out: Path, start: int, rank: int):
+        self.writer = self.file = None
+        if rank != 0:
+            return
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            self.writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
+        except ImportError:
+            log.info("torch.utils.tensorboard unavailable: logging to log.csv only")
+        path = out / "log.csv"
+        new = not path.is_file()
+        self.file = open(path, "a", newline="")
+        self.csv = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        if new:
+            self.csv.writeheader()
+
+    def write(self, row: dict) -> None:
+        if self.file is None:
+            return
+        self.csv.writerow(row)
+        self.file.flush()
+        if self.writer is not None:
+            for k in LOG_FIELDS[1:]:
+                if row.get(k, "") != "":
+                    self.writer.add_scalar(k, float(row[k]), row["step"])
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _mean_terms(sums: torch.Tensor, n: int, ddp: bool, world: int, device) -> torch.Tensor:
+    """Mean of the summed (loss, euc, lin, comm) over the steps since the last row (and the
+    ranks)."""
+    mean = sums / n
+    if ddp:  # nccl reduces CUDA tensors only
+        mean = mean.to(device)
+        dist.all_reduce(mean)
+        mean = mean.cpu() / world
+    return mean
+
+
+def train(config: str | None, data, out, resume: bool = False, steps: int | None = None,
+          device: str | None = None, progress: bool = True,
+          seed: int | None = None, overrides=(), init=None) -> PointNetSeg:
+    """Run (or continue) training; returns the trained, unwrapped model (every rank).
+
+    Arguments as the command line's (``init``: ``--init``, a checkpoint path or None). Under
+    ``torchrun`` (``WORLD_SIZE`` > 1 in the environment) it joins the process group and
+    trains with DDP. The steps: resolve the config (new run or resume), build the state,
+    then loop: build the batch (ahead, :class:`BatchPrefetcher`), :func:`train_step`,
+    log every ``log_every``, validate and keep ``best.pt`` every ``val_every``, save
+    ``last.pt`` every ``ckpt_every``.
+    """
+    device, rank, world = _distributed(device)
+    ddp = world > 1
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _setup_logging(out, rank)
@@ -272,142 +515,73 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                               overrides=list(overrides or ()))
     cfg, ckpt = _resolve_config(args, out)
     ds = PreparedDataset(data)
+    if device.type == "cpu":
+        keep_freed_memory()
+    dtype = resolve_precision(cfg.precision, device)
 
-    torch.manual_seed(cfg.seed)
-    model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm).to(device)
-    model.config = cfg
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start, best = 0, float("inf")
-    origin = None
-    if ckpt is not None:
-        origin = ckpt.get("init")
-    elif init is not None:
-        origin = _init_weights(model, init)
-        log.info("initialised from %s (step %d of that run)", origin["path"], origin["step"])
-    ema = None  # the averaged copy validated and saved as "model" when cfg.ema_decay > 0
-    if ckpt is not None:
-        try:
-            # an averaging run keeps its training weights apart, as "train_model"
-            model.load_state_dict(ckpt.get("train_model", ckpt["model"]))
-            opt.load_state_dict(ckpt["optimizer"])
-            if cfg.ema_decay > 0:
-                ema = copy.deepcopy(model)
-                ema.load_state_dict(ckpt["model"])
-        except (RuntimeError, ValueError, KeyError, TypeError) as e:
-            raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({e})") from e
-        start, best = int(ckpt["step"]), float(ckpt["best_val"])
-        _set_rng_state(ckpt["rng"])
-        if rank == 0:
-            _truncate_log(out / "log.csv", start)
-        log.info("resumed %s at step %d (best val %.3f)", out / "last.pt", start, best)
-    elif resume:
-        log.info("--resume: no %s yet, starting a new run", out / "last.pt")
-    if cfg.ema_decay > 0 and ema is None:
-        ema = copy.deepcopy(model)  # the average starts at the initial (or --init) weights
-    infer = model if ema is None else ema  # what is validated, saved as "model", returned
+    state = _RunState(cfg, device, ckpt, init, out, resume, rank)
     net = (torch.nn.parallel.DistributedDataParallel(
-        model, device_ids=[device.index] if device.type == "cuda" else None) if ddp else model)
-
+        state.model, device_ids=[device.index] if device.type == "cuda" else None)
+        if ddp else state.model)
     sampler = PairSampler(ds, cfg, rank=rank, world=world)
     vpairs = val_pairs(ds, cfg.val_pairs)
     warned: set = set()
     if rank == 0:
         log.info("config %s: %s", cfg.name, cfg.to_dict())
-        log.info("data %s: %d %s shapes, %d val pairs; %d rank(s) on %s",
-                 data, len(sampler.names), cfg.split, len(vpairs), world, device)
+        log.info("data %s: %d %s shapes, %d val pairs; %d rank(s) on %s, network in %s",
+                 data, len(sampler.names), cfg.split, len(vpairs), world, device,
+                 str(dtype).replace("torch.", ""))
         if not vpairs:
             log.warning("no val split: best.pt follows the training loss")
-
-    writer = None
-    if rank == 0:
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-            writer = SummaryWriter(str(out / "tb"), purge_step=start + 1)
-        except ImportError:
-            log.info("torch.utils.tensorboard unavailable: logging to log.csv only")
-    csv_path = out / "log.csv"
-    csv_file = None
-    if rank == 0:
-        new = not csv_path.is_file()
-        csv_file = open(csv_path, "a", newline="")
-        csv_writer = csv.DictWriter(csv_file, fieldnames=LOG_FIELDS)
-        if new:
-            csv_writer.writeheader()
-
-    def save(name: str, step: int) -> None:
-        extra = {} if origin is None else {"init": origin}
-        if ema is not None:
-            extra["train_model"] = model.state_dict()
-        save_checkpoint(out / name, {
-            "config": cfg.to_dict(), "arch": model.arch(), "model": infer.state_dict(),
-            "optimizer": opt.state_dict(), "step": step, "best_val": best, "rng": _rng_state(),
-            **extra})
-
-    bar = tqdm(total=cfg.steps, initial=start, disable=(rank != 0 or not progress),
+    runlog = _RunLog(out, state.start, rank)
+    bar = tqdm(total=cfg.steps, initial=state.start, disable=(rank != 0 or not progress),
                dynamic_ncols=True, desc=cfg.name)
     sums = torch.zeros(4, dtype=torch.float64)
     n_sum, t0 = 0, time.perf_counter()
     net.train()
     try:
-        for step in range(start + 1, cfg.steps + 1):
-            batch = sampler.batch(step)
-            lr = cfg.lr_at(step)
-            for group in opt.param_groups:
-                group["lr"] = lr
-            terms = forward_losses(net, batch, cfg, device)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            if ema is not None:
-                _update_average(ema, model, cfg.ema_decay)
-            sums += torch.tensor([float(terms[k].detach()) for k in ("loss", "euc", "lin", "comm")],
-                                 dtype=torch.float64)
-            n_sum += 1
-            bar.update(1)
-            do_log = step % cfg.log_every == 0 or step == cfg.steps
-            do_val = step % cfg.val_every == 0 or step == cfg.steps
-            if not (do_log or do_val):
-                continue
-            mean = sums / n_sum
-            if ddp:  # nccl reduces CUDA tensors only
-                mean = mean.to(device)
-                dist.all_reduce(mean)
-                mean = mean.cpu() / world
-            pps = n_sum * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
-            row = {"step": step, "pairs_per_s": f"{pps:.3f}", "val_err": "", "lr": f"{lr:.4g}"}
-            row.update({k: f"{float(v):.6g}" for k, v in zip(("loss", "euc", "lin", "comm"), mean)})
-            if rank == 0:
-                if do_val:
-                    if vpairs:
-                        val = validation_error(infer, ds, vpairs, warned)
-                    else:
-                        val = float(mean[0])
-                    row["val_err"] = f"{val:.4f}"
-                    if val < best:
-                        best = val
-                        save("best.pt", step)
-                    log.info("step %d: val error %.3f (best %.3f), lr %.3g", step, val, best, lr)
-                csv_writer.writerow(row)
-                csv_file.flush()
-                if writer is not None:
-                    for k in ("loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr"):
-                        if row[k] != "":
-                            writer.add_scalar(k, float(row[k]), step)
-                bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
-                                comm=row["comm"], pairs_s=f"{pps:.2f}")
-            if rank == 0 and (step % cfg.ckpt_every == 0 or step == cfg.steps):
-                save("last.pt", step)
-            sums.zero_()
-            n_sum, t0 = 0, time.perf_counter()
+        with BatchPrefetcher(sampler, state.start + 1, cfg.steps, cfg.prefetch) as batches:
+            for step in range(state.start + 1, cfg.steps + 1):
+                lr = cfg.lr_at(step)
+                terms = train_step(net, state.opt, batches.get(step), cfg, device, dtype, lr)
+                state.after_step()
+                sums += torch.tensor([float(terms[k]) for k in ("loss", "euc", "lin", "comm")],
+                                     dtype=torch.float64)
+                n_sum += 1
+                bar.update(1)
+                do_log = step % cfg.log_every == 0 or step == cfg.steps
+                do_val = step % cfg.val_every == 0 or step == cfg.steps
+                if not (do_log or do_val):
+                    continue
+                mean = _mean_terms(sums, n_sum, ddp, world, device)
+                pps = n_sum * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
+                row = {"step": step, "pairs_per_s": f"{pps:.3f}", "val_err": "",
+                       "lr": f"{lr:.4g}"}
+                row.update({k: f"{float(v):.6g}"
+                            for k, v in zip(("loss", "euc", "lin", "comm"), mean)})
+                if rank == 0:
+                    if do_val:
+                        val = (validation_error(state.infer, ds, vpairs, warned) if vpairs
+                               else float(mean[0]))
+                        row["val_err"] = f"{val:.4f}"
+                        if val < state.best:
+                            state.best = val
+                            state.save(out / "best.pt", step)
+                        log.info("step %d: val error %.3f (best %.3f), lr %.3g", step, val,
+                                 state.best, lr)
+                    runlog.write(row)
+                    bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
+                                    comm=row["comm"], pairs_s=f"{pps:.2f}")
+                if rank == 0 and (step % cfg.ckpt_every == 0 or step == cfg.steps):
+                    state.save(out / "last.pt", step)
+                sums.zero_()
+                n_sum, t0 = 0, time.perf_counter()
     finally:
         bar.close()
-        if csv_file is not None:
-            csv_file.close()
-        if writer is not None:
-            writer.close()
+        runlog.close()
     if ddp:
         dist.barrier()
-    return infer
+    return state.infer
 
 
 def build_parser() -> argparse.ArgumentParser:

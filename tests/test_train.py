@@ -348,3 +348,92 @@ def test_weight_averaging_validates_saves_and_resumes_the_average(tiny_dataset, 
     assert isinstance(load_model(a / "best.pt"), PointNetSeg)
     with pytest.raises(ConfigError, match="ema_decay"):
         load_config(write_config(tmp_path, name="bad", ema_decay=1.0))
+
+
+# ----------------------------------------------------------------------------- speed options
+
+def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
+    """One step's loss and gradients under bfloat16 autocast agree with float32 within the
+    format's precision (8 bits of mantissa: ~1 % on the loss, ~5 % on the gradient as a
+    whole), and the losses themselves stay float32."""
+    from canon.train import forward_losses
+
+    cfg = load_config(write_config(tmp_path, n_points=128, k=16))
+    batch = PairSampler(PreparedDataset(tiny_dataset), cfg).batch(1)
+    grads, losses = {}, {}
+    for dtype in (torch.float32, torch.bfloat16):
+        torch.manual_seed(0)
+        model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm)
+        terms = forward_losses(model, batch, cfg, "cpu", dtype)
+        assert terms["loss"].dtype == torch.float32
+        terms["loss"].backward()
+        losses[dtype] = float(terms["loss"])
+        grads[dtype] = torch.cat([p.grad.reshape(-1) for p in model.parameters()])
+    assert abs(losses[torch.bfloat16] - losses[torch.float32]) < 0.01 * losses[torch.float32]
+    g32, g16 = grads[torch.float32], grads[torch.bfloat16]
+    assert torch.linalg.norm(g16 - g32) < 0.05 * torch.linalg.norm(g32)
+    cos = torch.dot(g16, g32) / (torch.linalg.norm(g16) * torch.linalg.norm(g32))
+    assert cos > 0.995
+
+
+def test_precision_auto_follows_the_cpu(monkeypatch):
+    import canon.train as tr
+
+    cpu = torch.device("cpu")
+    assert tr.resolve_precision("float32", cpu) == torch.float32
+    assert tr.resolve_precision("bfloat16", cpu) == torch.bfloat16
+    monkeypatch.setattr(tr, "cpu_has_native_bf16", lambda: False)
+    assert tr.resolve_precision("auto", cpu) == torch.float32
+    monkeypatch.setattr(tr, "cpu_has_native_bf16", lambda: True)
+    assert tr.resolve_precision("auto", cpu) == torch.bfloat16
+    with pytest.raises(ConfigError, match="precision"):
+        config_from_dict({"precision": "half"})
+
+
+def test_prefetcher_hands_out_exactly_the_serial_batches(tiny_dataset, tmp_path):
+    """The background thread builds, in order, the very batches sampler.batch(step) builds."""
+    from canon.train import BatchPrefetcher
+
+    cfg = load_config(write_config(tmp_path, n_points=64))
+    sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)
+    with BatchPrefetcher(sampler, 3, 9, depth=3) as pre:
+        got = [pre.get(step) for step in range(3, 10)]
+    for step, batch in zip(range(3, 10), got):
+        ref = sampler.batch(step)
+        assert batch["names"] == ref["names"]
+        assert all(torch.equal(batch[k], ref[k]) for k in ref if k != "names")
+    assert got[0]["names"] != got[1]["names"] or not torch.equal(got[0]["p_x"], got[1]["p_x"])
+    with BatchPrefetcher(sampler, 1, 5, depth=2) as pre:
+        pre.get(1)
+        with pytest.raises(RuntimeError, match="out of order"):
+            pre.get(3)
+
+
+def test_prefetcher_raises_the_samplers_error_in_the_training_thread(tiny_dataset, tmp_path):
+    from canon.train import BatchPrefetcher
+
+    cfg = load_config(write_config(tmp_path, n_points=64))
+    sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)
+
+    def broken(step):
+        if step == 2:
+            raise ValueError("shape foo: truncated")
+        return {"step": step}
+
+    sampler.batch = broken
+    with BatchPrefetcher(sampler, 1, 4, depth=2) as pre:
+        assert pre.get(1) == {"step": 1}
+        with pytest.raises(ValueError, match="truncated"):
+            pre.get(2)
+
+
+def test_run_without_prefetch_is_the_same_run(tiny_dataset, tmp_path):
+    """prefetch changes no number: the same config with prefetch 0 and 3 gives equal weights."""
+    runs = []
+    for depth in (0, 3):
+        cfg = write_config(tmp_path, name=f"p{depth}", steps=3, prefetch=depth)
+        out = tmp_path / f"run{depth}"
+        assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(out),
+                     "--no-progress"]) == 0
+        runs.append(weights(out / "last.pt"))
+    assert all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
