@@ -1,7 +1,8 @@
 """``python -m canon COMMAND``: the project's jobs (``quickstart``; ``train`` and ``evaluate``
 are also ``python -m canon.train`` / ``python -m canon.evaluate``; ``curves`` plots runs'
 validation curves, ``compare`` puts evaluation reports side by side, ``pairs`` shows a
-report's per-pair errors as a matrix)."""
+report's per-pair errors as a matrix, ``match`` matches
+shapes from files, ``models`` lists the shipped models)."""
 import sys
 
 
@@ -10,15 +11,18 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     commands = {"quickstart": "canon.quickstart", "train": "canon.train",
                 "evaluate": "canon.evaluate", "curves": "canon.curves",
-                "compare": "canon.compare", "pairs": "canon.pair_matrix"}
+                "compare": "canon.compare", "pairs": "canon.pair_matrix",
+                "match": "canon.match_cli", "models": "canon.models"}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: python -m canon {quickstart,train,evaluate,curves,compare,pairs} [--help]\n\n"
+        print("usage: python -m canon {quickstart,train,evaluate,curves,compare,pairs,match,models} [--help]\n\n"
               "  quickstart  prepare synthetic humans, train the CPU preset, evaluate, report\n"
               "  train       train a model on a prepared dataset (python -m canon.train)\n"
               "  evaluate    score a checkpoint on a prepared dataset (python -m canon.evaluate)\n"
               "  curves      plot and compare the validation curves of training runs\n"
               "  compare     PCK curves and numbers of several evaluation reports together\n"
-              "  pairs       a report's per-pair errors as a source x target matrix")
+              "  pairs       a report's per-pair errors as a source x target matrix\n"
+              "  match       match two shapes (or lists of pairs): map, picture, HTML view\n"
+              "  models      the shipped models and their cards (--build regenerates them)")
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     from importlib import import_module
 

@@ -95,12 +95,33 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
 def load_model(path, device="cpu") -> PointNetSeg:
     """A trained model from a checkpoint, in ``eval()`` mode on ``device``.
 
+    ``path``: a checkpoint file, or the name of a shipped model (``"faust_r"``,
+    ``"faust_r_euc"``, ``"synthetic"``; ``python -m canon models`` lists them).
+
     The model carries its training :class:`~canon.config.Config` as ``model.config`` (the
     input normalisation :func:`embed` applies comes from there). Raises
     :class:`CheckpointError`, naming the file, for a missing, corrupt or truncated file, a
     file that is not a canon checkpoint, or weights of a different architecture.
     """
+    path = resolve_model(path)
     return model_from_checkpoint(read_checkpoint(path, device), path, device)
+
+
+def resolve_model(name_or_path):
+    """A checkpoint path, or the file of a shipped model (:mod:`canon.models`) for a bare
+    name such as ``"faust_r"`` or ``"synthetic"`` that is not an existing file. Paths are
+    returned unchanged; an unknown bare name raises :class:`CheckpointError`."""
+    if not isinstance(name_or_path, str):
+        return name_or_path
+    p = Path(name_or_path)
+    if p.exists() or p.suffix or len(p.parts) != 1 or not name_or_path:
+        return name_or_path
+    from .models import UnknownModel, model_path
+
+    try:
+        return model_path(name_or_path)
+    except UnknownModel as e:
+        raise CheckpointError(f"{name_or_path}: no such checkpoint file, and {e}") from None
 
 
 def _config_of(model) -> Config:
