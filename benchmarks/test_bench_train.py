@@ -1,11 +1,18 @@
-"""Training throughput: one optimisation step (sampling + forward + losses + backward + Adam).
+"""Training throughput: one optimisation step (sampling + forward + losses + backward + Adam),
+before and after the speed options, side by side in the same run.
 
     PYTHONPATH=. pytest benchmarks/test_bench_train.py --benchmark-only
 
-Reports pairs per second in ``extra_info`` (``batch_size / mean step time``). Runs on the
-tiny prepared dataset (642-vertex shapes; the 3000-point paper subsample then repeats
-points, which costs the same as distinct ones). The paper configuration is heavy on a CPU
-(80 clouds of 3000 points per step), so it runs one round.
+``baseline``: the network in float32, the batch built inside the step, glibc's default
+allocator. ``tuned``: what ``canon.train`` does now: ``precision: auto`` (bfloat16 autocast
+only on CPUs with native bfloat16 units), the batch built ahead by
+:class:`canon.train.BatchPrefetcher`, and :func:`canon.train.keep_freed_memory`. The
+allocator setting is process-wide and cannot be undone, so every baseline runs before the
+first tuned case (the parametrisation's order). ``extra_info`` holds pairs per second
+(``batch_size / mean step time``) and, on the tuned case, the ratio to the baseline of the
+same preset in this run. Runs on the tiny prepared dataset (642-vertex shapes; the
+3000-point paper subsample then repeats points, which costs the same as distinct ones);
+the paper configuration (80 clouds of 3000 points per step) runs two rounds.
 """
 import pytest
 import torch
@@ -14,38 +21,52 @@ from canon.config import load_config
 from canon.data import PairSampler
 from canon.model import PointNetSeg
 from canon.softmap import softmap_apply
-from canon.train import forward_losses
+from canon.train import BatchPrefetcher, keep_freed_memory, resolve_precision, train_step
 from data_tools.cache import PreparedDataset
 
+_BASELINE_PPS: dict = {}
 
-def _stepper(cfg, data, device="cpu"):
+
+def _stepper(cfg, data, tuned: bool, rounds: int, device="cpu"):
     torch.manual_seed(cfg.seed)
     model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm).to(device).train()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sampler = PairSampler(PreparedDataset(data), cfg)
+    dtype = resolve_precision(cfg.precision, torch.device(device)) if tuned else torch.float32
+    if tuned:
+        keep_freed_memory()
+    # warm-up step 1 is not timed; the benchmark's rounds are steps 2 .. rounds + 1
+    pre = BatchPrefetcher(sampler, 1, rounds + 1, depth=cfg.prefetch if tuned else 0)
     state = {"step": 0}
 
     def step():
         state["step"] += 1
-        terms = forward_losses(model, sampler.batch(state["step"]), cfg, device)
-        opt.zero_grad(set_to_none=True)
-        terms["loss"].backward()
-        opt.step()
-        return float(terms["loss"].detach())
+        terms = train_step(model, opt, pre.get(state["step"]), cfg, device, dtype, cfg.lr)
+        return float(terms["loss"])
 
-    # Warm up the kernels (numba compilation) on a small problem, not on a full paper step.
+    # Warm up the kernels (numba compilation) on a small problem, then one real step.
     a = torch.randn(2, 64, cfg.k, requires_grad=True)
     softmap_apply(a, a.detach() + 0.1, torch.randn(2, 64, 3)).sum().backward()
-    return step
+    step()
+    return step, pre, dtype
 
 
-@pytest.mark.parametrize("preset,rounds", [("cpu_small", 5), ("paper_full", 1)])
-def test_train_step(benchmark, tiny_dataset, preset, rounds):
+@pytest.mark.parametrize("preset,rounds,variant", [
+    ("cpu_small", 8, "baseline"), ("paper_full", 2, "baseline"),
+    ("cpu_small", 8, "tuned"), ("paper_full", 2, "tuned")])
+def test_train_step(benchmark, tiny_dataset, preset, rounds, variant):
     cfg = load_config(preset)
-    step = _stepper(cfg, tiny_dataset)
-    benchmark.pedantic(step, rounds=rounds, iterations=1)
-    mean = benchmark.stats.stats.mean
-    benchmark.extra_info.update(preset=preset, batch_size=cfg.batch_size,
-                                n_points=cfg.n_points, width=cfg.width,
-                                pairs_per_s=cfg.batch_size / mean,
-                                threads=torch.get_num_threads())
+    step, pre, dtype = _stepper(cfg, tiny_dataset, variant == "tuned", rounds)
+    try:
+        benchmark.pedantic(step, rounds=rounds, iterations=1)
+    finally:
+        pre.close()
+    pps = cfg.batch_size / benchmark.stats.stats.mean
+    info = dict(preset=preset, variant=variant, batch_size=cfg.batch_size,
+                n_points=cfg.n_points, width=cfg.width, pairs_per_s=pps,
+                network_dtype=str(dtype), threads=torch.get_num_threads())
+    if variant == "baseline":
+        _BASELINE_PPS[preset] = pps
+    elif preset in _BASELINE_PPS:
+        info["speedup_vs_baseline"] = pps / _BASELINE_PPS[preset]
+    benchmark.extra_info.update(info)
