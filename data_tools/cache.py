@@ -12,8 +12,9 @@ Layout of a prepared folder ``DIR`` (format version :data:`FORMAT_VERSION`)::
     {"format_version": 1, "source": "faust_r", "params": {...every option used...},
      "command": "python -m data_tools.prepare faust_r --root ... --out ...",
      "splits": {"train": [names], "val": [...], "test": [...]},
-     "pairing": "all" | "class",       # evaluated pairs: all ordered pairs of distinct shapes
-                                       # of a split, or only those within one class
+     "pairing": "all" | "class" | "target",  # evaluated pairs: all ordered pairs of distinct
+                                       # shapes of a split, only those within one class, or
+                                       # each shape with its class's shape in split "target"
      "symmetry": {"method": "template-reflection" | "given" | "intrinsic" | "none", ...},
      "shapes": {NAME: {"key": str, "hash": str, "mesh": str, "n": int, "s": int,
                        "class": str, "split": str}},
@@ -249,11 +250,30 @@ class PreparedDataset:
 
     def pairs(self, split: str) -> list[tuple[str, str]]:
         """Evaluated ordered pairs (x, y), x != y, of a split; within a class when pairing
-        is ``"class"``. Deterministic order."""
+        is ``"class"``; with ``"target"``, each shape x of the split with the shape of its
+        class in split ``"target"`` (which need not be in ``split``). Deterministic order."""
         names = self.names(split)
+        if self.manifest.get("pairing") == "target":  # partial -> full (SHREC'16)
+            return self._target_pairs(names)
         by_class = self.manifest.get("pairing", "all") == "class"
         return [(x, y) for x, y in itertools.permutations(names, 2)
                 if not by_class or self.shape_class(x) == self.shape_class(y)]
+
+    def _target_pairs(self, names: list[str]) -> list[tuple[str, str]]:
+        """Pairing ``"target"``: (x, t) for each x of ``names`` not itself in split
+        ``"target"``, t the shape of x's class in that split."""
+        targets = self.splits.get("target", [])
+        by_class = {self.shape_class(t): t for t in targets}
+        out = []
+        for x in names:
+            if x in by_class.values():
+                continue
+            t = by_class.get(self.shape_class(x))
+            if t is None:
+                raise CacheError(f"{self.root}: shape {x!r} (class {self.shape_class(x)!r}) "
+                                 "has no target shape of its class in split 'target'")
+            out.append((x, t))
+        return out
 
     # -- loading
     def shape(self, name: str) -> Shape:

@@ -27,6 +27,7 @@ SOURCES = {
     "tosca_r": "data_tools.sources.vts",
     "anny": "data_tools.sources.anny",
     "toy": "data_tools.sources.toy",
+    "shrec16": "data_tools.sources.shrec16",
 }
 
 
@@ -47,7 +48,7 @@ class Plan:
 
     tasks: list[ShapeTask]
     splits: dict[str, list[str]]
-    pairing: str = "all"  # "all" | "class": which pairs evaluation scores
+    pairing: str = "all"  # "all" | "class" | "target": which pairs evaluation scores
     params: dict = field(default_factory=dict)
     symmetry: dict = field(default_factory=lambda: {"method": "none"})
     eval_splits: tuple[str, ...] = ("val", "test")  # splits that get geodesic matrices
