@@ -22,7 +22,7 @@ import torch
 from data_tools.cache import atomic_write_bytes
 
 from .config import Config, ConfigError, config_from_dict
-from .data import normalize_points
+from .data import model_input
 from .model import PointNetSeg
 from .neighbors import nearest_neighbors
 
@@ -151,7 +151,7 @@ def embed(model, points) -> np.ndarray:
     of ``points``) exactly as in training. Runs in ``eval()`` mode without gradients, on the
     model's device; the model's train/eval mode is restored afterwards.
     """
-    p = normalize_points(_as_points(points, "points"), _config_of(model).normalize)
+    p = model_input(_as_points(points, "points"), _config_of(model))
     param = next(model.parameters())
     was_training = model.training
     model.eval()
@@ -187,3 +187,43 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     bx = spectral_basis(_as_points(points_x, "points_x"), faces_x, schedule[1])
     by = spectral_basis(_as_points(points_y, "points_y"), faces_y, schedule[1])
     return zoomout(map_xy, bx, by, schedule)
+
+
+#: points per forward pass in :func:`embed_chunked`
+EMBED_CHUNK = 65536
+
+
+@torch.no_grad()
+def embed_chunked(model, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
+    """:func:`embed` in bounded memory: the same Φ (n, k), computed ``chunk`` points at a time.
+
+    The PointNet's max-pool sees the whole cloud, which stays exact in chunks: pass 1 runs
+    the shared per-point layers chunk by chunk and keeps the running maximum of the global
+    branch; pass 2 runs the head chunk by chunk with that global feature. Peak memory is
+    that of one ``chunk``-point forward pass (~1.3 KB a point at width 0.5) instead of n
+    points'. For n <= chunk it is :func:`embed`. Only for :class:`~canon.model.PointNetSeg`.
+    """
+    p = _as_points(points, "points")
+    if p.shape[0] <= chunk:
+        return embed(model, p)
+    net = getattr(model, "module", model)
+    p = model_input(p, _config_of(model))
+    param = next(net.parameters())
+    was_training = net.training
+    net.eval()
+    try:
+        glob = None
+        for s in range(0, p.shape[0], chunk):
+            x = torch.from_numpy(p[s:s + chunk]).to(param.device, param.dtype)[None]
+            g = net.glob(net.local(x)).amax(dim=1, keepdim=True)
+            glob = g if glob is None else torch.maximum(glob, g)
+        hg = net.head_global(glob)
+        out = np.empty((p.shape[0], net.k), np.float32)
+        for s in range(0, p.shape[0], chunk):
+            x = torch.from_numpy(p[s:s + chunk]).to(param.device, param.dtype)[None]
+            h = net.head_local(net.local(x)) + hg
+            h = net.head(torch.relu(net.head_norm(h)))
+            out[s:s + chunk] = net.out(h)[0].float().cpu().numpy()
+    finally:
+        net.train(was_training)
+    return out

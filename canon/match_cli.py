@@ -1,0 +1,649 @@
+"""``python -m canon match``: shapes from files in, a correspondence and pictures out.
+
+::
+
+    python -m canon match SOURCE TARGET --out DIR [--model NAME|PATH] [--refine zoomout]
+                          [--up x|y|z] [--rescale] [--html match.html] [--no-picture]
+    python -m canon match --pairs LIST.txt [--root DIR] --out DIR      # "SOURCE TARGET" lines
+    python -m canon match FOLDER --out DIR                             # all ordered pairs
+    python -m canon match FOLDER_A FOLDER_B --out DIR                  # A x B
+
+Inputs: any mesh (OFF, PLY, OBJ) or point cloud (PLY without faces, XYZ/TXT/PTS) that
+:mod:`data_tools.io` reads. The map is nearest neighbours in the model's embedding space
+(:func:`canon.api.embed` + :func:`canon.neighbors.nearest_neighbors`), X -> Y
+(docs/conventions.md), optionally refined by ZoomOut (meshes). Written per pair: ``map.txt``
+(one 0-based target vertex index per source vertex, line i = vertex i), ``map.npy`` (int64),
+``match.png`` (the target coloured by its coordinates, the source by the colours pulled back
+through the map) and, with ``--html``, a self-contained rotatable 3D page.
+
+What is done to the inputs before embedding (and undone on the map):
+
+- vertices no face uses are dropped (they would enter the PointNet max-pool and change every
+  embedding); the map is given back on the original indices: a dropped source vertex gets
+  the map of its nearest kept vertex, and target indices are only ever kept vertices;
+- ``--up AXIS``: the inputs' up axis, rotated (a proper 90-degree rotation, never a mirror)
+  onto the model's (``config.up_axis``, y for every shipped model);
+- ``--rescale``: for models with ``normalize: center`` (which keep the units they were
+  trained in), each shape is scaled so that its size (RMS radius of a voxel thinning,
+  :func:`canon.data.normalization`) matches the training shapes'; without it a size more
+  than 1.5x off is reported. Models with ``normalize: unit`` need neither.
+
+Very large inputs: the embedding runs in chunks of :data:`canon.api.EMBED_CHUNK` points with
+the exact max-pool (:func:`canon.api.embed_chunked`), and the nearest-neighbour search keeps a
+few MiB of scratch, so memory stays O(n) (about 1.3 KB a point); time grows as n_x * n_y.
+Nothing is subsampled for the map; pictures draw at most :data:`PICTURE_MAX` points.
+See docs/matching.md.
+"""
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh, read_points
+
+#: fewest points (vertices used by a face, for a mesh) a shape may have
+MIN_POINTS = 16
+#: pictures (PNG and HTML) draw at most this many points / faces of a shape
+PICTURE_MAX = 60_000
+SHAPE_FORMATS = tuple(sorted(set(MESH_FORMATS) | set(CLOUD_FORMATS)))
+AXES = "xyz"
+
+
+class MatchError(ValueError):
+    """An input that cannot be matched; the message names the file and the problem."""
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def read_shape(path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Any shape data_tools reads: ``(V (n, 3) float64, F (m, 3) int64 or None)``.
+
+    .off / .obj: meshes; .ply: a mesh if it has faces, else a point cloud; .xyz / .txt /
+    .pts: point clouds. Raises :class:`data_tools.io.ShapeFileError` naming the file.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext in (".off", ".obj"):
+        return read_mesh(path)
+    if ext == ".ply":
+        try:
+            return read_mesh(path)
+        except ShapeFileError as e:
+            if "no faces" not in e.problem:
+                raise
+        return read_points(path), None
+    if ext in CLOUD_FORMATS:
+        return read_points(path), None
+    raise ShapeFileError(path, f"unknown shape format {ext!r}; canon reads "
+                               f"{', '.join(SHAPE_FORMATS)}")
+
+
+def up_rotation(up_from: int, up_to: int) -> np.ndarray:
+    """A rotation (det +1) by 90 degrees about the third axis taking axis ``up_from`` to
+    ``up_to`` (identity when equal): ``points @ R.T`` puts the inputs' up axis where the
+    model's is."""
+    R = np.eye(3)
+    if up_from != up_to:
+        a, b = up_from, up_to
+        R[a, a] = R[b, b] = 0.0
+        R[b, a] = 1.0      # e_a -> e_b
+        R[a, b] = -1.0     # e_b -> -e_a
+    return R
+
+
+@dataclass
+class Input:
+    """One shape as read and as the model sees it."""
+
+    path: Path
+    name: str
+    V: np.ndarray                  # (n, 3) float64, as in the file
+    F: np.ndarray | None           # (m, 3) int64 into V, or None (point cloud)
+    keep: np.ndarray               # (n_k,) int64: the vertices that are embedded
+    Fk: np.ndarray | None          # faces in the kept indexing
+    P: np.ndarray                  # (n_k, 3) float32: kept vertices in the model's frame
+    notes: list = field(default_factory=list)
+    phi: np.ndarray | None = None  # (n_k, k) embedding, computed once
+    basis: object = None           # spectral basis, computed once (ZoomOut)
+
+    @property
+    def n(self) -> int:
+        return self.V.shape[0]
+
+    def describe(self) -> str:
+        kind = f"{self.n} vertices, {len(self.F)} faces" if self.F is not None else \
+            f"{self.n} points (point cloud)"
+        return f"{self.path} ({kind}{'; ' + '; '.join(self.notes) if self.notes else ''})"
+
+
+def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
+                  rescale_to: float | None = None, reference_radius: float | None = None,
+                  shape=None) -> Input:
+    """Read (or take ``shape = (V, F)``), check, drop unused vertices, rotate and scale."""
+    from .data import normalization
+
+    path = Path(path)
+    V, F = read_shape(path) if shape is None else shape
+    V = np.asarray(V, np.float64)
+    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
+        raise MatchError(f"{path}: empty shape (no points)")
+    if not np.isfinite(V).all():
+        bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
+        raise MatchError(f"{path}: {bad.size} points with NaN/inf coordinates (first: {bad[0]})")
+    notes = []
+    if F is not None:
+        F = np.asarray(F, np.int64)
+        used = np.zeros(V.shape[0], bool)
+        used[F.ravel()] = True
+        keep = np.flatnonzero(used)
+        if keep.size < V.shape[0]:
+            notes.append(f"{V.shape[0] - keep.size} vertices no face uses: not embedded, "
+                         "mapped as their nearest kept vertex")
+        remap = np.full(V.shape[0], -1, np.int64)
+        remap[keep] = np.arange(keep.size)
+        Fk = remap[F]
+    else:
+        keep, Fk = np.arange(V.shape[0]), None
+    if keep.size < MIN_POINTS:
+        what = "vertices used by faces" if F is not None else "points"
+        raise MatchError(f"{path}: only {keep.size} {what}; matching needs at least {MIN_POINTS}")
+    P = V[keep] @ up_rotation(up, model_up).T
+    try:
+        _, radius = normalization(P, "unit")
+    except ValueError:
+        raise MatchError(f"{path}: the points span no volume (all equal, or on a line)") from None
+    if rescale_to is not None:
+        P = P * (rescale_to / radius)
+        notes.append(f"scaled x{rescale_to / radius:.3g} to the model's training size")
+    elif reference_radius is not None:
+        ratio = radius / reference_radius
+        if not 1 / 1.5 <= ratio <= 1.5:
+            notes.append(f"WARNING: {ratio:.3g}x the size of the model's training shapes; "
+                         "--rescale scales it to them")
+    if up != model_up:
+        notes.append(f"rotated {AXES[up]}-up -> {AXES[model_up]}-up")
+    return Input(path, name or path.stem, V, F, keep, Fk, P.astype(np.float32), notes)
+
+
+def lift_map(map_kept: np.ndarray, x: Input, y: Input) -> np.ndarray:
+    """A map between kept vertices -> the map on X's original vertices, into Y's original
+    indices; dropped source vertices take the map of their nearest kept vertex."""
+    from .neighbors import nearest_neighbors
+
+    out = np.empty(x.n, np.int64)
+    out[x.keep] = y.keep[np.asarray(map_kept, np.int64)]
+    if x.keep.size < x.n:
+        dropped = np.setdiff1d(np.arange(x.n), x.keep)
+        near = nearest_neighbors(x.V[dropped], x.V[x.keep])
+        out[dropped] = out[x.keep[near]]
+    return out
+
+
+# ----------------------------------------------------------------------------- pairs
+
+def _shape_files(folder: Path) -> list[Path]:
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SHAPE_FORMATS)
+    if not files:
+        raise MatchError(f"{folder}: no shape files ({', '.join(SHAPE_FORMATS)})")
+    return files
+
+
+def _find(name: str, root: Path, listfile: Path, lineno: int) -> Path:
+    for cand in [Path(name), root / name] + [root / (name + ext) for ext in SHAPE_FORMATS]:
+        if cand.is_file():
+            return cand
+    raise MatchError(f"{listfile}:{lineno}: no shape file {name!r} (looked in {root}, "
+                     f"with the extensions {', '.join(SHAPE_FORMATS)})")
+
+
+def read_pairs(listfile, root=None) -> list[tuple[Path, Path]]:
+    """``SOURCE TARGET`` per line (``#`` comments, blank lines skipped); names are paths,
+    relative ones against ``root`` (default: the list's folder), the extension optional."""
+    listfile = Path(listfile)
+    if not listfile.is_file():
+        raise MatchError(f"{listfile}: no such pairs file")
+    root = Path(root) if root else listfile.parent
+    pairs = []
+    for lineno, line in enumerate(listfile.read_text().splitlines(), 1):
+        parts = line.split("#", 1)[0].split()
+        if not parts:
+            continue
+        if len(parts) != 2:
+            raise MatchError(f"{listfile}:{lineno}: expected 'SOURCE TARGET', got {line.strip()!r}")
+        pairs.append((_find(parts[0], root, listfile, lineno), _find(parts[1], root, listfile, lineno)))
+    if not pairs:
+        raise MatchError(f"{listfile}: no pairs")
+    return pairs
+
+
+def collect_pairs(paths, pairs_file=None, root=None) -> list[tuple[Path, Path]]:
+    """The pairs a command line asks for (see the module docstring)."""
+    paths = [Path(p) for p in paths]
+    if pairs_file:
+        if paths:
+            raise MatchError("give either --pairs LIST or SOURCE TARGET, not both")
+        return read_pairs(pairs_file, root)
+    if len(paths) == 1 and paths[0].is_dir():
+        files = _shape_files(paths[0])
+        return [(a, b) for a in files for b in files if a != b]
+    if len(paths) == 2 and paths[0].is_dir() and paths[1].is_dir():
+        return [(a, b) for a in _shape_files(paths[0]) for b in _shape_files(paths[1])
+                if a.resolve() != b.resolve()]
+    if len(paths) == 2:
+        for p in paths:
+            if p.is_dir():
+                raise MatchError(f"{p}: a folder; give two files, two folders, or one folder")
+        return [(paths[0], paths[1])]
+    raise MatchError("give SOURCE TARGET (files), one or two folders, or --pairs LIST.txt")
+
+
+def _unique_names(files: list[Path]) -> dict[Path, str]:
+    stems: dict[str, list[Path]] = {}
+    for f in files:
+        stems.setdefault(f.stem, []).append(f)
+    out = {}
+    for stem, fs in stems.items():
+        for f in fs:
+            out[f] = stem if len(fs) == 1 else f"{f.parent.name}_{stem}"
+    if len(set(out.values())) < len(out):     # same folder name and stem: number them
+        out = {f: f"{i:04d}_{f.stem}" for i, f in enumerate(files)}
+    return out
+
+
+# ----------------------------------------------------------------------------- pictures
+
+class _Shown:
+    """What :func:`canon.plots.render_pairs` draws (name, points, faces)."""
+
+    def __init__(self, name, points, faces):
+        self.name, self.points, self.faces = name, points, faces
+
+
+def _picture_subset(s: Input, rng) -> tuple[np.ndarray, np.ndarray | None]:
+    """(point indices, faces or None) to draw: all of a mesh up to PICTURE_MAX faces, else
+    a random subset of points (drawn as dots)."""
+    if s.F is not None and len(s.F) <= PICTURE_MAX:
+        return np.arange(s.n), s.F
+    pts = s.keep
+    if pts.size > PICTURE_MAX:
+        pts = np.sort(rng.choice(pts, PICTURE_MAX, replace=False))
+    return pts, None
+
+
+def write_picture(path, x: Input, y: Input, map_xy: np.ndarray, caption: str, up: str) -> Path:
+    """match.png: colour transfer X <- Y (canon.plots.render_pairs), the target coloured by
+    its coordinates."""
+    from .plots import render_pairs
+
+    rng = np.random.default_rng(0)
+    ix, fx = _picture_subset(x, rng)
+    iy, fy = _picture_subset(y, rng)
+    # render_pairs colours the drawn target points; the map must index them
+    pos = np.full(y.n, -1, np.int64)
+    pos[iy] = np.arange(iy.size)
+    m = pos[map_xy[ix]]
+    if (m < 0).any():
+        from .neighbors import nearest_neighbors
+
+        miss = m < 0
+        m[miss] = nearest_neighbors(y.V[map_xy[ix][miss]], y.V[iy])
+    return render_pairs([(_Shown(x.name, x.V[ix], fx), _Shown(y.name, y.V[iy], fy), m, caption)],
+                        path, up=up)
+
+
+_HTML = """<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>__TITLE__</title>
+<style>
+body{margin:0;font:13px sans-serif;background:#fff;color:#222}
+#bar{padding:6px 10px;border-bottom:1px solid #ddd}
+#view{display:flex;width:100vw;height:calc(100vh - 34px)}
+canvas{flex:1;width:50%;height:100%;display:block;touch-action:none}
+</style></head><body>
+<div id="bar">__TITLE__ &mdash; drag to rotate (both shapes together), wheel to zoom,
+double-click to reset. Left: source, colours pulled back through the map; right: target.</div>
+<div id="view"><canvas id="c0"></canvas><canvas id="c1"></canvas></div>
+<script>
+"use strict";
+const DATA = __DATA__;
+function dec(b64, T){const s=atob(b64);const u=new Uint8Array(s.length);
+  for(let i=0;i<s.length;i++)u[i]=s.charCodeAt(i);return new T(u.buffer);}
+const shapes = DATA.shapes.map(s => ({name:s.name, label:s.label, p:dec(s.points,Float32Array),
+  f:s.faces?dec(s.faces,Uint32Array):null, c:dec(s.colors,Uint8Array)}));
+let yaw=0, pitch=0, zoom=1;
+function draw(ci){
+  const cv=document.getElementById("c"+ci), s=shapes[ci];
+  const w=cv.clientWidth, h=cv.clientHeight, dpr=window.devicePixelRatio||1;
+  if(cv.width!==Math.round(w*dpr)||cv.height!==Math.round(h*dpr)){cv.width=Math.round(w*dpr);cv.height=Math.round(h*dpr);}
+  const g=cv.getContext("2d"); g.setTransform(dpr,0,0,dpr,0,0);
+  g.fillStyle="#fff"; g.fillRect(0,0,w,h);
+  const cy=Math.cos(yaw), sy=Math.sin(yaw), cp=Math.cos(pitch), sp=Math.sin(pitch);
+  const n=s.p.length/3, q=new Float32Array(3*n), sc=0.45*Math.min(w,h)*zoom;
+  for(let i=0;i<n;i++){
+    const x=s.p[3*i], y=s.p[3*i+1], z=s.p[3*i+2];
+    const x1=cy*x+sy*z, z1=-sy*x+cy*z;           // yaw about the vertical (y)
+    const y2=cp*y-sp*z1, z2=sp*y+cp*z1;          // pitch about the horizontal
+    q[3*i]=w/2+sc*x1; q[3*i+1]=h/2-sc*y2; q[3*i+2]=z2;
+  }
+  if(s.f){
+    const m=s.f.length/3, depth=new Float32Array(m), order=new Uint32Array(m);
+    for(let t=0;t<m;t++){order[t]=t;depth[t]=q[3*s.f[3*t]+2]+q[3*s.f[3*t+1]+2]+q[3*s.f[3*t+2]+2];}
+    order.sort((a,b)=>depth[a]-depth[b]);       // far (negative z) first: painter's order
+    for(let k=0;k<m;k++){
+      const t=order[k], a=s.f[3*t], b=s.f[3*t+1], c=s.f[3*t+2];
+      const ux=q[3*b]-q[3*a], uy=q[3*b+1]-q[3*a+1], uz=q[3*b+2]-q[3*a+2];
+      const vx=q[3*c]-q[3*a], vy=q[3*c+1]-q[3*a+1], vz=q[3*c+2]-q[3*a+2];
+      const nx=uy*vz-uz*vy, ny=uz*vx-ux*vz, nz=ux*vy-uy*vx;
+      const len=Math.hypot(nx/sc,ny/sc,nz)+1e-12;
+      const shade=0.45+0.55*Math.abs(nz)/len;
+      const r=(s.c[3*a]+s.c[3*b]+s.c[3*c])/3*shade, gg=(s.c[3*a+1]+s.c[3*b+1]+s.c[3*c+1])/3*shade,
+            bb=(s.c[3*a+2]+s.c[3*b+2]+s.c[3*c+2])/3*shade;
+      const col="rgb("+(r|0)+","+(gg|0)+","+(bb|0)+")";
+      g.fillStyle=col; g.strokeStyle=col; g.lineWidth=0.5;
+      g.beginPath(); g.moveTo(q[3*a],q[3*a+1]); g.lineTo(q[3*b],q[3*b+1]); g.lineTo(q[3*c],q[3*c+1]);
+      g.closePath(); g.fill(); g.stroke();
+    }
+  } else {
+    const order=new Uint32Array(n); for(let i=0;i<n;i++)order[i]=i;
+    order.sort((a,b)=>q[3*a+2]-q[3*b+2]);
+    const r=Math.max(1.5, 2.5*zoom);
+    for(let k=0;k<n;k++){const i=order[k];
+      g.fillStyle="rgb("+s.c[3*i]+","+s.c[3*i+1]+","+s.c[3*i+2]+")";
+      g.fillRect(q[3*i]-r/2,q[3*i+1]-r/2,r,r);}
+  }
+  g.fillStyle="#222"; g.fillText(s.label+": "+s.name, 8, 16);
+}
+function drawAll(){draw(0);draw(1);}
+let drag=null;
+for(const id of ["c0","c1"]){
+  const cv=document.getElementById(id);
+  cv.addEventListener("pointerdown",e=>{drag=[e.clientX,e.clientY];cv.setPointerCapture(e.pointerId);});
+  cv.addEventListener("pointermove",e=>{if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;
+    pitch=Math.max(-1.5,Math.min(1.5,pitch+(e.clientY-drag[1])*0.01));drag=[e.clientX,e.clientY];drawAll();});
+  cv.addEventListener("pointerup",()=>{drag=null;});
+  cv.addEventListener("wheel",e=>{e.preventDefault();zoom*=Math.exp(-e.deltaY*0.001);drawAll();},{passive:false});
+  cv.addEventListener("dblclick",()=>{yaw=0;pitch=0;zoom=1;drawAll();});
+}
+window.addEventListener("resize",drawAll);
+drawAll();
+document.title=document.title+" (drawn)";
+</script></body></html>
+"""
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def write_html(path, x: Input, y: Input, map_xy: np.ndarray, title: str, up: str) -> Path:
+    """One self-contained HTML page (no network, no library): source and target side by
+    side on two canvases, the target coloured by its coordinates and the source by the
+    colours pulled back through ``map_xy``, rotated together by dragging, zoomed by the
+    wheel. Meshes are drawn as shaded triangles (painter's order), point clouds as dots;
+    at most :data:`PICTURE_MAX` faces / points a shape."""
+    from .plots import _TO_DISPLAY, coordinate_colors
+
+    # display frame: the page's vertical is its y; plots' display frame has z up, so turn
+    # the world's up onto z and then z onto the page's y.
+    to_page = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float) @ _TO_DISPLAY[up]
+    rng = np.random.default_rng(0)
+    colors_y = coordinate_colors(y.V)
+    colors_x = colors_y[map_xy]
+    shapes = []
+    for s, colors, label in ((x, colors_x, "source"), (y, colors_y, "target")):
+        idx, faces = _picture_subset(s, rng)
+        q = s.V[idx] @ to_page.T
+        q = q - (q.max(0) + q.min(0)) / 2
+        q = q / max(float(np.abs(q).max()), 1e-12)
+        shapes.append({"name": s.name, "label": label,
+                       "points": _b64(q.astype("<f4")),
+                       "faces": _b64(faces.astype("<u4")) if faces is not None else None,
+                       "colors": _b64((np.clip(colors[idx], 0, 1) * 255).astype(np.uint8))})
+    html = _HTML.replace("__TITLE__", _escape(title)).replace(
+        "__DATA__", json.dumps({"shapes": shapes}))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(html, encoding="utf-8")
+    return path
+
+
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+# ----------------------------------------------------------------------------- matching
+
+class Matcher:
+    """A model plus per-shape caches: each shape is read, embedded (and given its spectral
+    basis) once, however many pairs it is in."""
+
+    def __init__(self, model_spec: str = "faust_r", *, up: str | None = None,
+                 rescale: bool = False, refine: str = "none", schedule=None):
+        from .api import load_model, resolve_model
+
+        self.model_spec = model_spec
+        self.model_path = resolve_model(model_spec)
+        self.model = load_model(model_spec)
+        cfg = self.model.config
+        self.model_up = int(cfg.up_axis)
+        self.up = AXES.index(up) if up else self.model_up
+        self.normalize = cfg.normalize
+        self.reference_radius = None
+        if cfg.normalize != "unit":
+            self.reference_radius = self._reference_radius()
+        if rescale and self.reference_radius is None and cfg.normalize != "unit":
+            raise MatchError(f"--rescale: the training size of {model_spec} is not known "
+                             "(only shipped models record it)")
+        self.rescale = rescale and cfg.normalize != "unit"
+        if refine not in ("none", "zoomout"):
+            raise MatchError(f"--refine must be none or zoomout, got {refine!r}")
+        self.refine = refine
+        from .refine import DEFAULT_SCHEDULE, _check_schedule
+
+        self.schedule = _check_schedule(schedule or DEFAULT_SCHEDULE)
+        self.shapes: dict[Path, Input] = {}
+        self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0}
+
+    def _reference_radius(self):
+        from . import models
+
+        try:
+            for name in models.names():
+                if Path(models.model_path(name)).resolve() == Path(self.model_path).resolve():
+                    return models.info(name).get("reference_radius")
+        except (OSError, models.UnknownModel):
+            pass
+        return None
+
+    def describe(self) -> str:
+        cfg = self.model.config
+        return (f"{self.model_spec} ({self.model_path}; k = {cfg.k}, normalize = {cfg.normalize},"
+                f" up axis {AXES[self.model_up]})")
+
+    def shape(self, path, name=None) -> Input:
+        key = Path(path).resolve()
+        if key not in self.shapes:
+            t = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*not used by any face")
+                s = prepare_input(path, name=name, up=self.up, model_up=self.model_up,
+                                  rescale_to=self.reference_radius if self.rescale else None,
+                                  reference_radius=self.reference_radius)
+            self.times["read"] += time.perf_counter() - t
+            t = time.perf_counter()
+            from .api import embed_chunked
+
+            s.phi = embed_chunked(self.model, s.P)
+            self.times["embed"] += time.perf_counter() - t
+            self.shapes[key] = s
+        return self.shapes[key]
+
+    def _basis(self, s: Input):
+        if s.basis is None:
+            if s.Fk is None:
+                raise MatchError(f"{s.path}: --refine zoomout needs a triangle mesh; this is a "
+                                 "point cloud (ZoomOut on point clouds is not implemented)")
+            from .refine import spectral_basis
+
+            try:
+                s.basis = spectral_basis(s.V[s.keep].astype(np.float32), s.Fk, self.schedule[1])
+            except ValueError as e:
+                raise MatchError(f"{s.path}: {e}") from None
+        return s.basis
+
+    def match(self, x: Input, y: Input) -> np.ndarray:
+        """map_xy (n_x,) int64 over X's original vertices, into Y's (kept) vertices."""
+        from .neighbors import nearest_neighbors
+
+        t = time.perf_counter()
+        m = nearest_neighbors(x.phi, y.phi)
+        self.times["match"] += time.perf_counter() - t
+        if self.refine == "zoomout":
+            t = time.perf_counter()
+            from .refine import zoomout
+
+            m = zoomout(m, self._basis(x), self._basis(y), self.schedule)
+            self.times["refine"] += time.perf_counter() - t
+        t = time.perf_counter()
+        out = lift_map(m, x, y)
+        self.times["match"] += time.perf_counter() - t
+        return out
+
+
+def write_map(out: Path, map_xy: np.ndarray) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "map.npy", map_xy.astype(np.int64))
+    np.savetxt(out / "map.txt", map_xy, fmt="%d")
+    return [out / "map.txt", out / "map.npy"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m canon match",
+        description="Match shapes with a trained model: writes map.txt / map.npy (one 0-based "
+                    "target index per source vertex), match.png and optionally an HTML view.")
+    ap.add_argument("inputs", nargs="*", metavar="SHAPE",
+                    help="SOURCE TARGET files; or one folder (all ordered pairs of its shapes); "
+                         "or two folders (every shape of the first to every shape of the second)")
+    ap.add_argument("--pairs", metavar="LIST", help="a file of 'SOURCE TARGET' lines")
+    ap.add_argument("--root", help="folder the names in --pairs are relative to (default: the "
+                                   "list's folder); extensions may be left out")
+    ap.add_argument("--out", required=True, help="output folder (one sub-folder per pair when "
+                                                 "there are several)")
+    ap.add_argument("--model", default="faust_r",
+                    help="a shipped model name (python -m canon models) or a checkpoint path "
+                         "(default faust_r)")
+    ap.add_argument("--refine", choices=("none", "zoomout"), default="none",
+                    help="zoomout: ZoomOut refinement (meshes only)")
+    ap.add_argument("--schedule", help="ZoomOut K0:K1:STEP (default 20:100:10)")
+    ap.add_argument("--up", choices=tuple(AXES), default=None,
+                    help="the inputs' up axis (default: the model's, y); rotated onto the model's")
+    ap.add_argument("--rescale", action="store_true",
+                    help="scale each shape to the model's training size (models with "
+                         "normalize: center; unit-normalised models are scale-free)")
+    ap.add_argument("--html", metavar="FILE", help="also write a self-contained rotatable 3D "
+                                                   "view (a file name: per pair, in its folder)")
+    pic = ap.add_mutually_exclusive_group()
+    pic.add_argument("--picture", dest="picture", action="store_true", default=None,
+                     help="write match.png (default for a single pair)")
+    pic.add_argument("--no-picture", dest="picture", action="store_false",
+                     help="no match.png (default when there are several pairs)")
+    return ap
+
+
+def run(args) -> dict:
+    """Run a parsed command line; returns a summary dict (also printed)."""
+    t0 = time.perf_counter()
+    pairs = collect_pairs(args.inputs, args.pairs, args.root)
+    schedule = None
+    if args.schedule:
+        from .refine import parse_schedule
+
+        try:
+            schedule = parse_schedule(args.schedule)
+        except ValueError as e:
+            raise MatchError(str(e)) from None
+    t = time.perf_counter()
+    from .api import CheckpointError
+
+    try:
+        matcher = Matcher(args.model, up=args.up, rescale=args.rescale, refine=args.refine,
+                          schedule=schedule)
+    except CheckpointError as e:
+        raise MatchError(str(e)) from None
+    t_model = time.perf_counter() - t
+    out = Path(args.out)
+    single = len(pairs) == 1
+    picture = single if args.picture is None else args.picture
+    names = _unique_names(sorted({p for pair in pairs for p in pair}))
+    up = AXES[matcher.up]
+    print(f"model: {matcher.describe()}")
+    if args.refine == "zoomout":
+        k0, k1, step = matcher.schedule
+        print(f"map: nearest neighbours in embedding space + ZoomOut k = {k0}..{k1} step {step}")
+    else:
+        print("map: nearest neighbours in embedding space")
+    from tqdm.auto import tqdm
+
+    rows, t_pic = [], 0.0
+    for src, tgt in tqdm(pairs, desc="match", unit="pair", disable=single, file=sys.stderr):
+        x, y = matcher.shape(src, names[src]), matcher.shape(tgt, names[tgt])
+        map_xy = matcher.match(x, y)
+        folder = out if single else out / f"{x.name}__{y.name}"
+        written = write_map(folder, map_xy)
+        t = time.perf_counter()
+        caption = f"{Path(matcher.model_spec).stem}" + (" + ZoomOut" if args.refine == "zoomout" else "")
+        if picture:
+            written.append(write_picture(folder / "match.png", x, y, map_xy, caption, up))
+        if args.html:
+            html = Path(args.html)
+            written.append(write_html(html if html.is_absolute() else folder / html,
+                                      x, y, map_xy, f"{x.name} -> {y.name} ({caption})", up))
+        t_pic += time.perf_counter() - t
+        rows.append({"source": str(src), "target": str(tgt), "n_source": x.n, "n_target": y.n,
+                     "out": str(folder)})
+        if single:
+            print(f"source: {x.describe()}")
+            print(f"target: {y.describe()}")
+            print("wrote " + ", ".join(str(p) for p in written))
+    if not single:
+        for s in matcher.shapes.values():
+            if s.notes:
+                print(f"{s.path}: {'; '.join(s.notes)}")
+        import csv
+
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "pairs.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        print(f"{len(pairs)} pairs of {len(matcher.shapes)} shapes (each embedded once); "
+              f"maps in {out}/SOURCE__TARGET/, list in {out / 'pairs.csv'}")
+    tm = matcher.times
+    total = time.perf_counter() - t0
+    print(f"time: model {t_model:.2f} s, read {tm['read']:.2f} s, embed {tm['embed']:.2f} s, "
+          f"match {tm['match']:.2f} s" + (f", refine {tm['refine']:.2f} s" if args.refine != "none" else "")
+          + (f", pictures {t_pic:.2f} s" if picture or args.html else "") + f"; total {total:.2f} s")
+    return {"pairs": rows, "times": {**tm, "model": t_model, "pictures": t_pic, "total": total}}
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        run(args)
+    except (MatchError, ShapeFileError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,323 @@
+"""python -m canon match and the shipped models (canon.models): maps, inputs, outputs, cards."""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import canon
+from canon import match_cli
+from canon import models as shipped
+from data_tools.io import write_mesh, write_points
+
+REPO = Path(__file__).resolve().parents[1]
+FAUST = REPO.parent / "shared" / "datasets" / "FAUST_r"
+
+
+def blob(seed=0, n_lat=14, n_lon=20, scale=1.0):
+    """A closed, body-sized (height ~1) lumpy ellipsoid mesh: (V, F)."""
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, np.pi, n_lat + 2)[1:-1]
+    ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    r = 1 + 0.15 * np.sin(3 * T + seed) * np.cos(2 * P) + 0.02 * rng.standard_normal(T.shape)
+    V = np.stack([0.25 * r * np.sin(T) * np.cos(P), 0.5 * r * np.cos(T) + 0.5,
+                  0.15 * r * np.sin(T) * np.sin(P)], -1).reshape(-1, 3)
+    V = np.vstack([V, [[0, 1.0, 0], [0, 0.0, 0]]])
+    top, bot = len(V) - 2, len(V) - 1
+    F = []
+    idx = lambda i, j: i * n_lon + j % n_lon  # noqa: E731
+    for i in range(n_lat - 1):
+        for j in range(n_lon):
+            F += [[idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)], [idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]]
+    for j in range(n_lon):
+        F += [[top, idx(0, j), idx(0, j + 1)], [bot, idx(n_lat - 1, j + 1), idx(n_lat - 1, j)]]
+    return V * scale, np.array(F, np.int64)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return canon.load_model("faust_r")
+
+
+@pytest.fixture
+def pair(tmp_path):
+    (Vx, Fx), (Vy, Fy) = blob(0), blob(1)
+    a, b = tmp_path / "a.off", tmp_path / "b.off"
+    write_mesh(a, Vx, Fx)
+    write_mesh(b, Vy, Fy)
+    return a, b, (Vx, Fx), (Vy, Fy)
+
+
+def run(argv, capsys):
+    rc = match_cli.main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+# ----------------------------------------------------------------------------- match
+
+def test_single_pair_writes_map_and_picture_equal_to_api_match(pair, tmp_path, model, capsys):
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    rc, out, _ = run([a, b, "--out", tmp_path / "m", "--html", "view.html"], capsys)
+    assert rc == 0
+    m_txt = np.loadtxt(tmp_path / "m" / "map.txt", dtype=np.int64)
+    m_npy = np.load(tmp_path / "m" / "map.npy")
+    ref = canon.match(Vx, Vy, model)
+    np.testing.assert_array_equal(m_txt, ref)
+    np.testing.assert_array_equal(m_npy, ref)
+    assert m_npy.dtype == np.int64 and m_npy.shape == (len(Vx),)
+    assert (tmp_path / "m" / "match.png").stat().st_size > 1000
+    html = (tmp_path / "m" / "view.html").read_text()
+    assert "faust_r" in out and f"{len(Vx)} vertices" in out and "time:" in out
+    # self-contained: no external scripts, styles or fetches
+    assert "<script src" not in html and "http://" not in html and "https://" not in html
+    assert html.count('"label": "source"') == 1 and html.count('"label": "target"') == 1
+
+
+def test_unused_vertices_dropped_and_map_on_original_indices(pair, tmp_path, model, capsys):
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    # extra unused vertices: one near source vertex 7 (inserted first, shifting indices), one
+    # far away on the target
+    Vx2 = np.vstack([Vx[7] + 1e-3, Vx])
+    Fx2 = Fx + 1
+    Vy2 = np.vstack([Vy, [[5.0, 5.0, 5.0]]])
+    write_mesh(tmp_path / "a2.off", Vx2, Fx2)
+    write_mesh(tmp_path / "b2.off", Vy2, Fy)
+    rc, out, _ = run([tmp_path / "a2.off", tmp_path / "b2.off", "--out", tmp_path / "m2",
+                      "--no-picture"], capsys)
+    assert rc == 0
+    assert "1 vertices no face uses" in out
+    m2 = np.load(tmp_path / "m2" / "map.npy")
+    ref = canon.match(Vx, Vy, model)            # the clean shapes: the same embedding
+    assert m2.shape == (len(Vx2),)
+    np.testing.assert_array_equal(m2[1:], ref)
+    assert m2[0] == ref[7]                      # dropped source vertex: its nearest kept one
+    assert (m2 < len(Vy)).all()                 # the unused target vertex is never an image
+    # with the unused vertex embedded the max-pool would change: check it matters at all
+    assert not np.array_equal(canon.embed(model, Vy2)[:len(Vy)], canon.embed(model, Vy))
+
+
+def test_point_cloud_input_and_zoomout(pair, tmp_path, model, capsys):
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    write_points(tmp_path / "b.xyz", Vy)
+    rc, _, _ = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pc", "--html", "v.html"], capsys)
+    assert rc == 0
+    np.testing.assert_array_equal(np.load(tmp_path / "pc" / "map.npy"), canon.match(Vx, Vy, model))
+    rc, _, err = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pcz", "--refine", "zoomout"],
+                     capsys)
+    assert rc == 2 and "b.xyz" in err and "point cloud" in err
+    # meshes: ZoomOut as canon.match does it (small schedule for the small mesh)
+    rc, out, _ = run([a, b, "--out", tmp_path / "z", "--refine", "zoomout", "--schedule", "5:30:5",
+                      "--no-picture"], capsys)
+    assert rc == 0 and "ZoomOut" in out
+    ref = canon.match(Vx, Vy, model, refine="zoomout", faces_x=Fx, faces_y=Fy, schedule=(5, 30, 5))
+    np.testing.assert_array_equal(np.load(tmp_path / "z" / "map.npy"), ref)
+
+
+@pytest.mark.parametrize("kind", ["empty", "nan", "small", "format", "missing", "flat"])
+def test_clear_errors_name_the_file(kind, pair, tmp_path, capsys):
+    a, _, _, _ = pair
+    bad = tmp_path / "bad.xyz"
+    if kind == "empty":
+        bad.write_text("")
+    elif kind == "nan":
+        bad.write_text("0 0 0\n1 nan 0\n" + "".join(f"{i} {i} 1\n" for i in range(30)))
+    elif kind == "small":
+        bad.write_text("".join(f"{i} {i * i} {i % 3}\n" for i in range(5)))
+    elif kind == "format":
+        bad = tmp_path / "bad.stl"
+        bad.write_text("solid x\n")
+    elif kind == "missing":
+        bad = tmp_path / "nope.off"
+    elif kind == "flat":
+        bad.write_text("".join("1 2 3\n" for _ in range(40)))
+    rc, _, err = run([a, bad, "--out", tmp_path / "e"], capsys)
+    assert rc == 2
+    assert str(bad) in err
+    words = {"empty": "empty", "nan": "NaN", "small": "at least", "format": "format",
+             "missing": "no such file", "flat": "no volume"}
+    assert words[kind] in err
+
+
+def test_pairs_list_and_folders_embed_each_shape_once(tmp_path, model, capsys, monkeypatch):
+    shapes = {}
+    for i in range(3):
+        V, F = blob(i)
+        write_mesh(tmp_path / "in" / f"s{i}.off", V, F)
+        shapes[f"s{i}"] = V
+    (tmp_path / "pairs.txt").write_text("# source target\ns0 s1\ns1 s2\ns2 s0.off\n")
+    calls = []
+    real = canon.api.embed_chunked
+    monkeypatch.setattr(canon.api, "embed_chunked", lambda m, p, *a, **k: calls.append(len(p)) or real(m, p))
+    rc, out, _ = run(["--pairs", tmp_path / "pairs.txt", "--root", tmp_path / "in", "--out",
+                      tmp_path / "L"], capsys)
+    assert rc == 0 and len(calls) == 3          # 3 shapes, 3 pairs, each embedded once
+    for s, t in (("s0", "s1"), ("s1", "s2"), ("s2", "s0")):
+        np.testing.assert_array_equal(np.load(tmp_path / "L" / f"{s}__{t}" / "map.npy"),
+                                      canon.match(shapes[s], shapes[t], model))
+    assert len((tmp_path / "L" / "pairs.csv").read_text().splitlines()) == 4
+    calls.clear()
+    rc, out, _ = run([tmp_path / "in", "--out", tmp_path / "D"], capsys)
+    assert rc == 0 and len(calls) == 3
+    assert len([p for p in (tmp_path / "D").iterdir() if p.is_dir()]) == 6   # ordered pairs
+    rc, _, err = run(["--pairs", tmp_path / "in" / "nope.txt", "--out", tmp_path / "x"], capsys)
+    assert rc == 2 and "nope.txt" in err
+
+
+def test_up_axis_rotation_gives_the_same_map(pair, tmp_path, model, capsys):
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    # the same shapes stored z-up: (x, y, z)_y-up = R (x, y, z)_z-up, R e_z = e_y
+    R = match_cli.up_rotation(2, 1)
+    assert np.isclose(np.linalg.det(R), 1) and np.allclose(R @ [0, 0, 1], [0, 1, 0])
+    write_mesh(tmp_path / "az.off", Vx @ R, Fx)           # rows: R^T v
+    write_mesh(tmp_path / "bz.off", Vy @ R, Fy)
+    rc, out, _ = run([tmp_path / "az.off", tmp_path / "bz.off", "--out", tmp_path / "u",
+                      "--up", "z"], capsys)
+    assert rc == 0 and "rotated z-up -> y-up" in out
+    np.testing.assert_array_equal(np.load(tmp_path / "u" / "map.npy"), canon.match(Vx, Vy, model))
+    for up_from in range(3):
+        for up_to in range(3):
+            R = match_cli.up_rotation(up_from, up_to)
+            assert np.isclose(np.linalg.det(R), 1) and np.allclose(R @ np.eye(3)[up_from], np.eye(3)[up_to])
+
+
+def test_units_warning_and_rescale(pair, tmp_path, capsys):
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    write_mesh(tmp_path / "amm.off", Vx * 1000, Fx)       # millimetres
+    write_mesh(tmp_path / "bmm.off", Vy * 1000, Fy)
+    rc, out, _ = run([tmp_path / "amm.off", tmp_path / "bmm.off", "--out", tmp_path / "w",
+                      "--no-picture"], capsys)
+    assert rc == 0 and "WARNING" in out and "--rescale" in out
+    rc, out, _ = run([tmp_path / "amm.off", tmp_path / "bmm.off", "--out", tmp_path / "r1",
+                      "--no-picture", "--rescale"], capsys)
+    rc2, _, _ = run([a, b, "--out", tmp_path / "r2", "--no-picture", "--rescale"], capsys)
+    assert rc == rc2 == 0 and "WARNING" not in out and "scaled x" in out
+    m1, m2 = np.load(tmp_path / "r1" / "map.npy"), np.load(tmp_path / "r2" / "map.npy")
+    assert (m1 == m2).mean() > 0.98                       # units no longer matter (rounding)
+
+
+def test_embed_chunked_is_embed(model):
+    p = np.random.default_rng(0).random((5000, 3))
+    np.testing.assert_allclose(canon.api.embed_chunked(model, p, chunk=700),
+                               canon.embed(model, p), rtol=0, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- models
+
+def test_shipped_models_load_by_name_and_path(model):
+    assert {"faust_r", "faust_r_euc", "synthetic"} <= set(shipped.names())
+    ckpt = canon.load_model(str(REPO / "checkpoints" / "faust_r_full.pt"))
+    for a, b in zip(model.state_dict().values(), ckpt.state_dict().values()):
+        assert np.array_equal(a.numpy(), b.numpy())
+    assert canon.load_model("faust_r_full").config == model.config
+    syn = canon.load_model("synthetic")
+    assert syn.config.name == shipped.info("synthetic")["config"]["name"]
+    with pytest.raises(canon.CheckpointError, match="not a shipped model"):
+        canon.load_model("no_such_model")
+    with pytest.raises(canon.CheckpointError, match="no such checkpoint file"):
+        canon.load_model(str(REPO / "nope.pt"))
+
+
+def test_shipped_files_are_weights_only_and_cards_hash_the_file(capsys):
+    import torch
+
+    for name in shipped.names():
+        meta = shipped.info(name)
+        path = Path(meta["path"])
+        assert meta["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+        ck = torch.load(path, weights_only=True)
+        assert "optimizer" not in ck and "rng" not in ck
+        assert path.stat().st_size < 1.2e6
+        text = shipped.card(name)
+        assert meta["sha256"] in text and "test scores" in text
+        assert meta["scores"], name                       # the card's Scores table was read
+    assert shipped.main([]) == 0
+    out = capsys.readouterr().out
+    assert "faust_r" in out and "synthetic" in out and "4.50" in out
+
+
+def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
+    """The replacement workflow: a new checkpoint + card, one rebuild, new numbers and hash."""
+    src = tmp_path / "checkpoints"
+    src.mkdir()
+    shutil.copy(REPO / "checkpoints" / "synthetic_full.pt", src / "new.pt")
+    card = (REPO / "checkpoints" / "synthetic_full.md").read_text().replace("**22.04**", "**9.99**")
+    (src / "new.md").write_text(card)
+    meta = shipped.build_one("syn2", src / "new.pt", aliases=["s2"], out_dir=tmp_path / "out")
+    assert any(r.get("mean") == "9.99" for r in meta["scores"])
+    assert (tmp_path / "out" / "syn2.md").read_text() == card
+    saved = json.loads((tmp_path / "out" / "syn2.json").read_text())
+    assert saved["source_sha256"] == hashlib.sha256((src / "new.pt").read_bytes()).hexdigest()
+    assert not saved["card_sha256_mismatch"]
+    # the same checkpoint gives the same bytes as the shipped file (deterministic build)
+    assert (tmp_path / "out" / "syn2.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
+    # a card left over from an older checkpoint is flagged
+    (src / "new.md").write_text(card.replace("3d828310", "00000000"))
+    assert shipped.build_one("syn3", src / "new.pt", out_dir=tmp_path / "out")["card_sha256_mismatch"]
+
+
+def test_setup_ships_the_models():
+    text = (REPO / "setup.py").read_text()
+    assert '"models/*.pt"' in text and '"models/*.json"' in text
+
+
+def test_cli_registered():
+    from canon.__main__ import main
+
+    assert main(["models"]) == 0
+
+
+# ----------------------------------------------------------------------------- FAUST_r
+
+@pytest.mark.skipif(not (FAUST / "off" / "tr_reg_080.off").is_file(), reason="no FAUST_r")
+def test_faust_pair_matches_api_and_is_fast(tmp_path):
+    a, b = FAUST / "off" / "tr_reg_080.off", FAUST / "off" / "tr_reg_081.off"
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "canon", "match", str(a), str(b), "--out",
+                    str(tmp_path / "m")], check=True, cwd=REPO, capture_output=True)
+    wall = time.perf_counter() - t
+    from data_tools.io import read_mesh
+
+    Vx, _ = read_mesh(a)
+    Vy, _ = read_mesh(b)
+    np.testing.assert_array_equal(np.load(tmp_path / "m" / "map.npy"),
+                                  canon.match(Vx, Vy, canon.load_model("checkpoints/faust_r_full.pt")))
+    assert wall < 60        # <= 5 s is the target on an idle machine; this only catches hangs
+
+
+# ----------------------------------------------------------------------------- browser
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no Chromium installed")
+def test_html_view_draws_both_shapes_in_headless_chromium(pair, tmp_path, capsys):
+    a, b, _, _ = pair
+    rc, _, _ = run([a, b, "--out", tmp_path / "h", "--html", "view.html", "--no-picture"], capsys)
+    assert rc == 0
+    shot = tmp_path / "shot.png"
+    subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu",
+                    "--window-size=800,500", f"--screenshot={shot}",
+                    (tmp_path / "h" / "view.html").as_uri()], check=True, capture_output=True,
+                   timeout=120)
+    import matplotlib.image
+
+    img = matplotlib.image.imread(shot)[..., :3]
+    h, w = img.shape[:2]
+    body = img[60:]
+    for half in (body[:, : w // 2], body[:, w // 2:]):
+        coloured = (np.abs(half - half.mean(-1, keepdims=True)).max(-1) > 0.05).mean()
+        assert coloured > 0.01                 # the shape's colours, not a blank canvas
