@@ -87,7 +87,27 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
             f"(a checkpoint of a different architecture or canon version): "
             f"{' '.join(first[:3])}") from e
     model.config = ckpt["config_obj"]
+    model.frame = None
+    if ckpt.get("frame") is not None:
+        from .frame import frame_from_payload
+
+        try:
+            model.frame = frame_from_payload(ckpt["frame"], f"{path} (frame)").to(device)
+        except ValueError as e:
+            raise CheckpointError(str(e)) from e
     return model.to(device).eval()
+
+
+def model_points(model, points: np.ndarray) -> np.ndarray:
+    """What the network is fed for ``points`` (n, 3): turned into the canonical frame first
+    when the model carries a frame network (``model.frame``, :mod:`canon.frame`), then
+    normalised as the model's config says (:func:`canon.data.model_input`). (n, 3) float32."""
+    frame = getattr(model, "frame", None) or getattr(getattr(model, "module", None), "frame", None)
+    if frame is not None:
+        from .frame import canonicalize
+
+        points = canonicalize(frame, points)
+    return model_input(points, _config_of(model))
 
 
 # ----------------------------------------------------------------------------- public API
@@ -151,7 +171,7 @@ def embed(model, points) -> np.ndarray:
     of ``points``) exactly as in training. Runs in ``eval()`` mode without gradients, on the
     model's device; the model's train/eval mode is restored afterwards.
     """
-    p = model_input(_as_points(points, "points"), _config_of(model))
+    p = model_points(model, _as_points(points, "points"))
     param = next(model.parameters())
     was_training = model.training
     model.eval()
@@ -207,7 +227,7 @@ def embed_chunked(model, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
     if p.shape[0] <= chunk:
         return embed(model, p)
     net = getattr(model, "module", model)
-    p = model_input(p, _config_of(model))
+    p = model_points(model, p)
     param = next(net.parameters())
     was_training = net.training
     net.eval()

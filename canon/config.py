@@ -13,7 +13,8 @@ Choices the paper leaves open:
 - ``rotation``: the paper augments "with random rotations applied to input data" without
   saying which. The default is a uniform rotation about the up axis (``up_axis``, y for
   SURREAL / FAUST / the synthetic humans), which keeps upright humans upright as at test
-  time; ``"so3"`` draws uniformly from all rotations. X and Y of a pair get independent
+  time (``rotation_deg`` < 180 limits the turn to [-deg, deg]: a jitter for models that are
+  given shapes in a canonical frame); ``"so3"`` draws uniformly from all rotations. X and Y of a pair get independent
   rotations; X_f is the mirror of the rotated X (any mirror plane gives the same ground
   truth, sym, since every reflection reverses orientation).
 - ``normalize``: ``"center"`` subtracts the mean of a shape's points, in training and in
@@ -22,7 +23,10 @@ Choices the paper leaves open:
   ``"unit"`` (the full-shape presets) removes position and units: it subtracts a centroid and
   divides by an RMS radius that are both measured on a voxel thinning of the points (one
   point per occupied cell), so they depend neither on the units nor on how densely each
-  region is sampled (:func:`canon.data.normalize_points`).
+  region is sampled (:func:`canon.data.normalize_points`), and multiplies by
+  ``unit_radius`` (1 by default). A model trained with ``"center"`` on shapes of one size
+  (FAUST_r's are normalised per shape) can be given ``"unit"`` with ``unit_radius`` = the
+  training shapes' mean RMS radius: it then sees its training scale whatever the units.
 - ``sampling``: which points a training step sees. ``"vertex"`` draws vertices uniformly;
   ``"area"`` draws them with probability proportional to their area (a third of the
   adjacent faces'), i.e. uniformly over the surface, whatever the mesh's density (the anny
@@ -71,10 +75,12 @@ class Config:
     # -- data
     n_points: int = 3000         # points per shape per step (symmetric-closed subsample)
     normalize: str = "center"    # input normalisation, applied in training and in embed()
+    unit_radius: float = 1.0     # normalize "unit": the RMS radius the network sees
     sampling: str = "vertex"     # training subsample: SAMPLINGS (vertex: uniform; area: by area)
     scale_aug: float = 0.0       # > 0: each training shape scaled by exp(U(-a, a)) after
                                  # normalisation (for "center"; "unit" is scale-free already)
     rotation: str = "up"         # augmentation: none | up (about the up axis) | so3
+    rotation_deg: float = 180.0  # "up": angles uniform in [-deg, deg] (180: any turn)
     up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
     flip_axis: int = 0           # X_f = (X - centroid) * [-1, 1, 1] for axis 0
     split: str = "train"
@@ -107,6 +113,8 @@ class Config:
             (self.sampling in SAMPLINGS, f"sampling must be one of {SAMPLINGS}"),
             (self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}"),
             (self.prefetch >= 0 and self.scale_aug >= 0, "prefetch >= 0, scale_aug >= 0"),
+            (self.unit_radius > 0, "unit_radius > 0"),
+            (0 <= self.rotation_deg <= 180, "0 <= rotation_deg <= 180"),
             (self.rotation in ROTATIONS, f"rotation must be one of {ROTATIONS}"),
             (self.up_axis in (0, 1, 2) and self.flip_axis in (0, 1, 2), "axes are 0, 1 or 2"),
             (self.k >= 1 and self.width > 0, "k >= 1 and width > 0"),

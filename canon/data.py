@@ -70,16 +70,25 @@ def normalization(points: np.ndarray, mode: str) -> tuple[np.ndarray, float]:
     raise ValueError(f"unknown normalisation {mode!r} (none, center, unit)")
 
 
-def normalize_points(points: np.ndarray, mode: str) -> np.ndarray:
+def model_input(points: np.ndarray, cfg) -> np.ndarray:
+    """What a model of config ``cfg`` is fed for these points: (n, 3) -> (n, 3) float32,
+    :func:`normalize_points` with the config's ``normalize`` and ``unit_radius``."""
+    return normalize_points(points, cfg.normalize, getattr(cfg, "unit_radius", 1.0))
+
+
+def normalize_points(points: np.ndarray, mode: str, radius: float = 1.0) -> np.ndarray:
     """The model's input normalisation. points (n, 3) -> (n, 3) float32.
 
     ``"center"``: subtract the mean of the points, keep the units (a scale computed from
     the points alone would differ between a partial shape and the full one). ``"unit"``:
     subtract the mean of a voxel thinning of the points (:func:`voxel_thinning`) and divide
-    by its RMS radius, so the result is the same in any units and nearly the same at any
-    sampling density (a body has RMS radius 1). ``"none"``: as is.
+    by its RMS radius, then multiply by ``radius``, so the result is the same in any units
+    and nearly the same at any sampling density (the body has RMS radius ``radius``).
+    ``"none"``: as is. ``radius`` is ignored by the other modes.
     """
     c, scale = normalization(points, mode)
+    if mode == "unit":
+        scale = scale / float(radius)
     p = np.asarray(points, dtype=np.float64)
     return ((p - c) / scale).astype(np.float32)
 
@@ -98,13 +107,18 @@ def vertex_areas(points: np.ndarray, faces: np.ndarray | None) -> np.ndarray | N
     return out
 
 
-def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1) -> np.ndarray:
+def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1,
+                    max_deg: float = 180.0) -> np.ndarray:
     """A (3, 3) float32 rotation: identity (``"none"``), uniform about the up axis
-    (``"up"``), or uniform on SO(3) (``"so3"``, QR of a Gaussian matrix, sign-fixed)."""
+    (``"up"``, angle uniform in [-max_deg, max_deg] degrees; 180: any turn), or uniform on
+    SO(3) (``"so3"``, QR of a Gaussian matrix, sign-fixed)."""
     if mode == "none":
         return np.eye(3, dtype=np.float32)
     if mode == "up":
-        t = rng.uniform(0.0, 2.0 * np.pi)
+        if max_deg >= 180.0:
+            t = rng.uniform(0.0, 2.0 * np.pi)
+        else:
+            t = np.deg2rad(rng.uniform(-max_deg, max_deg))
         c, s = np.cos(t), np.sin(t)
         a, b = [ax for ax in range(3) if ax != up_axis]
         R = np.eye(3)
@@ -230,8 +244,8 @@ class PairSampler:
         cfg = self.cfg
         if need_sym and s.sym is None:
             raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
-        full = normalize_points(s.points, cfg.normalize) @ random_rotation(
-            rng, cfg.rotation, cfg.up_axis).T
+        full = model_input(s.points, cfg) @ random_rotation(
+            rng, cfg.rotation, cfg.up_axis, getattr(cfg, "rotation_deg", 180.0)).T
         if cfg.scale_aug > 0:
             full = full * np.float32(np.exp(rng.uniform(-cfg.scale_aug, cfg.scale_aug)))
         idx = symmetric_subsample(s.sym, cfg.n_points, rng, n=s.n, weights=self._weights(s))

@@ -120,3 +120,17 @@ def test_model_with_unit_normalisation_embeds_any_units_alike(tiny_dataset):
     model.config = Config(normalize="unit", k=8, width=0.25)
     pts = PreparedDataset(tiny_dataset).shape(PreparedDataset(tiny_dataset).names("test")[0]).points
     np.testing.assert_allclose(embed(model, pts), embed(model, pts * 41.0 - 7.0), atol=1e-4)
+
+
+def test_unit_radius_sets_the_size_the_network_sees():
+    from canon.config import Config
+    from canon.data import model_input
+
+    rng = np.random.default_rng(3)
+    p = _body(rng)
+    q = model_input(p * 0.01, Config(normalize="unit", unit_radius=0.37))
+    np.testing.assert_allclose(q, 0.37 * normalize_points(p, "unit"), atol=1e-5)
+    rep = voxel_thinning(q)
+    assert np.sqrt(((rep - rep.mean(0)) ** 2).sum(1).mean()) == pytest.approx(0.37, rel=1e-4)
+    np.testing.assert_allclose(model_input(p, Config(normalize="center", unit_radius=5.0)),
+                               normalize_points(p, "center"), atol=1e-6)

@@ -1,0 +1,351 @@
+"""A learned canonical frame: turn a shape about its up axis so that it faces +z.
+
+The embedding network (:mod:`canon.model`) has no rotation invariance of its own; trained
+with uniform turns about the vertical it learned slowly on the 2-core CPU (synthetic val
+error 23-26 after 750 steps against ~9 after 100 steps without the turns). This module
+instead learns the one angle a shape is turned by, so that shapes can be brought into the
+frame the embedding was trained in (y up, facing +z: FAUST's and the synthetic humans').
+
+- :class:`FrameNet`: a small PointNet (per-point MLP, max-pool, MLP) that maps a cloud,
+  normalised like the embedding's input (``"unit"``: no units, little density bias), to a
+  vector f in the horizontal plane: the direction the body faces. Trained on synthetic
+  humans turned by a random angle θ (the true facing is known there), with the loss
+  1 − cos(angle(f, f_true)).
+- :func:`facing_angle`: the predicted facing angle of a cloud, averaged over ``views``
+  copies turned by known angles (test-time augmentation: each copy's prediction is turned
+  back and the unit vectors averaged), which removes most of what the small network has
+  not learned of the rotation.
+- :func:`canonicalize`: points turned about the up axis through their centroid by minus
+  that angle: the shape then faces +z. :func:`canon.api.embed` calls it when a model
+  carries a frame network (``model.frame``, stored in the checkpoint under ``"frame"``).
+
+Angles: θ is measured in the horizontal plane from +z towards +x (for ``up_axis`` = 1; in
+general from the axis after the up axis, cyclically, towards the one after that), so a
+rotation by θ about the up axis maps +z to (sin θ, 0, cos θ).
+
+Command line::
+
+    python -m canon.frame train --data DIR --out frame.pt [--steps N]      # resumable
+    python -m canon.frame eval --frame frame.pt --data DIR [--split val]     # angle errors
+    python -m canon.frame attach --model CKPT --frame frame.pt --out CKPT2   # bundle
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from data_tools.cache import PreparedDataset, atomic_write_bytes
+
+from .data import normalize_points, symmetric_subsample, vertex_areas
+
+FRAME_FORMAT = "canon.frame"
+WIDTHS = (64, 128, 256)
+HEAD = (128, 64)
+
+
+def _plane_axes(up_axis: int) -> tuple[int, int]:
+    """(a, b): the horizontal axes, θ measured from b towards a (y up: a = x, b = z)."""
+    return (up_axis + 2) % 3, (up_axis + 1) % 3
+
+
+def turn(points: np.ndarray, angle: float, up_axis: int = 1, center=None) -> np.ndarray:
+    """Points (n, 3) turned by ``angle`` (radians) about the up axis through ``center``
+    (default the origin): the facing direction θ becomes θ + angle. (n, 3) float32."""
+    a, b = _plane_axes(up_axis)
+    p = np.asarray(points, dtype=np.float64)
+    c = np.zeros(3) if center is None else np.asarray(center, np.float64)
+    q = p - c
+    ca, sa = math.cos(angle), math.sin(angle)
+    out = q.copy()
+    # +b (angle 0) -> (sin, cos) in (a, b)
+    out[:, a] = ca * q[:, a] + sa * q[:, b]
+    out[:, b] = -sa * q[:, a] + ca * q[:, b]
+    return (out + c).astype(np.float32)
+
+
+class FrameNet(nn.Module):
+    """Cloud (b, n, 3), normalised -> facing vector (b, 2) in (a, b) plane coordinates
+    (see :func:`_plane_axes`); its direction is the prediction, its length is free."""
+
+    def __init__(self, up_axis: int = 1, width: float = 1.0):
+        super().__init__()
+        self.up_axis, self.width = int(up_axis), float(width)
+        w = [max(4, int(round(c * width))) for c in WIDTHS]
+        h = [max(4, int(round(c * width))) for c in HEAD]
+        layers, c_in = [], 3
+        for c in w:
+            layers += [nn.Linear(c_in, c), nn.LayerNorm(c), nn.ReLU()]
+            c_in = c
+        self.point = nn.Sequential(*layers)
+        head, c_in = [], w[-1]
+        for c in h:
+            head += [nn.Linear(c_in, c), nn.LayerNorm(c), nn.ReLU()]
+            c_in = c
+        head.append(nn.Linear(c_in, 2))
+        self.head = nn.Sequential(*head)
+
+    def arch(self) -> dict:
+        return {"up_axis": self.up_axis, "width": self.width}
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return self.head(self.point(points).amax(dim=1))
+
+
+# ----------------------------------------------------------------------------- inference
+
+#: points a frame prediction looks at (a random subset of larger clouds, seeded)
+FRAME_POINTS = 2048
+
+
+@torch.no_grad()
+def facing_angle(frame: FrameNet, points: np.ndarray, views: int = 8, seed: int = 0) -> float:
+    """The angle θ (radians, in (-π, π]) the shape faces, predicted by ``frame``.
+
+    points (n, 3) in any units. ``views`` copies turned by 2πj/views are predicted, each
+    prediction turned back by its copy's angle, and the unit vectors averaged.
+    """
+    p = normalize_points(points, "unit")
+    if p.shape[0] > FRAME_POINTS:
+        rng = np.random.default_rng(seed)
+        p = p[rng.choice(p.shape[0], FRAME_POINTS, replace=False)]
+    angles = [2 * math.pi * j / max(views, 1) for j in range(max(views, 1))]
+    batch = np.stack([turn(p, t, frame.up_axis) for t in angles])
+    param = next(frame.parameters())
+    was = frame.training
+    frame.eval()
+    try:
+        f = frame(torch.from_numpy(batch).to(param.device, param.dtype)).double().cpu().numpy()
+    finally:
+        frame.train(was)
+    theta = np.arctan2(f[:, 0], f[:, 1]) - np.asarray(angles)
+    return float(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()))
+
+
+def canonicalize(frame: FrameNet, points: np.ndarray, views: int = 8) -> np.ndarray:
+    """Points (n, 3) turned about the up axis through their mean so that the shape faces
+    the frame's +b axis (+z for y up). (n, 3) float32; the order of the points is kept."""
+    p = np.asarray(points, dtype=np.float64)
+    theta = facing_angle(frame, p, views)
+    return turn(p, -theta, frame.up_axis, center=p.mean(axis=0))
+
+
+# ----------------------------------------------------------------------------- training
+
+def shape_pool(ds: PreparedDataset, names: list, size: int, points: int, seed: int,
+               progress: bool = True) -> np.ndarray:
+    """(m, points, 3) float32: ``points`` samples spread over the surface (by vertex area) of
+    ``size`` evenly spaced shapes of ``names``, each normalised (``"unit"``). Loaded once;
+    training batches are drawn from it, so a step reads nothing from disk."""
+    from tqdm import tqdm
+
+    chosen = [names[i] for i in np.linspace(0, len(names) - 1, min(size, len(names)))
+              .round().astype(int)]
+    rng = np.random.default_rng([seed, 11])
+    out = np.empty((len(chosen), points, 3), np.float32)
+    for i, name in enumerate(tqdm(chosen, desc="frame pool", disable=not progress)):
+        s = ds.shape(name)
+        idx = symmetric_subsample(None, points, rng, n=s.n, weights=vertex_areas(s.points, s.faces))
+        out[i] = normalize_points(s.points[idx], "unit")
+    return out
+
+
+def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points: int,
+                    up_axis: int):
+    """A batch of turned clouds and their true facing vectors, from (seed, step) alone:
+    clouds (batch, n_points, 3) and unit targets (batch, 2)."""
+    rng = np.random.default_rng([seed, 7, step])
+    clouds, targets = [], []
+    for _ in range(batch):
+        p = pool[int(rng.integers(pool.shape[0]))]
+        p = p[rng.choice(p.shape[0], n_points, replace=False)]
+        theta = rng.uniform(-math.pi, math.pi)
+        p = p * np.float32(np.exp(rng.uniform(-0.1, 0.1)))          # residual scale jitter
+        clouds.append(turn(p, theta, up_axis))
+        targets.append([math.sin(theta), math.cos(theta)])
+    return (torch.from_numpy(np.stack(clouds)),
+            torch.tensor(targets, dtype=torch.float32))
+
+
+def angle_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean of 1 − cos(angle between pred (b, 2) and the unit target (b, 2))."""
+    cos = (pred * target).sum(-1) / pred.norm(dim=-1).clamp(min=1e-8)
+    return (1.0 - cos).mean()
+
+
+def save_frame(path, frame: FrameNet, opt=None, step: int = 0, meta: dict | None = None):
+    """Write a frame checkpoint atomically (weights, and the optimizer when given)."""
+    buf = io.BytesIO()
+    torch.save({"format": FRAME_FORMAT, "arch": frame.arch(), "model": frame.state_dict(),
+                "optimizer": None if opt is None else opt.state_dict(), "step": step,
+                "rng": torch.get_rng_state(), "meta": meta or {}}, buf)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def frame_from_payload(payload: dict, source: str = "<frame>") -> FrameNet:
+    """A :class:`FrameNet` from a frame checkpoint dict (or a model checkpoint's "frame")."""
+    if not isinstance(payload, dict) or payload.get("format") != FRAME_FORMAT:
+        raise ValueError(f"{source}: not a canon frame checkpoint (no format {FRAME_FORMAT!r})")
+    try:
+        frame = FrameNet(**payload["arch"])
+        frame.load_state_dict(payload["model"])
+    except (TypeError, KeyError, RuntimeError) as e:
+        raise ValueError(f"{source}: frame weights do not load ({e})") from e
+    return frame.eval()
+
+
+def load_frame(path) -> FrameNet:
+    """A :class:`FrameNet` from a file written by :func:`save_frame`."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such frame checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise ValueError(f"{path}: unreadable frame checkpoint ({type(e).__name__}: {e})") from e
+    return frame_from_payload(payload, str(path))
+
+
+def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 256,
+                lr: float = 1e-3, seed: int = 0, up_axis: int = 1, width: float = 0.5,
+                split: str = "train", progress: bool = True, log_every: int = 100,
+                pool_size: int = 600, pool_points: int = 1024) -> FrameNet:
+    """Train (or resume: ``out`` exists) a :class:`FrameNet` on a prepared dataset whose
+    shapes all face +b (the synthetic humans). Saves ``out`` every ``log_every`` steps and at
+    the end; batches depend on (seed, step) alone, so a resumed run continues exactly."""
+    from tqdm import tqdm
+
+    ds = PreparedDataset(data)
+    names = ds.names(split)
+    if not names:
+        raise ValueError(f"{ds.root}: split {split!r} is empty")
+    out = Path(out)
+    torch.manual_seed(seed)
+    frame = FrameNet(up_axis=up_axis, width=width)
+    if n_points > pool_points:
+        raise ValueError(f"n_points {n_points} > pool_points {pool_points}")
+    opt = torch.optim.Adam(frame.parameters(), lr=lr)
+    start = 0
+    if out.is_file():
+        payload = torch.load(out, map_location="cpu", weights_only=True)
+        frame = frame_from_payload(payload, str(out)).train()
+        opt = torch.optim.Adam(frame.parameters(), lr=lr)
+        if payload.get("optimizer") is not None:
+            opt.load_state_dict(payload["optimizer"])
+        start = int(payload.get("step", 0))
+        torch.set_rng_state(payload["rng"])
+    meta = {"data": str(ds.root), "split": split, "batch": batch, "n_points": n_points,
+            "lr": lr, "seed": seed, "steps": steps, "pool": [pool_size, pool_points]}
+    pool = shape_pool(ds, names, pool_size, pool_points, seed, progress)
+    frame.train()
+    bar = tqdm(total=steps, initial=start, disable=not progress, desc="frame")
+    run, t0 = [], time.perf_counter()
+    for step in range(start + 1, steps + 1):
+        x, y = _training_batch(pool, step, seed, batch, n_points, up_axis)
+        loss = angle_loss(frame(x), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        run.append(float(loss.detach()))
+        bar.update(1)
+        if step % log_every == 0 or step == steps:
+            mean = float(np.mean(run))
+            deg = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - mean))))
+            bar.set_postfix(loss=f"{mean:.4f}", deg=f"{deg:.1f}")
+            print(f"step {step}: loss {mean:.4f} (~{deg:.1f} deg), "
+                  f"{len(run) * batch / (time.perf_counter() - t0):.1f} clouds/s",
+                  file=sys.stderr, flush=True)
+            run, t0 = [], time.perf_counter()
+            save_frame(out, frame, opt, step, meta)
+    bar.close()
+    return frame.eval()
+
+
+def angle_errors(frame: FrameNet, ds: PreparedDataset, split: str, turns: int = 4,
+                 seed: int = 0, views: int = 8) -> np.ndarray:
+    """Absolute errors (degrees) of :func:`facing_angle` on every shape of ``split`` turned by
+    ``turns`` seeded random angles each (the shapes face +b as stored)."""
+    rng = np.random.default_rng(seed)
+    errs = []
+    for name in ds.names(split):
+        p = ds.shape(name).points
+        for _ in range(turns):
+            theta = rng.uniform(-math.pi, math.pi)
+            got = facing_angle(frame, turn(p, theta, frame.up_axis), views)
+            errs.append(abs(math.degrees(math.atan2(math.sin(got - theta),
+                                                    math.cos(got - theta)))))
+    return np.asarray(errs)
+
+
+# ----------------------------------------------------------------------------- command line
+
+def attach(model_path, frame_path, out_path) -> None:
+    """Write a copy of model checkpoint ``model_path`` carrying the frame network of
+    ``frame_path`` (weights only) under ``"frame"``; :func:`canon.api.load_model` then turns
+    every input into the canonical frame before embedding it."""
+    from .api import read_checkpoint, save_checkpoint
+
+    ckpt = read_checkpoint(model_path)
+    frame = load_frame(frame_path)
+    ckpt.pop("config_obj", None)
+    ckpt.pop("format", None)
+    ckpt.pop("version", None)
+    ckpt["frame"] = {"format": FRAME_FORMAT, "arch": frame.arch(), "model": frame.state_dict()}
+    save_checkpoint(out_path, ckpt)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m canon.frame", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="train a frame network on synthetic humans")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", required=True, help="frame checkpoint (resumed if it exists)")
+    t.add_argument("--steps", type=int, default=3000)
+    t.add_argument("--batch", type=int, default=64)
+    t.add_argument("--points", type=int, default=256)
+    t.add_argument("--width", type=float, default=0.5)
+    t.add_argument("--pool", type=int, default=600, help="shapes loaded for training")
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--no-progress", action="store_true")
+    e = sub.add_parser("eval", help="angle errors on a split's shapes, randomly turned")
+    e.add_argument("--frame", required=True)
+    e.add_argument("--data", required=True)
+    e.add_argument("--split", default="val")
+    e.add_argument("--turns", type=int, default=4)
+    e.add_argument("--views", type=int, default=8)
+    a = sub.add_parser("attach", help="bundle a frame network into a model checkpoint")
+    a.add_argument("--model", required=True)
+    a.add_argument("--frame", required=True)
+    a.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    try:
+        if args.cmd == "train":
+            train_frame(args.data, args.out, steps=args.steps, batch=args.batch,
+                        n_points=args.points, lr=args.lr, seed=args.seed, width=args.width,
+                        pool_size=args.pool, progress=not args.no_progress)
+        elif args.cmd == "eval":
+            err = angle_errors(load_frame(args.frame), PreparedDataset(args.data), args.split,
+                               args.turns, views=args.views)
+            print(f"{args.split}: {err.size} turned shapes, angle error mean {err.mean():.2f} "
+                  f"deg, median {np.median(err):.2f}, max {err.max():.2f}, "
+                  f"> 30 deg: {(err > 30).mean():.1%}")
+        else:
+            attach(args.model, args.frame, args.out)
+            print(f"wrote {args.out}")
+    except (ValueError, FileNotFoundError) as ex:
+        print(f"python -m canon.frame: error: {ex}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

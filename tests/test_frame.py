@@ -1,0 +1,112 @@
+"""The learned canonical frame (canon.frame): turns, the view-averaged angle, bundling."""
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from canon.frame import (FrameNet, angle_loss, attach, canonicalize, facing_angle, load_frame,
+                         save_frame, train_frame, turn)
+
+
+def _body_with_nose(rng, n=600):
+    """A cloud that faces +z: an elongated body plus a 'nose' cluster in front of it."""
+    body = np.clip(rng.standard_normal((n, 3)), -3, 3) * [0.25, 0.9, 0.15]
+    nose = rng.standard_normal((60, 3)) * 0.03 + [0.0, 0.6, 1.4]
+    return np.concatenate([body, nose])
+
+
+class NoseFrame(nn.Module):
+    """An exact, rotation-equivariant 'frame network': the horizontal direction of the
+    point farthest from the vertical axis through the origin (the nose)."""
+
+    up_axis = 1
+
+    def __init__(self):
+        super().__init__()
+        self.dummy = nn.Parameter(torch.zeros(1))
+
+    def forward(self, points):
+        r = points[..., 0] ** 2 + points[..., 2] ** 2
+        i = r.argmax(dim=1)
+        tip = points[torch.arange(points.shape[0]), i]
+        return torch.stack([tip[:, 0], tip[:, 2]], dim=1)
+
+
+def test_turn_is_a_rotation_about_up_that_maps_plus_z_to_the_angle():
+    p = np.array([[0.0, 0.0, 1.0], [1.0, 2.0, 0.0]])
+    t = 0.7
+    q = turn(p, t)
+    np.testing.assert_allclose(q[0], [math.sin(t), 0.0, math.cos(t)], atol=1e-6)
+    assert q[1, 1] == pytest.approx(2.0)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), np.linalg.norm(p, axis=1), rtol=1e-6)
+    np.testing.assert_allclose(turn(q, -t), p, atol=1e-6)
+    c = np.array([5.0, 0.0, -3.0])
+    np.testing.assert_allclose(turn(p + c, t, center=c) - c, q, atol=1e-5)
+
+
+def test_facing_angle_and_canonicalize_with_an_exact_frame():
+    rng = np.random.default_rng(0)
+    p = _body_with_nose(rng)
+    frame = NoseFrame()
+    assert facing_angle(frame, p) == pytest.approx(0.0, abs=0.05)
+    for t in (-2.5, -0.4, 1.3, 3.0):
+        q = turn(p, t) * 17.0                       # any units
+        got = facing_angle(frame, q)
+        assert math.cos(got - t) > math.cos(0.05)
+        c = canonicalize(frame, q)
+        # back in the canonical frame: same points up to the (centroid-preserving) turn
+        np.testing.assert_allclose(c - c.mean(0), (p - p.mean(0)) * 17.0, atol=0.05 * 17)
+
+
+def test_frame_training_learns_and_resumes_exactly(tiny_dataset, tmp_path):
+    """A few dozen steps on the toy humans lower the angle loss; 20 + 20 steps resumed equal 40
+    straight (weights), since batches depend on (seed, step) alone."""
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    kw = dict(batch=16, n_points=64, pool_size=6, pool_points=128, progress=False,
+              log_every=10)
+    train_frame(tiny_dataset, a, steps=40, **kw)
+    train_frame(tiny_dataset, b, steps=20, **kw)
+    train_frame(tiny_dataset, b, steps=40, **kw)
+    wa, wb = load_frame(a).state_dict(), load_frame(b).state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_angle_loss_is_one_minus_cosine():
+    pred = torch.tensor([[0.0, 2.0], [1.0, 0.0], [-3.0, 0.0]])
+    target = torch.tensor([[0.0, 1.0], [0.0, 1.0], [1.0, 0.0]])
+    assert float(angle_loss(pred, target)) == pytest.approx((0 + 1 + 2) / 3)
+
+
+def test_attached_frame_turns_inputs_before_embedding(checkpoint_path, tmp_path):
+    from canon.api import embed, load_model
+
+    torch.manual_seed(1)
+    frame = FrameNet(width=0.25)
+    save_frame(tmp_path / "f.pt", frame)
+    attach(checkpoint_path, tmp_path / "f.pt", tmp_path / "m.pt")
+    model = load_model(tmp_path / "m.pt")
+    assert model.frame is not None
+    assert all(torch.equal(v, frame.state_dict()[k]) for k, v in model.frame.state_dict().items())
+    plain = load_model(checkpoint_path)
+    assert plain.frame is None
+    rng = np.random.default_rng(2)
+    p = _body_with_nose(rng).astype(np.float32)
+    np.testing.assert_allclose(embed(model, p), embed(plain, canonicalize(frame, p)), atol=1e-5)
+    with pytest.raises(ValueError, match="not a canon frame"):
+        torch.save({"model": {}}, tmp_path / "bad.pt")
+        load_frame(tmp_path / "bad.pt")
+
+
+@pytest.fixture(scope="module")
+def checkpoint_path(tiny_dataset, tmp_path_factory):
+    from canon.train import main
+
+    tmp = tmp_path_factory.mktemp("frame_ckpt")
+    cfg = tmp / "c.yaml"
+    cfg.write_text("name: c\nk: 8\nwidth: 0.25\nn_points: 64\nbatch_size: 2\nsteps: 1\n"
+                   "rotation: none\nval_pairs: 2\n")
+    assert main(["--config", str(cfg), "--data", str(tiny_dataset), "--out", str(tmp / "run"),
+                 "--no-progress"]) == 0
+    return tmp / "run" / "last.pt"
