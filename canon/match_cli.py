@@ -63,19 +63,21 @@ class MatchError(ValueError):
 
 # ----------------------------------------------------------------------------- inputs
 
-def read_shape(path) -> tuple[np.ndarray, np.ndarray | None]:
+def read_shape(path, check_topology: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Any shape data_tools reads: ``(V (n, 3) float64, F (m, 3) int64 or None)``.
 
     .off / .obj: meshes; .ply: a mesh if it has faces, else a point cloud; .xyz / .txt /
     .pts: point clouds. Raises :class:`data_tools.io.ShapeFileError` naming the file.
+    ``check_topology``: also warn about non-manifold edges and several components
+    (:func:`data_tools.io.validate_mesh`; ~0.2 s a 5000-vertex mesh, plus scipy's import).
     """
     path = Path(path)
     ext = path.suffix.lower()
     if ext in (".off", ".obj"):
-        return read_mesh(path)
+        return read_mesh(path, check_topology=check_topology)
     if ext == ".ply":
         try:
-            return read_mesh(path)
+            return read_mesh(path, check_topology=check_topology)
         except ShapeFileError as e:
             if "no faces" not in e.problem:
                 raise
@@ -126,12 +128,12 @@ class Input:
 
 def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
                   rescale_to: float | None = None, reference_radius: float | None = None,
-                  shape=None) -> Input:
+                  shape=None, check_topology: bool = True) -> Input:
     """Read (or take ``shape = (V, F)``), check, drop unused vertices, rotate and scale."""
     from .data import normalization
 
     path = Path(path)
-    V, F = read_shape(path) if shape is None else shape
+    V, F = read_shape(path, check_topology) if shape is None else shape
     V = np.asarray(V, np.float64)
     if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
         raise MatchError(f"{path}: empty shape (no points)")
@@ -260,13 +262,6 @@ def _unique_names(files: list[Path]) -> dict[Path, str]:
 
 # ----------------------------------------------------------------------------- pictures
 
-class _Shown:
-    """What :func:`canon.plots.render_pairs` draws (name, points, faces)."""
-
-    def __init__(self, name, points, faces):
-        self.name, self.points, self.faces = name, points, faces
-
-
 def _picture_subset(s: Input, rng) -> tuple[np.ndarray, np.ndarray | None]:
     """(point indices, faces or None) to draw: all of a mesh up to PICTURE_MAX faces, else
     a random subset of points (drawn as dots)."""
@@ -278,34 +273,147 @@ def _picture_subset(s: Input, rng) -> tuple[np.ndarray, np.ndarray | None]:
     return pts, None
 
 
+def _png_bytes(img: np.ndarray) -> bytes:
+    """(h, w, 3) uint8 -> PNG file bytes (no filter, zlib), without matplotlib or PIL."""
+    import struct
+    import zlib
+
+    h, w, _ = img.shape
+    raw = np.concatenate([np.zeros((h, 1), np.uint8), img.reshape(h, w * 3)], axis=1).tobytes()
+
+    def chunk(tag, data):
+        return (struct.pack(">I", len(data)) + tag + data
+                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
+
+
+_RASTER = None
+
+
+def _raster_kernels():
+    """The numba z-buffer rasteriser (compiled once, cached on disk)."""
+    global _RASTER
+    if _RASTER is None:
+        import numba
+
+        @numba.njit(cache=True)
+        def triangles(xy, z, faces, col, shade, img, zbuf):
+            h, w = zbuf.shape
+            for t in range(faces.shape[0]):
+                a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+                ax, ay, bx, by, cx, cy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+                area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+                if abs(area) < 1e-12:
+                    continue
+                x0 = max(int(min(ax, bx, cx)), 0)
+                x1 = min(int(max(ax, bx, cx)) + 1, w - 1)
+                y0 = max(int(min(ay, by, cy)), 0)
+                y1 = min(int(max(ay, by, cy)) + 1, h - 1)
+                for py in range(y0, y1 + 1):
+                    for px in range(x0, x1 + 1):
+                        fx, fy = px + 0.5, py + 0.5
+                        w0 = ((bx - fx) * (cy - fy) - (by - fy) * (cx - fx)) / area
+                        w1 = ((cx - fx) * (ay - fy) - (cy - fy) * (ax - fx)) / area
+                        w2 = 1.0 - w0 - w1
+                        if w0 < -1e-6 or w1 < -1e-6 or w2 < -1e-6:
+                            continue
+                        d = w0 * z[a] + w1 * z[b] + w2 * z[c]
+                        if d > zbuf[py, px]:
+                            zbuf[py, px] = d
+                            for k in range(3):
+                                v = shade[t] * (w0 * col[a, k] + w1 * col[b, k] + w2 * col[c, k])
+                                img[py, px, k] = min(max(v, 0.0), 1.0)
+
+        @numba.njit(cache=True)
+        def points(xy, z, col, r, img, zbuf):
+            h, w = zbuf.shape
+            for i in range(xy.shape[0]):
+                cx, cy = int(xy[i, 0]), int(xy[i, 1])
+                for py in range(max(cy - r, 0), min(cy + r, h - 1) + 1):
+                    for px in range(max(cx - r, 0), min(cx + r, w - 1) + 1):
+                        if z[i] > zbuf[py, px]:
+                            zbuf[py, px] = z[i]
+                            for k in range(3):
+                                img[py, px, k] = col[i, k]
+
+        _RASTER = (triangles, points)
+    return _RASTER
+
+
+def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=None,
+                 elev: float = 8.0) -> np.ndarray:
+    """One shape as an (h, w, 3) uint8 image: orthographic view, z-buffered triangles with
+    the vertex colours interpolated and Lambert shading from a light near the camera, or
+    dots for a point cloud. The camera looks across the shape's thinner horizontal extent
+    (``azim`` None) as :func:`canon.plots.render_pairs` does."""
+    from .plots import _display
+
+    q = _display(points, up)
+    ext = q.max(0) - q.min(0)
+    if azim is None:
+        azim = -90.0 if ext[1] <= ext[0] else 0.0
+    a, e = np.deg2rad(azim), np.deg2rad(elev)
+    cam = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    right = np.array([-np.sin(a), np.cos(a), 0.0])
+    upv = np.cross(cam, right)
+    w, h = size
+    u, v, z = q @ right, q @ upv, q @ cam
+    scale = 0.92 * min(w / max(np.ptp(u), 1e-12), h / max(np.ptp(v), 1e-12))
+    xy = np.stack([w / 2 + scale * (u - (u.max() + u.min()) / 2),
+                   h / 2 - scale * (v - (v.max() + v.min()) / 2)], 1)
+    img = np.ones((h, w, 3))
+    zbuf = np.full((h, w), -np.inf)
+    tri, pts = _raster_kernels()
+    col = np.ascontiguousarray(colors, np.float64)
+    if faces is not None and len(faces):
+        f = np.ascontiguousarray(faces, np.int64)
+        t = q[f]
+        nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
+        light = cam + 0.4 * right + 0.3 * upv
+        light /= np.linalg.norm(light)
+        shade = 0.45 + 0.55 * np.abs(nrm @ light)
+        tri(xy, z, f, col, shade, img, zbuf)
+    else:
+        r = max(1, int(round(0.6 * np.sqrt(w * h / max(len(q), 1)) / 4)))
+        pts(xy, z, col, min(r, 4), img, zbuf)
+    return (img * 255 + 0.5).astype(np.uint8)
+
+
 def write_picture(path, x: Input, y: Input, map_xy: np.ndarray, caption: str, up: str) -> Path:
-    """match.png: colour transfer X <- Y (canon.plots.render_pairs), the target coloured by
-    its coordinates."""
-    from .plots import render_pairs
+    """match.png: the source (left) coloured by the colours pulled back through the map from
+    the target (right), which is coloured by its coordinates
+    (:func:`canon.plots.coordinate_colors`); a good map gives corresponding parts the same
+    colour. At most :data:`PICTURE_MAX` faces / points a shape are drawn."""
+    from .plots import coordinate_colors
 
     rng = np.random.default_rng(0)
-    ix, fx = _picture_subset(x, rng)
-    iy, fy = _picture_subset(y, rng)
-    # render_pairs colours the drawn target points; the map must index them
-    pos = np.full(y.n, -1, np.int64)
-    pos[iy] = np.arange(iy.size)
-    m = pos[map_xy[ix]]
-    if (m < 0).any():
-        from .neighbors import nearest_neighbors
-
-        miss = m < 0
-        m[miss] = nearest_neighbors(y.V[map_xy[ix][miss]], y.V[iy])
-    return render_pairs([(_Shown(x.name, x.V[ix], fx), _Shown(y.name, y.V[iy], fy), m, caption)],
-                        path, up=up)
+    colors_y = coordinate_colors(y.V)
+    colors_x = colors_y[map_xy]
+    panels = []
+    for s, colors in ((x, colors_x), (y, colors_y)):
+        idx, faces = _picture_subset(s, rng)
+        if faces is not None:
+            panels.append(render_panel(s.V, faces, colors, up))
+        else:
+            panels.append(render_panel(s.V[idx], None, colors[idx], up))
+    gap = np.full((panels[0].shape[0], 8, 3), 255, np.uint8)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(_png_bytes(np.concatenate([panels[0], gap, panels[1]], axis=1)))
+    return path
 
 
 _HTML = """<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>__TITLE__</title>
 <style>
-body{margin:0;font:13px sans-serif;background:#fff;color:#222}
-#bar{padding:6px 10px;border-bottom:1px solid #ddd}
-#view{display:flex;width:100vw;height:calc(100vh - 34px)}
-canvas{flex:1;width:50%;height:100%;display:block;touch-action:none}
+html,body{margin:0;height:100%;overflow:hidden}
+body{font:13px sans-serif;background:#fff;color:#222;display:flex;flex-direction:column}
+#bar{padding:6px 10px;border-bottom:1px solid #ddd;flex:none}
+#view{display:flex;flex:1;min-height:0}
+canvas{flex:1;min-width:0;height:100%;display:block;touch-action:none}
 </style></head><body>
 <div id="bar">__TITLE__ &mdash; drag to rotate (both shapes together), wheel to zoom,
 double-click to reset. Left: source, colours pulled back through the map; right: target.</div>
@@ -325,12 +433,12 @@ function draw(ci){
   const g=cv.getContext("2d"); g.setTransform(dpr,0,0,dpr,0,0);
   g.fillStyle="#fff"; g.fillRect(0,0,w,h);
   const cy=Math.cos(yaw), sy=Math.sin(yaw), cp=Math.cos(pitch), sp=Math.sin(pitch);
-  const n=s.p.length/3, q=new Float32Array(3*n), sc=0.45*Math.min(w,h)*zoom;
+  const n=s.p.length/3, q=new Float32Array(3*n), r3=new Float32Array(3*n), sc=0.45*Math.min(w,h)*zoom;
   for(let i=0;i<n;i++){
     const x=s.p[3*i], y=s.p[3*i+1], z=s.p[3*i+2];
     const x1=cy*x+sy*z, z1=-sy*x+cy*z;           // yaw about the vertical (y)
     const y2=cp*y-sp*z1, z2=sp*y+cp*z1;          // pitch about the horizontal
-    q[3*i]=w/2+sc*x1; q[3*i+1]=h/2-sc*y2; q[3*i+2]=z2;
+    q[3*i]=w/2+sc*x1; q[3*i+1]=h/2-sc*y2; q[3*i+2]=z2; r3[3*i]=x1; r3[3*i+1]=y2; r3[3*i+2]=z2;
   }
   if(s.f){
     const m=s.f.length/3, depth=new Float32Array(m), order=new Uint32Array(m);
@@ -338,11 +446,11 @@ function draw(ci){
     order.sort((a,b)=>depth[a]-depth[b]);       // far (negative z) first: painter's order
     for(let k=0;k<m;k++){
       const t=order[k], a=s.f[3*t], b=s.f[3*t+1], c=s.f[3*t+2];
-      const ux=q[3*b]-q[3*a], uy=q[3*b+1]-q[3*a+1], uz=q[3*b+2]-q[3*a+2];
-      const vx=q[3*c]-q[3*a], vy=q[3*c+1]-q[3*a+1], vz=q[3*c+2]-q[3*a+2];
+      const ux=r3[3*b]-r3[3*a], uy=r3[3*b+1]-r3[3*a+1], uz=r3[3*b+2]-r3[3*a+2];
+      const vx=r3[3*c]-r3[3*a], vy=r3[3*c+1]-r3[3*a+1], vz=r3[3*c+2]-r3[3*a+2];
       const nx=uy*vz-uz*vy, ny=uz*vx-ux*vz, nz=ux*vy-uy*vx;
-      const len=Math.hypot(nx/sc,ny/sc,nz)+1e-12;
-      const shade=0.45+0.55*Math.abs(nz)/len;
+      const len=Math.hypot(nx,ny,nz)+1e-30;          // light from the viewer, a little up-left
+      const shade=0.4+0.6*Math.abs(-0.3*nx+0.3*ny+0.9*nz)/(len*1.0);
       const r=(s.c[3*a]+s.c[3*b]+s.c[3*c])/3*shade, gg=(s.c[3*a+1]+s.c[3*b+1]+s.c[3*c+1])/3*shade,
             bb=(s.c[3*a+2]+s.c[3*b+2]+s.c[3*c+2])/3*shade;
       const col="rgb("+(r|0)+","+(gg|0)+","+(bb|0)+")";
@@ -473,7 +581,7 @@ class Matcher:
             t = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message=".*not used by any face")
-                s = prepare_input(path, name=name, up=self.up, model_up=self.model_up,
+                s = prepare_input(path, check_topology=False, name=name, up=self.up, model_up=self.model_up,
                                   rescale_to=self.reference_radius if self.rescale else None,
                                   reference_radius=self.reference_radius)
             self.times["read"] += time.perf_counter() - t

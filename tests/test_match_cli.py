@@ -313,6 +313,10 @@ def test_html_view_draws_both_shapes_in_headless_chromium(pair, tmp_path, capsys
                     "--window-size=800,500", f"--screenshot={shot}",
                     (tmp_path / "h" / "view.html").as_uri()], check=True, capture_output=True,
                    timeout=120)
+    dom = subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--dump-dom",
+                          (tmp_path / "h" / "view.html").as_uri()], check=True,
+                         capture_output=True, text=True, timeout=120).stdout
+    assert "(drawn)" in dom                    # the script ran to its end without an error
     import matplotlib.image
 
     img = matplotlib.image.imread(shot)[..., :3]
