@@ -331,12 +331,12 @@ def test_null_given_symmetry_matches_the_mirror(fresh):
 
 # ----------------------------------------------------------------------------- real data
 
-def test_real_dataset_plan():
+def test_real_dataset_plan(tmp_path):
     if not (REAL / "null").is_dir():
         pytest.skip(f"dataset absent: {REAL}")
     import argparse
 
-    out = Path(__import__("tempfile").mkdtemp())
+    out = tmp_path
     args = argparse.Namespace(root=REAL, out=out, test_file=None, val_per_kind=1,
                               sym_threshold=1.0, null_symmetry="none")
     plan = shrec16.plan(args)
@@ -350,3 +350,21 @@ def test_real_dataset_plan():
     assert (x.corr >= 0).sum() > 0.9 * x.n
     ok = x.sym >= 0
     assert np.array_equal(x.sym[x.sym[ok]], np.flatnonzero(ok)) and ok.mean() > 0.9
+
+
+def test_null_mesh_drops_both_copies_of_a_duplicated_face(tmp_path):
+    V, F, _ = _null(1.0)
+    tip = len(V)
+    V2 = np.vstack([V, V[F[0]].mean(0) + 0.01])
+    sliver = np.array([[F[5, 0], tip, F[5, 1]], [F[5, 1], tip, F[5, 0]]])
+    F2 = np.vstack([F, sliver])
+    p = tmp_path / "cat.off"
+    # written by hand: write_mesh validates, and rejects the duplicate
+    with open(p, "w") as f:
+        f.write(f"OFF\n{len(V2)} {len(F2)} 0\n")
+        f.writelines(f"{a:.17g} {b:.17g} {c:.17g}\n" for a, b, c in V2)
+        f.writelines(f"3 {a} {b} {c}\n" for a, b, c in F2)
+    with pytest.warns(UserWarning, match="not used"):
+        Vr, F_raw, Fs = shrec16.read_null_mesh(p)
+    assert len(Vr) == len(V2) and len(F_raw) == len(F2)
+    np.testing.assert_array_equal(Fs, F)  # the sliver's two copies gone, the rest kept

@@ -63,8 +63,9 @@ One prepared dataset holds the partial shapes and the null shapes (named ``null_
   of the symmetric points ``S`` of the train/val partial vertices whose ground-truth vertex is
   v, then paired like a partial shape (:func:`null_symmetry_from_partials`; ``-1`` where no
   training shape covers v); or ``none``.
-- null meshes are stored with exact duplicate faces dropped (cat has 12), which the project's
-  mesh validation rejects; vertices, hence sample indices, are unchanged.
+- null meshes are stored without their duplicated faces (cat has 12 pairs, the same triangle
+  in both orientations; :func:`read_null_mesh`), which the project's mesh validation rejects;
+  vertices, hence sample indices, are unchanged.
 
 Errors (:class:`~data_tools.io.ShapeFileError`, naming the file and, for rows, the line): a
 class without ``null/CLASS.off``, a triangle index out of range, weights that do not sum to
@@ -95,6 +96,8 @@ NEG_TOL = 1e-6   # smallest weight allowed is -NEG_TOL (the files: -2e-16)
 # part of every partial shape's key: bump when the ground truth / symmetry derivation changes
 GT_VERSION = "shrec16 v1: largest-weight vertex; sym: pairs within t*median edge, greedy by cost"
 
+# how a null mesh is cleaned before it is stored (read_null_mesh); part of the null's key
+NULL_MESH_VERSION = "duplicated faces dropped, both copies"
 _NAME = re.compile(r"^(cuts|holes)_([A-Za-z]+)_shape_(\d+)$")
 
 
@@ -207,12 +210,16 @@ def _numeric(r) -> bool:
 
 def read_null_mesh(path):
     """A null shape: ``(V (n, 3), F_raw (m, 3), F (m', 3))``: the faces as in the file (what
-    the ``.baryc_gt`` triangle indices refer to) and as stored, exact duplicate faces (same
-    three vertices) dropped, keeping the first; the stored mesh passes the mesh validation."""
+    the ``.baryc_gt`` triangle indices refer to) and as stored: every face whose three
+    vertices another face repeats is dropped, both copies (cat.off has 12 such pairs, each
+    the same triangle in both orientations, a two-sided sliver; keeping one copy leaves 12
+    non-manifold edges, on which the heat geodesics crashed; dropping both leaves a manifold
+    mesh with the file's 60 boundary edges). The stored mesh passes the mesh validation."""
     path = _check_file(path)
     V, F_raw = _read_off(path)
-    _, first = np.unique(np.sort(F_raw, axis=1), axis=0, return_index=True)
-    F = F_raw[np.sort(first)]
+    _, inv, cnt = np.unique(np.sort(F_raw, axis=1), axis=0, return_inverse=True,
+                            return_counts=True)
+    F = F_raw[cnt[inv.ravel()] == 1]
     V, F = validate_mesh(path, V, F)
     return V, F_raw.astype(np.int64), F
 
@@ -485,7 +492,7 @@ def plan(args) -> Plan:
     null_tasks = []
     for cls in classes:
         given = args.null_symmetry == "given"
-        key = input_key("shrec16-null", cls, null_how, null_bytes[cls],
+        key = input_key("shrec16-null", NULL_MESH_VERSION, cls, null_how, null_bytes[cls],
                         [k for _, k in sides[cls]] if given else [])
         null_tasks.append(ShapeTask(
             name=NULL_PREFIX + cls, split=TARGET_SPLIT, key=key, cls=cls,
