@@ -496,3 +496,54 @@ def test_sparse_given_involution_matches_the_dense_one_on_the_pear(blob):
     assert np.array_equal(part[part[have]], have)
     with pytest.raises(ValueError, match="'sparse' or 'dense'"):
         symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="fast")
+
+
+def test_exact_given_involution_reaches_the_dense_optimum(blob):
+    """method="exact" (candidates within a few edges, priced over all pairs by the duals):
+    its permutation's total cost equals the dense minimum (linear_sum_assignment on every
+    pair's cost, built here from full Dijkstra rows), also with a candidate radius too small
+    to hold the optimum (so the pricing must add pairs); the result is an exact involution
+    scoring like the dense step against the given counterparts (within 5%), -1 kept."""
+    from scipy.optimize import linear_sum_assignment
+    from scipy.sparse.csgraph import dijkstra
+
+    from data_tools.shape import nearest_sample_map
+    from data_tools.symmetry.exact import exact_given_involution
+    from data_tools.symmetry.given import _directed_targets
+
+    V, F, sym_true = blob
+    n = len(V)
+    rng = np.random.default_rng(1)
+    corr = rng.choice(n, size=n // 2, replace=True)
+    given = sym_true[corr]
+    ref_map = nearest_sample_map(V, corr)
+    ext = symmetry_from_samples(n, corr, given, ref_map)
+    ok = np.flatnonzero(ext >= 0)
+    graph = _edge_graph(V, F)
+    rows, tv = _directed_targets(n, ok, corr, given, ext)
+    D = dijkstra(graph)
+    a = np.zeros((len(ok), len(ok)))
+    np.add.at(a, rows, D[tv][:, ok])  # a[r, b] = sum over r's targets t of g(t, ok[b])
+    cost = a + a.T
+    r, c = linear_sum_assignment(cost)
+    best = cost[r, c].sum()
+    for radius in (6.0, 1.5):
+        st = {}
+        perm, row_cost = exact_given_involution(graph, V, ok, rows, tv, radius=radius, stats=st)
+        assert np.array_equal(np.sort(perm), np.arange(len(ok)))
+        assert np.allclose(row_cost, cost[np.arange(len(ok)), perm])
+        assert abs(cost[np.arange(len(ok)), perm].sum() - best) <= 1e-9 * best
+    assert st["rounds"] > 1  # radius 1.5: the pricing had to add pairs
+    dense = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F)
+    exact = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="exact")
+    assert np.array_equal(exact[exact], np.arange(n))
+    e_dense, e_exact = (_mean_error(V, F, s[corr], given) for s in (dense, exact))
+    # equal-cost permutations (a cycle and its reverse) cut into pairs differently: measured
+    # exact 0.00307, dense 0.00313
+    assert abs(e_exact - e_dense) <= 0.05 * e_dense
+    missing = given.copy()
+    missing[:20] = -1
+    part = symmetry_from_samples(n, corr, missing, ref_map, points=V, faces=F, method="exact")
+    assert np.array_equal(part < 0, symmetry_from_samples(n, corr, missing, ref_map) < 0)
+    have = np.flatnonzero(part >= 0)
+    assert np.array_equal(part[part[have]], have)

@@ -42,7 +42,9 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     4.95), and on FAUST_r's other vertices, against their extended counterpart, by 4.62
     (greedy 7.93). Dense: (n, n) float64 costs, 5-20 s on a 5000-vertex mesh.
     ``method="sparse"`` solves the same problem on candidate pairs within a few edges
-    (:func:`_given_sparse_involution`: several times faster, slightly less accurate). Above
+    (:func:`_given_sparse_involution`: several times faster, slightly less accurate);
+    ``method="exact"`` reaches the dense minimum by column generation without the (n, n)
+    problem (:func:`_given_exact_involution`; 1.2-2x faster measured, docs/symmetry.md). Above
     ``dense_max`` vertices (or without ``faces``) the vertices are paired greedily on
     positions instead (:func:`make_involution`, ``method="greedy"``).
     """
@@ -73,8 +75,10 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
             out[ok] = ok[_given_assignment_involution(graph, ok, corr, sym_samples, sym)]
         elif method == "sparse":
             out[ok] = ok[_given_sparse_involution(graph, ok, corr, sym_samples, sym)]
+        elif method == "exact":
+            out[ok] = ok[_given_exact_involution(graph, P, ok, corr, sym_samples, sym)]
         else:
-            raise ValueError(f"method must be 'sparse' or 'dense', got {method!r}")
+            raise ValueError(f"method must be 'exact', 'sparse' or 'dense', got {method!r}")
     else:
         out[ok] = ok[make_involution(P[sym[ok]], P[ok], k=8, method="greedy")]
     return out
@@ -109,6 +113,26 @@ def _given_assignment_involution(graph: sp.csr_matrix, ok: np.ndarray, corr: np.
     a[rest] = D[inv[has.sum():][rest]]
     del D
     return _pair_by_assignment(a)
+
+
+def _given_exact_involution(graph: sp.csr_matrix, points: np.ndarray, ok: np.ndarray,
+                            corr: np.ndarray, sym_samples: np.ndarray, sym: np.ndarray,
+                            stats: dict | None = None) -> np.ndarray:
+    """:func:`_given_assignment_involution`'s optimum without the dense (m, m) problem
+    (``method="exact"``): column generation on candidates within 6 edges, certified over all
+    pairs by the assignment's duals (:func:`data_tools.symmetry.exact.exact_given_involution`);
+    the same minimum total cost as the dense step (where permutations tie, possibly another
+    of them). Falls back to the dense step if no certificate is reached. Returns (m,) int64,
+    indices into ``ok``: an involution."""
+    from .exact import exact_given_involution
+    from .involution import _cut_cycles
+
+    rows, tv = _directed_targets(graph.shape[0], ok, corr, sym_samples, sym)
+    try:
+        perm, row_cost = exact_given_involution(graph, points, ok, rows, tv, stats=stats)
+    except RuntimeError:
+        return _given_assignment_involution(graph, ok, corr, sym_samples, sym)
+    return _cut_cycles(perm, lambda i, j: row_cost[i])
 
 
 #: the sparse involution step's candidate radius, in mean edge lengths of the mesh, and the
