@@ -174,10 +174,13 @@ def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points
             torch.tensor(targets, dtype=torch.float32))
 
 
-def angle_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Mean of 1 − cos(angle between pred (b, 2) and the unit target (b, 2))."""
-    cos = (pred * target).sum(-1) / pred.norm(dim=-1).clamp(min=1e-8)
-    return (1.0 - cos).mean()
+def angle_loss(pred: torch.Tensor, target: torch.Tensor, norm_weight: float = 0.0) -> torch.Tensor:
+    """Mean of 1 − cos(angle between pred (b, 2) and the unit target (b, 2)), plus
+    ``norm_weight`` · mean (|pred| − 1)²: keeps |pred| away from 0, where the cosine's
+    gradient (∝ 1 / |pred|) blows up (a run without it diverged at step ~1700)."""
+    n = pred.norm(dim=-1)
+    cos = (pred * target).sum(-1) / n.clamp(min=1e-8)
+    return (1.0 - cos).mean() + norm_weight * (n - 1.0).square().mean()
 
 
 def save_frame(path, frame: FrameNet, opt=None, step: int = 0, meta: dict | None = None):
@@ -217,10 +220,16 @@ def load_frame(path) -> FrameNet:
 def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 256,
                 lr: float = 1e-3, seed: int = 0, up_axis: int = 1, width: float = 0.5,
                 split: str = "train", progress: bool = True, log_every: int = 100,
-                pool_size: int = 600, pool_points: int = 1024) -> FrameNet:
+                pool_size: int = 600, pool_points: int = 1024,
+                decay_steps: int | None = None) -> FrameNet:
     """Train (or resume: ``out`` exists) a :class:`FrameNet` on a prepared dataset whose
-    shapes all face +b (the synthetic humans). Saves ``out`` every ``log_every`` steps and at
-    the end; batches depend on (seed, step) alone, so a resumed run continues exactly."""
+    shapes all face +b (the synthetic humans). Adam with a cosine rate from ``lr`` to lr/20
+    over ``decay_steps`` (default ``steps``; give it to stop early and resume the same
+    schedule), gradients clipped at norm 1. Saves ``out`` every ``log_every`` steps and
+    at the end; every 5 · ``log_every`` steps the mean angle error on the val split's shapes
+    (4 seeded turns each, :func:`angle_errors`) is measured and the best network is kept in
+    ``OUT.best.pt`` (the one to use). Batches depend on (seed, step) alone, so a resumed run
+    continues exactly."""
     from tqdm import tqdm
 
     ds = PreparedDataset(data)
@@ -243,16 +252,27 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
         start = int(payload.get("step", 0))
         torch.set_rng_state(payload["rng"])
     meta = {"data": str(ds.root), "split": split, "batch": batch, "n_points": n_points,
-            "lr": lr, "seed": seed, "steps": steps, "pool": [pool_size, pool_points]}
+            "lr": lr, "seed": seed, "steps": steps, "pool": [pool_size, pool_points],
+            "schedule": f"cosine to lr/20 over {decay_steps or steps}", "grad_clip": 1.0, "norm_weight": 0.1}
     pool = shape_pool(ds, names, pool_size, pool_points, seed, progress)
+    val_names = ds.names("val")
+    best_path = out.with_name(out.stem + ".best" + out.suffix)
+    best = float("inf")
+    if best_path.is_file():
+        best = float(torch.load(best_path, map_location="cpu",
+                                weights_only=True).get("meta", {}).get("val_deg", float("inf")))
     frame.train()
     bar = tqdm(total=steps, initial=start, disable=not progress, desc="frame")
     run, t0 = [], time.perf_counter()
     for step in range(start + 1, steps + 1):
         x, y = _training_batch(pool, step, seed, batch, n_points, up_axis)
-        loss = angle_loss(frame(x), y)
+        for group in opt.param_groups:
+            frac = min(step / (decay_steps or steps), 1.0)
+            group["lr"] = lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
+        loss = angle_loss(frame(x), y, norm_weight=0.1)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(frame.parameters(), 1.0)
         opt.step()
         run.append(float(loss.detach()))
         bar.update(1)
@@ -260,8 +280,16 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
             mean = float(np.mean(run))
             deg = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - mean))))
             bar.set_postfix(loss=f"{mean:.4f}", deg=f"{deg:.1f}")
-            print(f"step {step}: loss {mean:.4f} (~{deg:.1f} deg), "
-                  f"{len(run) * batch / (time.perf_counter() - t0):.1f} clouds/s",
+            rate = len(run) * batch / (time.perf_counter() - t0)
+            val = ""
+            if val_names and (step % (5 * log_every) == 0 or step == steps):
+                err = float(angle_errors(frame, ds, "val", turns=4, seed=seed).mean())
+                frame.train()
+                val = f", val angle error {err:.2f} deg"
+                if err < best:
+                    best = err
+                    save_frame(best_path, frame, None, step, {**meta, "val_deg": err})
+            print(f"step {step}: loss {mean:.4f} (~{deg:.1f} deg), {rate:.1f} clouds/s{val}",
                   file=sys.stderr, flush=True)
             run, t0 = [], time.perf_counter()
             save_frame(out, frame, opt, step, meta)

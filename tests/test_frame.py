@@ -60,17 +60,28 @@ def test_facing_angle_and_canonicalize_with_an_exact_frame():
         np.testing.assert_allclose(c - c.mean(0), (p - p.mean(0)) * 17.0, atol=0.05 * 17)
 
 
-def test_frame_training_learns_and_resumes_exactly(tiny_dataset, tmp_path):
-    """A few dozen steps on the toy humans lower the angle loss; 20 + 20 steps resumed equal 40
-    straight (weights), since batches depend on (seed, step) alone."""
+def test_frame_training_resumes_exactly(tiny_dataset, tmp_path):
+    """20 + 20 steps resumed equal 40 straight (weights), since batches and the rate depend on
+    (seed, step) alone; the best validated network is kept beside the run."""
     a, b = tmp_path / "a.pt", tmp_path / "b.pt"
     kw = dict(batch=16, n_points=64, pool_size=6, pool_points=128, progress=False,
-              log_every=10)
+              log_every=10, decay_steps=40)
     train_frame(tiny_dataset, a, steps=40, **kw)
     train_frame(tiny_dataset, b, steps=20, **kw)
     train_frame(tiny_dataset, b, steps=40, **kw)
     wa, wb = load_frame(a).state_dict(), load_frame(b).state_dict()
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    first = torch.load(a, weights_only=True)
+    assert first["step"] == 40
+    # the kept best network is a validated one: val error recorded, no optimizer
+    best = torch.load(tmp_path / "a.best.pt", weights_only=True)
+    assert best["optimizer"] is None
+    from canon.frame import angle_errors
+    from data_tools.cache import PreparedDataset
+
+    again = angle_errors(load_frame(tmp_path / "a.best.pt"), PreparedDataset(tiny_dataset),
+                         "val", turns=4, seed=0).mean()
+    assert best["meta"]["val_deg"] == pytest.approx(float(again), abs=1e-6)
 
 
 def test_angle_loss_is_one_minus_cosine():

@@ -39,6 +39,7 @@ from . import Plan, ShapeTask
 # how the given sample symmetry becomes a per-vertex involution; part of every shape's input
 # key, so a change here rebuilds the shapes (their geodesic matrices stay: same meshes)
 SYM_EXTENSION = "nearest-sample, geodesic assignment involution"
+GIVEN_METHODS = ("dense", "exact", "sparse")
 # the intrinsic method's version, part of the input key of the shapes whose symmetry it computes:
 # bump it whenever intrinsic_symmetry's result changes
 SYM_INTRINSIC = "intrinsic v5: sign/mixed-mode candidates, orientation-aware ZoomOut, assignment"
@@ -70,6 +71,12 @@ def add_arguments(parser) -> None:
                         help="self-symmetry maps: the given corres/*.sym.vts, computed from each "
                              "mesh (intrinsic, ~15 s a shape), or none; auto: given when every "
                              "shape has a .sym.vts, intrinsic when none has")
+    parser.add_argument("--given-method", choices=GIVEN_METHODS, default="dense",
+                        help="how the given symmetry is made an exact involution "
+                             "(data_tools.symmetry.symmetry_from_samples): dense assignment "
+                             "(default, ~10-60 s a shape), exact (same optimum value, sparse "
+                             "with a dual check), sparse (candidates within 6 edges, 3-6 s a "
+                             "shape, errs ~2-6%% more against the given .sym.vts)")
 
 
 def class_of(name: str) -> str:
@@ -113,10 +120,12 @@ def _sample_file(root: Path, cls: str) -> Path | None:
     return None
 
 
-def build_shape(name: str, root: str, cls: str, symmetry: str = "given") -> Shape:
+def build_shape(name: str, root: str, cls: str, symmetry: str = "given",
+                given_method: str = "dense") -> Shape:
     """Read one shape of a vts folder (mesh, samples, symmetry) into a :class:`Shape`.
 
-    symmetry: ``"given"`` (the ``*.sym.vts`` when present), ``"intrinsic"`` or ``"none"``.
+    symmetry: ``"given"`` (the ``*.sym.vts`` when present), ``"intrinsic"`` or ``"none"``;
+    given_method: the involution step of the given symmetry (:data:`GIVEN_METHODS`).
     """
     from ..symmetry import intrinsic_symmetry, symmetry_from_samples
 
@@ -135,7 +144,8 @@ def build_shape(name: str, root: str, cls: str, symmetry: str = "given") -> Shap
     sym_path = root / "corres" / f"{name}.sym.vts"
     if symmetry == "given" and sym_path.is_file():
         sym_samples = read_vts(sym_path, n_vertices=n, length=len(corr))
-        sym = symmetry_from_samples(n, corr, sym_samples, ref_map, points=V, faces=F)
+        sym = symmetry_from_samples(n, corr, sym_samples, ref_map, points=V, faces=F,
+                                    method=given_method)
     elif symmetry == "intrinsic":
         try:
             sym = intrinsic_symmetry(V, F)
@@ -184,7 +194,13 @@ def plan(args) -> Plan:
     method = _symmetry_method(root, [n for n in names if n in split_of],
                               getattr(args, "symmetry", "auto"))
     params["symmetry"] = method
+    given_method = getattr(args, "given_method", "dense")
+    if given_method not in GIVEN_METHODS:
+        raise ValueError(f"--given-method {given_method!r}: one of {GIVEN_METHODS}")
     how = {"given": SYM_EXTENSION, "intrinsic": SYM_INTRINSIC, "none": "none"}[method]
+    if method == "given" and given_method != "dense":
+        how += f" ({given_method})"           # other maps: another input key
+        params["given_method"] = given_method
     tasks = []
     for name in names:
         if name not in split_of:
@@ -195,14 +211,16 @@ def plan(args) -> Plan:
         files = _file_bytes(*inputs, *([c / f"{name}.sym.vts"] if method == "given" else []))
         key = input_key(source, name, cls, how, *files)
         tasks.append(ShapeTask(name=name, split=split_of[name], key=key, cls=cls,
-                               build=partial(build_shape, name, str(root), cls, method)))
+                               build=partial(build_shape, name, str(root), cls, method,
+                                             given_method)))
     symmetry = {
         "given": {"method": "given", "from": "corres/*.sym.vts",
                   "extension": "each vertex takes the counterpart of its nearest sample; then "
                                "one minimum-cost assignment on graph geodesics pairs the "
                                "vertices into an exact involution, sample vertices near "
                                "their samples' given counterparts, the others near that "
-                               "extended counterpart"},
+                               "extended counterpart",
+                  "assignment": given_method},
         "intrinsic": {"method": "intrinsic", "version": SYM_INTRINSIC,
                       "how": "data_tools.symmetry.intrinsic_symmetry on each mesh alone: an "
                              "orientation-reversing functional map refined to an exact "
