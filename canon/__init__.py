@@ -2,12 +2,16 @@
 
 Public API (imported lazily, so ``import canon`` is cheap)::
 
-    model = canon.load_model("checkpoints/synthetic_full.pt")
+    model = canon.load_model("faust_r")                # a shipped model (canon.models), or a path
     phi_x = canon.embed(model, points_x)              # (n_x, k) float32
     map_xy = canon.match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
     map_xy = canon.match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
     canon.nearest_neighbors(A, B)                     # (n,) int64
+    canon.models.names()                              # shipped models: faust_r, faust_r_euc, synthetic
+
+From the shell: ``python -m canon match A.off B.off --out DIR`` (docs/matching.md) and
+``python -m canon models``.
 """
 import os
 from importlib import import_module
@@ -33,7 +37,14 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
 
+_SUBMODULES = ("models", "api", "match_cli")
+
+
 def __getattr__(name):
+    if name in _SUBMODULES:
+        value = import_module(f"canon.{name}")
+        globals()[name] = value
+        return value
     if name in _EXPORTS:
         value = getattr(import_module(_EXPORTS[name]), name)
         globals()[name] = value

@@ -27,6 +27,7 @@ import hashlib
 import json
 import re
 import shutil
+import sys
 from pathlib import Path
 
 MODELS_DIR = Path(__file__).resolve().parent
@@ -42,7 +43,7 @@ BUILD_SOURCES = {
 }
 
 #: checkpoint keys a shipped model keeps (the rest, optimizer and rng, is training state)
-KEEP_KEYS = ("config", "arch", "model", "step", "best_val")
+KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "frame")  # frame: canon.frame
 
 
 class UnknownModel(KeyError):
@@ -255,7 +256,15 @@ def main(argv=None) -> int:
         unknown = set(args.build) - set(BUILD_SOURCES)
         if unknown:
             ap.error(f"unknown model(s) {sorted(unknown)}; buildable: {sorted(BUILD_SOURCES)}")
-        for meta in build(args.root, args.build or None):
+        from ..api import CheckpointError
+
+        try:
+            built = build(args.root, args.build or None)
+        except CheckpointError as e:
+            print(f"error: {e} (run --build in the source checkout, or give --root)",
+                  file=sys.stderr)
+            return 2
+        for meta in built:
             path = MODELS_DIR / meta["file"]
             print(f"built {path} ({path.stat().st_size / 1e6:.2f} MB) from {meta['source']} "
                   f"({meta['source_size'] / 1e6:.2f} MB)")
