@@ -134,3 +134,32 @@ def test_unit_radius_sets_the_size_the_network_sees():
     assert np.sqrt(((rep - rep.mean(0)) ** 2).sum(1).mean()) == pytest.approx(0.37, rel=1e-4)
     np.testing.assert_allclose(model_input(p, Config(normalize="center", unit_radius=5.0)),
                                normalize_points(p, "center"), atol=1e-6)
+
+
+def test_unit_free_copy_sees_every_input_at_the_training_size(tiny_dataset, tmp_path):
+    """canon.units: the copy feeds the original's network a shape in any units centred on its
+    voxel centroid and rescaled to the training shapes' mean RMS radius."""
+    import dataclasses
+    from canon.api import embed, load_model
+    from canon.train import main
+    from canon.units import training_radius, unit_free
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("name: c\nk: 8\nwidth: 0.25\nn_points: 64\nbatch_size: 2\nsteps: 1\n"
+                   "rotation: none\nval_pairs: 2\n")
+    assert main(["--config", str(cfg), "--data", str(tiny_dataset), "--out", str(tmp_path / "r"),
+                 "--no-progress"]) == 0
+    r = unit_free(tmp_path / "r" / "last.pt", tiny_dataset, tmp_path / "u.pt")
+    ds = PreparedDataset(tiny_dataset)
+    radii = [normalization(ds.shape(n).points, "unit")[1] for n in ds.names("train")]
+    assert r == pytest.approx(np.mean(radii)) and training_radius(ds)[0] == pytest.approx(r)
+    orig, copy = load_model(tmp_path / "r" / "last.pt"), load_model(tmp_path / "u.pt")
+    assert copy.config.normalize == "unit" and copy.config.unit_radius == pytest.approx(r)
+    p = ds.shape(ds.names("test")[0]).points
+    c, rad = normalization(p, "unit")
+    orig.config = dataclasses.replace(orig.config, normalize="none")
+    want = embed(orig, (p - c) / rad * r)
+    for s in (0.2, 1.0, 5.0):
+        np.testing.assert_allclose(embed(copy, p * s), want, atol=1e-4)
+    with pytest.raises(ValueError, match="only a 'center' model"):
+        unit_free(tmp_path / "u.pt", tiny_dataset, tmp_path / "u2.pt")
