@@ -483,6 +483,44 @@ class _RunLog:
             self.writer.close()
 
 
+class _StopRequest:
+    """SIGTERM / SIGINT (main thread only) ask the loop to stop after the current step; the
+    loop then saves ``last.pt`` at that step, so ``--resume`` continues from there. A second
+    signal restores the default behaviour (stop at once)."""
+
+    def __init__(self):
+        import signal
+        import threading
+
+        self.asked = None
+        self._old = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except (ValueError, OSError):
+                pass
+
+    def _handle(self, signum, frame):
+        import signal
+
+        self.asked = signal.Signals(signum).name
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        log.warning("%s: stopping after this step (last.pt is saved; --resume continues)",
+                    self.asked)
+
+    def close(self):
+        import signal
+
+        for sig, old in self._old.items():
+            try:
+                signal.signal(sig, old)
+            except (ValueError, OSError):
+                pass
+
+
 def _mean_terms(sums: torch.Tensor, n: int, ddp: bool, world: int, device) -> torch.Tensor:
     """Mean of the summed (loss, euc, lin, comm) over the steps since the last row (and the
     ranks)."""
@@ -539,12 +577,17 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     sums = torch.zeros(4, dtype=torch.float64)
     n_sum, t0 = 0, time.perf_counter()
     net.train()
+    stop = _StopRequest()
+    done = state.start                  # the last completed step
     try:
         with BatchPrefetcher(sampler, state.start + 1, cfg.steps, cfg.prefetch) as batches:
             for step in range(state.start + 1, cfg.steps + 1):
+                if stop.asked:
+                    break
                 lr = cfg.lr_at(step)
                 terms = train_step(net, state.opt, batches.get(step), cfg, device, dtype, lr)
                 state.after_step()
+                done = step
                 sums += torch.tensor([float(terms[k]) for k in ("loss", "euc", "lin", "comm")],
                                      dtype=torch.float64)
                 n_sum += 1
@@ -576,7 +619,11 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                     state.save(out / "last.pt", step)
                 sums.zero_()
                 n_sum, t0 = 0, time.perf_counter()
+            if stop.asked and rank == 0:
+                state.save(out / "last.pt", done)
+                log.info("stopped by %s at step %d: %s saved", stop.asked, done, out / "last.pt")
     finally:
+        stop.close()
         bar.close()
         runlog.close()
     if ddp:

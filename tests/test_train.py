@@ -437,3 +437,37 @@ def test_run_without_prefetch_is_the_same_run(tiny_dataset, tmp_path):
                      "--no-progress"]) == 0
         runs.append(weights(out / "last.pt"))
     assert all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+
+
+def test_sigterm_stops_after_the_step_saves_last_and_resumes_exactly(tiny_dataset, tmp_path,
+                                                                      monkeypatch):
+    """A SIGTERM during step 3 ends the run after that step with last.pt at step 3; resumed to
+    6 steps it ends with the weights of a straight 6-step run."""
+    import signal
+
+    import canon.train as tr
+
+    cfg = write_config(tmp_path, steps=6, ckpt_every=100)
+    straight = tmp_path / "straight"
+    assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(straight),
+                 "--no-progress"]) == 0
+    real, calls = tr.train_step, {"n": 0}
+
+    def step(*args, **kw):
+        out = real(*args, **kw)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return out
+
+    monkeypatch.setattr(tr, "train_step", step)
+    run = tmp_path / "stopped"
+    assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(run),
+                 "--no-progress"]) == 0
+    assert torch.load(run / "last.pt", weights_only=True)["step"] == 3
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL    # handler removed
+    monkeypatch.setattr(tr, "train_step", real)
+    assert main(["--data", str(tiny_dataset), "--out", str(run), "--resume",
+                 "--no-progress"]) == 0
+    wa, wb = weights(straight / "last.pt"), weights(run / "last.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
