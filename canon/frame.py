@@ -27,6 +27,7 @@ Command line::
 
     python -m canon.frame train --data DIR --out frame.pt [--steps N]      # resumable
     python -m canon.frame eval --frame frame.pt --data DIR [--split val]     # angle errors
+    python -m canon.frame real --frame frame.pt --data FAUST_R --ref tr_reg_000   # real scans
     python -m canon.frame attach --model CKPT --frame frame.pt --out CKPT2   # bundle
 """
 from __future__ import annotations
@@ -157,10 +158,24 @@ def shape_pool(ds: PreparedDataset, names: list, size: int, points: int, seed: i
     return out
 
 
+def _tilt(p: np.ndarray, rng: np.random.Generator, up_axis: int, max_rad: float) -> np.ndarray:
+    """p (n, 3) rotated by a random angle in [-max_rad, max_rad] about a random horizontal
+    axis (the up axis leans a little, as in a scan)."""
+    a, b = _plane_axes(up_axis)
+    phi = rng.uniform(0, 2 * math.pi)
+    axis = np.zeros(3)
+    axis[a], axis[b] = math.cos(phi), math.sin(phi)
+    t = rng.uniform(-max_rad, max_rad)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + math.sin(t) * K + (1 - math.cos(t)) * K @ K
+    return (p @ R.T).astype(np.float32)
+
+
 def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points: int,
-                    up_axis: int):
+                    up_axis: int, augment: bool = False):
     """A batch of turned clouds and their true facing vectors, from (seed, step) alone:
-    clouds (batch, n_points, 3) and unit targets (batch, 2)."""
+    clouds (batch, n_points, 3) and unit targets (batch, 2). ``augment``: also per-axis
+    scales (±10%), noise (0.01) and a tilt (±5°) of each cloud."""
     rng = np.random.default_rng([seed, 7, step])
     clouds, targets = [], []
     for _ in range(batch):
@@ -168,6 +183,10 @@ def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points
         p = p[rng.choice(p.shape[0], n_points, replace=False)]
         theta = rng.uniform(-math.pi, math.pi)
         p = p * np.float32(np.exp(rng.uniform(-0.1, 0.1)))          # residual scale jitter
+        if augment:  # real scans are not synthetic humans: proportions, noise, a slight tilt
+            p = p * np.exp(rng.uniform(-0.1, 0.1, size=3)).astype(np.float32)
+            p = p + rng.normal(0.0, 0.01, size=p.shape).astype(np.float32)
+            p = _tilt(p, rng, up_axis, math.radians(5.0))
         clouds.append(turn(p, theta, up_axis))
         targets.append([math.sin(theta), math.cos(theta)])
     return (torch.from_numpy(np.stack(clouds)),
@@ -206,7 +225,8 @@ def frame_from_payload(payload: dict, source: str = "<frame>") -> FrameNet:
 
 
 def load_frame(path) -> FrameNet:
-    """A :class:`FrameNet` from a file written by :func:`save_frame`."""
+    """A :class:`FrameNet` from a file written by :func:`save_frame`, or the frame network
+    a model checkpoint carries (:func:`attach`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such frame checkpoint")
@@ -214,6 +234,8 @@ def load_frame(path) -> FrameNet:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
         raise ValueError(f"{path}: unreadable frame checkpoint ({type(e).__name__}: {e})") from e
+    if isinstance(payload, dict) and isinstance(payload.get("frame"), dict):
+        payload = payload["frame"]
     return frame_from_payload(payload, str(path))
 
 
@@ -221,14 +243,17 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
                 lr: float = 1e-3, seed: int = 0, up_axis: int = 1, width: float = 0.5,
                 split: str = "train", progress: bool = True, log_every: int = 100,
                 pool_size: int = 600, pool_points: int = 1024,
-                decay_steps: int | None = None) -> FrameNet:
+                decay_steps: int | None = None, snapshot_every: int = 0,
+                augment: bool = False) -> FrameNet:
     """Train (or resume: ``out`` exists) a :class:`FrameNet` on a prepared dataset whose
     shapes all face +b (the synthetic humans). Adam with a cosine rate from ``lr`` to lr/20
     over ``decay_steps`` (default ``steps``; give it to stop early and resume the same
     schedule), gradients clipped at norm 1. Saves ``out`` every ``log_every`` steps and
     at the end; every 5 · ``log_every`` steps the mean angle error on the val split's shapes
     (4 seeded turns each, :func:`angle_errors`) is measured and the best network is kept in
-    ``OUT.best.pt`` (the one to use). Batches depend on (seed, step) alone, so a resumed run
+    ``OUT.best.pt``; ``snapshot_every`` > 0 also keeps ``OUT.stepN.pt`` every that many
+    steps, to choose among on another validation (e.g. real scans' val split, where the
+    synthetic val's best need not be the best). Batches depend on (seed, step) alone, so a resumed run
     continues exactly."""
     from tqdm import tqdm
 
@@ -253,7 +278,7 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
         torch.set_rng_state(payload["rng"])
     meta = {"data": str(ds.root), "split": split, "batch": batch, "n_points": n_points,
             "lr": lr, "seed": seed, "steps": steps, "pool": [pool_size, pool_points],
-            "schedule": f"cosine to lr/20 over {decay_steps or steps}", "grad_clip": 1.0, "norm_weight": 0.1}
+            "schedule": f"cosine to lr/20 over {decay_steps or steps}", "augment": augment, "grad_clip": 1.0, "norm_weight": 0.1}
     pool = shape_pool(ds, names, pool_size, pool_points, seed, progress)
     val_names = ds.names("val")
     best_path = out.with_name(out.stem + ".best" + out.suffix)
@@ -265,7 +290,7 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
     bar = tqdm(total=steps, initial=start, disable=not progress, desc="frame")
     run, t0 = [], time.perf_counter()
     for step in range(start + 1, steps + 1):
-        x, y = _training_batch(pool, step, seed, batch, n_points, up_axis)
+        x, y = _training_batch(pool, step, seed, batch, n_points, up_axis, augment)
         for group in opt.param_groups:
             frac = min(step / (decay_steps or steps), 1.0)
             group["lr"] = lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * frac)))
@@ -293,6 +318,9 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
                   file=sys.stderr, flush=True)
             run, t0 = [], time.perf_counter()
             save_frame(out, frame, opt, step, meta)
+            if snapshot_every and step % snapshot_every == 0:
+                save_frame(out.with_name(f"{out.stem}.step{step}{out.suffix}"), frame, None,
+                           step, meta)
     bar.close()
     return frame.eval()
 
@@ -311,6 +339,36 @@ def angle_errors(frame: FrameNet, ds: PreparedDataset, split: str, turns: int = 
             errs.append(abs(math.degrees(math.atan2(math.sin(got - theta),
                                                     math.cos(got - theta)))))
     return np.asarray(errs)
+
+
+def yaw_from_correspondence(shape, ref, up_axis: int = 1) -> float:
+    """The turn about the up axis (radians) that best maps ``ref``'s reference samples onto
+    ``shape``'s (least squares on the horizontal coordinates, both centred): the facing of
+    ``shape`` if ``ref`` faces +b. For real scans whose facing is not given but whose
+    samples correspond (FAUST_r's .vts)."""
+    a_ax, b_ax = _plane_axes(up_axis)
+    ok = (shape.corr >= 0) & (ref.corr >= 0)
+    A = ref.points[ref.corr[ok]].astype(np.float64)
+    B = shape.points[shape.corr[ok]].astype(np.float64)
+    A, B = A - A.mean(0), B - B.mean(0)
+    # turn(t): (pa, pb) -> (c pa + s pb, -s pa + c pb); maximise sum B . turn(t) A
+    num = (B[:, a_ax] * A[:, b_ax] - B[:, b_ax] * A[:, a_ax]).sum()
+    den = (B[:, a_ax] * A[:, a_ax] + B[:, b_ax] * A[:, b_ax]).sum()
+    return math.atan2(num, den)
+
+
+def correspondence_errors(frame: FrameNet, ds: PreparedDataset, splits, ref: str,
+                          views: int = 8) -> dict:
+    """{name: |error| in degrees} of :func:`facing_angle` against
+    :func:`yaw_from_correspondence` (ref assumed facing +b) on the shapes of ``splits``."""
+    r = ds.shape(ref)
+    out = {}
+    for split in splits:
+        for name in ds.names(split):
+            s = ds.shape(name)
+            d = facing_angle(frame, s.points, views) - yaw_from_correspondence(s, r, frame.up_axis)
+            out[name] = abs(math.degrees(math.atan2(math.sin(d), math.cos(d))))
+    return out
 
 
 # ----------------------------------------------------------------------------- command line
@@ -341,6 +399,10 @@ def main(argv=None) -> int:
     t.add_argument("--points", type=int, default=256)
     t.add_argument("--width", type=float, default=0.5)
     t.add_argument("--pool", type=int, default=600, help="shapes loaded for training")
+    t.add_argument("--augment", action="store_true",
+                   help="per-axis scale, noise and tilt augmentation (see _training_batch)")
+    t.add_argument("--snapshot-every", type=int, default=0,
+                   help="also keep OUT.stepN.pt every N steps (0: off)")
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--no-progress", action="store_true")
@@ -350,6 +412,13 @@ def main(argv=None) -> int:
     e.add_argument("--split", default="val")
     e.add_argument("--turns", type=int, default=4)
     e.add_argument("--views", type=int, default=8)
+    c = sub.add_parser("real", help="angle errors on real scans whose samples correspond, "
+                                    "against the turn fitted onto a reference shape")
+    c.add_argument("--frame", required=True)
+    c.add_argument("--data", required=True)
+    c.add_argument("--splits", default="train,val")
+    c.add_argument("--ref", required=True, help="a shape facing +z, e.g. tr_reg_000")
+    c.add_argument("--views", type=int, default=8)
     a = sub.add_parser("attach", help="bundle a frame network into a model checkpoint")
     a.add_argument("--model", required=True)
     a.add_argument("--frame", required=True)
@@ -359,13 +428,23 @@ def main(argv=None) -> int:
         if args.cmd == "train":
             train_frame(args.data, args.out, steps=args.steps, batch=args.batch,
                         n_points=args.points, lr=args.lr, seed=args.seed, width=args.width,
-                        pool_size=args.pool, progress=not args.no_progress)
+                        pool_size=args.pool, snapshot_every=args.snapshot_every,
+                        augment=args.augment,
+                        progress=not args.no_progress)
         elif args.cmd == "eval":
             err = angle_errors(load_frame(args.frame), PreparedDataset(args.data), args.split,
                                args.turns, views=args.views)
             print(f"{args.split}: {err.size} turned shapes, angle error mean {err.mean():.2f} "
                   f"deg, median {np.median(err):.2f}, max {err.max():.2f}, "
                   f"> 30 deg: {(err > 30).mean():.1%}")
+        elif args.cmd == "real":
+            errs = correspondence_errors(load_frame(args.frame), PreparedDataset(args.data),
+                                         args.splits.split(","), args.ref, args.views)
+            e = np.array(list(errs.values()))
+            worst = sorted(errs, key=errs.get)[-5:]
+            print(f"{len(e)} shapes: angle error mean {e.mean():.1f} deg, median "
+                  f"{np.median(e):.1f}, > 45 deg: {int((e > 45).sum())}, > 90 deg: "
+                  f"{int((e > 90).sum())}; worst " + ", ".join(f"{n} {errs[n]:.0f}" for n in worst))
         else:
             attach(args.model, args.frame, args.out)
             print(f"wrote {args.out}")

@@ -121,3 +121,17 @@ def checkpoint_path(tiny_dataset, tmp_path_factory):
     assert main(["--config", str(cfg), "--data", str(tiny_dataset), "--out", str(tmp / "run"),
                  "--no-progress"]) == 0
     return tmp / "run" / "last.pt"
+
+
+def test_yaw_from_correspondence_recovers_a_known_turn():
+    from canon.frame import yaw_from_correspondence
+    from data_tools.shape import Shape
+
+    rng = np.random.default_rng(5)
+    p = _body_with_nose(rng).astype(np.float32)
+    order = rng.permutation(len(p))               # the turned copy stores its points reordered
+    q = (turn(p, 1.1) + [3.0, 1.0, -2.0])[order]
+    inv = np.argsort(order)
+    ref = Shape(name="r", points=p, faces=None, corr=np.arange(len(p)), ref_map=np.arange(len(p)))
+    sh = Shape(name="s", points=q, faces=None, corr=inv, ref_map=inv)
+    assert yaw_from_correspondence(sh, ref) == pytest.approx(1.1, abs=1e-5)
