@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -249,7 +250,9 @@ def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
     src = tmp_path / "checkpoints"
     src.mkdir()
     shutil.copy(REPO / "checkpoints" / "synthetic_full.pt", src / "new.pt")
-    card = (REPO / "checkpoints" / "synthetic_full.md").read_text().replace("**22.04**", "**9.99**")
+    text = (REPO / "checkpoints" / "synthetic_full.md").read_text()
+    card = re.sub(r"\*\*\d+\.\d+\*\*", "**9.99**", text, count=1)   # the first bold score
+    assert card != text
     (src / "new.md").write_text(card)
     meta = shipped.build_one("syn2", src / "new.pt", aliases=["s2"], out_dir=tmp_path / "out")
     assert any(r.get("mean") == "9.99" for r in meta["scores"])
@@ -260,7 +263,8 @@ def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
     # the same checkpoint gives the same bytes as the shipped file (deterministic build)
     assert (tmp_path / "out" / "syn2.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
     # a card left over from an older checkpoint is flagged
-    (src / "new.md").write_text(card.replace("3d828310", "00000000"))
+    stated = re.search(r"\*\*sha256\*\*: `([0-9a-f]{8})", card).group(1)
+    (src / "new.md").write_text(card.replace(stated, "00000000"))
     assert shipped.build_one("syn3", src / "new.pt", out_dir=tmp_path / "out")["card_sha256_mismatch"]
 
 
