@@ -367,7 +367,7 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
         terms = forward_losses(model, batch, cfg, "cpu", dtype)
         assert terms["loss"].dtype == torch.float32
         terms["loss"].backward()
-        losses[dtype] = float(terms["loss"])
+        losses[dtype] = float(terms["loss"].detach())
         grads[dtype] = torch.cat([p.grad.reshape(-1) for p in model.parameters()])
     assert abs(losses[torch.bfloat16] - losses[torch.float32]) < 0.01 * losses[torch.float32]
     g32, g16 = grads[torch.float32], grads[torch.bfloat16]
