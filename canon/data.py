@@ -195,7 +195,11 @@ class PairSampler:
     """Draws batches of training pairs (X, Y) from one split of a prepared dataset.
 
     Pairs are ordered, x != y, and within a class when the manifest's pairing is
-    ``"class"``. Each rank draws ``cfg.batch_size // world`` pairs per step.
+    ``"class"``. With pairing ``"target"`` (SHREC'16: partial shapes and one full shape per
+    class) a pair is drawn uniformly from ``dataset.pairs(cfg.split)``: a shape of the split
+    with its class's target shape (partial -> null), the direction the contest scores and
+    the only one with a ground truth. Each rank draws ``cfg.batch_size // world`` pairs per
+    step.
     """
 
     def __init__(self, dataset: PreparedDataset, cfg, rank: int = 0, world: int = 1):
@@ -210,7 +214,14 @@ class PairSampler:
         if cfg.uses_symmetry and sym_method == "none":
             raise ValueError(f"{dataset.root}: no symmetry maps (symmetry method 'none'); "
                              "train the 'euc' ablation or prepare with symmetry")
-        by_class = dataset.manifest.get("pairing", "all") == "class"
+        pairing = dataset.manifest.get("pairing", "all")
+        self._target_pairs: list[tuple[str, str]] | None = None
+        if pairing == "target":
+            self._target_pairs = dataset.pairs(cfg.split)
+            if not self._target_pairs:
+                raise ValueError(f"{dataset.root}: split {cfg.split!r} has no pairs "
+                                 "(pairing 'target': no shape with a target of its class)")
+        by_class = pairing == "class"
         groups: dict[str, list[int]] = {}
         for i, name in enumerate(self.names):
             groups.setdefault(dataset.shape_class(name) if by_class else "", []).append(i)
@@ -226,7 +237,12 @@ class PairSampler:
         return self._areas[s.name]
 
     def draw_pairs(self, rng: np.random.Generator) -> list[tuple[str, str]]:
-        """``per_rank`` random ordered pairs (x, y), y != x unless x is alone in its class."""
+        """``per_rank`` random ordered pairs (x, y), y != x unless x is alone in its class;
+        with pairing ``"target"``, ``per_rank`` draws (with replacement) from the split's
+        pairs."""
+        if self._target_pairs is not None:
+            idx = rng.integers(len(self._target_pairs), size=self.per_rank)
+            return [self._target_pairs[int(i)] for i in idx]
         pairs = []
         for _ in range(self.per_rank):
             i = int(rng.integers(len(self.names)))
