@@ -174,8 +174,9 @@ def _tilt(p: np.ndarray, rng: np.random.Generator, up_axis: int, max_rad: float)
 def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points: int,
                     up_axis: int, augment: bool = False):
     """A batch of turned clouds and their true facing vectors, from (seed, step) alone:
-    clouds (batch, n_points, 3) and unit targets (batch, 2). ``augment``: also per-axis
-    scales (±10%), noise (0.01) and a tilt (±5°) of each cloud."""
+    clouds (batch, n_points, 3) and unit targets (batch, 2). ``augment``: also a mirror
+    image across the sagittal plane half of the time (a mirrored body faces the same way),
+    per-axis scales (±10%), noise (0.01) and a tilt (±5°) of each cloud."""
     rng = np.random.default_rng([seed, 7, step])
     clouds, targets = [], []
     for _ in range(batch):
@@ -184,6 +185,9 @@ def _training_batch(pool: np.ndarray, step: int, seed: int, batch: int, n_points
         theta = rng.uniform(-math.pi, math.pi)
         p = p * np.float32(np.exp(rng.uniform(-0.1, 0.1)))          # residual scale jitter
         if augment:  # real scans are not synthetic humans: proportions, noise, a slight tilt
+            if rng.random() < 0.5:
+                p = p.copy()
+                p[:, _plane_axes(up_axis)[0]] *= -1.0
             p = p * np.exp(rng.uniform(-0.1, 0.1, size=3)).astype(np.float32)
             p = p + rng.normal(0.0, 0.01, size=p.shape).astype(np.float32)
             p = _tilt(p, rng, up_axis, math.radians(5.0))
@@ -242,11 +246,12 @@ def load_frame(path) -> FrameNet:
 def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 256,
                 lr: float = 1e-3, seed: int = 0, up_axis: int = 1, width: float = 0.5,
                 split: str = "train", progress: bool = True, log_every: int = 100,
-                pool_size: int = 600, pool_points: int = 1024,
+                pool_size: int | list = 600, pool_points: int = 1024,
                 decay_steps: int | None = None, snapshot_every: int = 0,
                 augment: bool = False) -> FrameNet:
-    """Train (or resume: ``out`` exists) a :class:`FrameNet` on a prepared dataset whose
-    shapes all face +b (the synthetic humans). Adam with a cosine rate from ``lr`` to lr/20
+    """Train (or resume: ``out`` exists) a :class:`FrameNet` on prepared datasets whose
+    shapes all face +b (the synthetic humans). ``data``: one folder or a list of them, each
+    contributing ``pool_size`` shapes (an int, or one per folder) to the training pool. Adam with a cosine rate from ``lr`` to lr/20
     over ``decay_steps`` (default ``steps``; give it to stop early and resume the same
     schedule), gradients clipped at norm 1. Saves ``out`` every ``log_every`` steps and
     at the end; every 5 · ``log_every`` steps the mean angle error on the val split's shapes
@@ -257,10 +262,15 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
     continues exactly."""
     from tqdm import tqdm
 
-    ds = PreparedDataset(data)
-    names = ds.names(split)
-    if not names:
-        raise ValueError(f"{ds.root}: split {split!r} is empty")
+    datas = [data] if isinstance(data, (str, Path)) else list(data)
+    sizes = [pool_size] * len(datas) if isinstance(pool_size, int) else list(pool_size)
+    if len(sizes) != len(datas):
+        raise ValueError(f"{len(sizes)} pool sizes for {len(datas)} datasets")
+    sets = [PreparedDataset(d) for d in datas]
+    for d in sets:
+        if not d.names(split):
+            raise ValueError(f"{d.root}: split {split!r} is empty")
+    ds = sets[0]  # validation (best.pt) on the first dataset's val split
     out = Path(out)
     torch.manual_seed(seed)
     frame = FrameNet(up_axis=up_axis, width=width)
@@ -276,10 +286,11 @@ def train_frame(data, out, steps: int = 3000, batch: int = 64, n_points: int = 2
             opt.load_state_dict(payload["optimizer"])
         start = int(payload.get("step", 0))
         torch.set_rng_state(payload["rng"])
-    meta = {"data": str(ds.root), "split": split, "batch": batch, "n_points": n_points,
-            "lr": lr, "seed": seed, "steps": steps, "pool": [pool_size, pool_points],
+    meta = {"data": [str(d.root) for d in sets], "split": split, "batch": batch, "n_points": n_points,
+            "lr": lr, "seed": seed, "steps": steps, "pool": [sizes, pool_points],
             "schedule": f"cosine to lr/20 over {decay_steps or steps}", "augment": augment, "grad_clip": 1.0, "norm_weight": 0.1}
-    pool = shape_pool(ds, names, pool_size, pool_points, seed, progress)
+    pool = np.concatenate([shape_pool(d, d.names(split), size, pool_points, seed, progress)
+                           for d, size in zip(sets, sizes)])
     val_names = ds.names("val")
     best_path = out.with_name(out.stem + ".best" + out.suffix)
     best = float("inf")
@@ -392,15 +403,19 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m canon.frame", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train", help="train a frame network on synthetic humans")
-    t.add_argument("--data", required=True)
+    t.add_argument("--data", required=True, nargs="+",
+                   help="prepared folder(s) of shapes facing +z (val: the first one's)")
     t.add_argument("--out", required=True, help="frame checkpoint (resumed if it exists)")
     t.add_argument("--steps", type=int, default=3000)
     t.add_argument("--batch", type=int, default=64)
     t.add_argument("--points", type=int, default=256)
     t.add_argument("--width", type=float, default=0.5)
-    t.add_argument("--pool", type=int, default=600, help="shapes loaded for training")
+    t.add_argument("--pool", type=int, nargs="+", default=[600],
+                   help="shapes loaded for training, one number for every folder or one each")
+    t.add_argument("--pool-points", type=int, default=1024,
+                   help="surface samples kept per pool shape (>= --points)")
     t.add_argument("--augment", action="store_true",
-                   help="per-axis scale, noise and tilt augmentation (see _training_batch)")
+                   help="mirror, per-axis scale, noise and tilt augmentation (see _training_batch)")
     t.add_argument("--snapshot-every", type=int, default=0,
                    help="also keep OUT.stepN.pt every N steps (0: off)")
     t.add_argument("--lr", type=float, default=1e-3)
@@ -428,7 +443,9 @@ def main(argv=None) -> int:
         if args.cmd == "train":
             train_frame(args.data, args.out, steps=args.steps, batch=args.batch,
                         n_points=args.points, lr=args.lr, seed=args.seed, width=args.width,
-                        pool_size=args.pool, snapshot_every=args.snapshot_every,
+                        pool_size=args.pool[0] if len(args.pool) == 1 else args.pool,
+                        pool_points=args.pool_points,
+                        snapshot_every=args.snapshot_every,
                         augment=args.augment,
                         progress=not args.no_progress)
         elif args.cmd == "eval":

@@ -96,6 +96,9 @@ def test_prepare_anny_with_a_remeshed_test_shape(tmp_path, cache_dir):
     (["--fix", "age=2"], "must be in \\[0, 1\\]"),
     (["--val-count", "-1"], "must be >= 0"),
     (["--fix", "age"], "expected NAME=VALUE"),
+    (["--families", "wing=1"], "unknown family 'wing'"),
+    (["--families", "stand=-1"], "WEIGHT >= 0"),
+    (["--families", "stand=0"], "sum to 0"),
 ])
 def test_bad_parameters(tmp_path, argv, message, capsys):
     with pytest.raises(SystemExit, match=message):
@@ -133,12 +136,12 @@ def test_family_ranges_lie_within_the_joint_limits():
             assert lim[k][0] <= lo <= hi <= lim[k][1], (joint, k)
 
 
-@pytest.mark.parametrize("amplitude", [1.0, 2.0])
-def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude):
+@pytest.mark.parametrize("amplitude, mix", [(1.0, None), (2.0, None), (1.0, {"stand": 1.0})])
+def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude, mix):
     seen = set()
     for seed in range(400):
         rng = np.random.default_rng([seed, 11])
-        name, ranges, _ = source.sample_family(rng)
+        name, ranges, _ = source.sample_family(rng, mix)
         seen.add(name)
         pose = source.random_pose(rng, amplitude, cache_dir, ranges)
         assert set(pose) == set(source.JOINT_LIMITS)
@@ -156,7 +159,18 @@ def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude)
                 assert np.linalg.norm(rv - (rv @ axis) * axis) < 1e-9
             if joint.startswith("lowerleg"):
                 assert pose[joint][1] == 0.0
-    assert seen == set(source.POSE_FAMILIES)  # every family occurs in 400 draws
+    assert seen == set(mix or source.default_mix())  # every family occurs in 400 draws
+
+
+def test_family_mixtures():
+    assert "stand" in source.POSE_FAMILIES and "stand" not in source.default_mix()
+    assert source.parse_mix("stand=3,free=1") == {"stand": 0.75, "free": 0.25}
+    draws = [source.draw(i, 2, {}, {"stand": 1.0})[2][0] for i in range(50)]
+    assert set(draws) == {"stand"}
+    # the default mixture spelled out draws exactly the default shapes' families
+    spelled = source.parse_mix(",".join(f"{n}={p}" for n, p in source.default_mix().items()))
+    for i in range(200):
+        assert source.draw(i, 2, {})[2][0] == source.draw(i, 2, {}, spelled)[2][0]
 
 
 def _find(family, seed, count, limit=200):
@@ -241,6 +255,20 @@ def test_torso_turns_the_shoulders(cache_dir, regions):
             d = P[regions["shoulders"]["L"]].mean(0) - P[regions["shoulders"]["R"]].mean(0)
             turn.append(np.degrees(np.arctan2(d[2], d[0])))
         assert abs(turn[0] - turn[1]) > 12, (index, turn)
+
+
+def test_stand_keeps_the_arms_down_and_the_legs_straight(cache_dir, regions):
+    for index in range(4):
+        V, meta = source.posed_body(index, 0, 1.0, {}, 0.002, cache_dir, {"stand": 1.0})
+        rest, _ = source.posed_body(index, 0, 0.0, {}, 0.002, cache_dir, {"stand": 1.0})
+        assert meta["family"] == "stand"
+        for side in "LR":  # hands below the shoulders and closer to the body than at rest
+            hand, shoulder = V[regions["hands"][side]].mean(0), V[regions["shoulders"][side]].mean(0)
+            rest_hand = rest[regions["hands"][side]].mean(0)
+            assert hand[1] < shoulder[1] - 0.25, (index, side, hand, shoulder)
+            assert abs(hand[0]) < abs(rest_hand[0]), (index, side, hand, rest_hand)
+        low, stand = V[regions["pelvis"], 1].mean(), rest[regions["pelvis"], 1].mean()
+        assert low > 0.95 * stand, (index, low, stand)
 
 
 def test_family_is_in_the_meta_and_deterministic(cache_dir):

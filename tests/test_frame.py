@@ -135,3 +135,40 @@ def test_yaw_from_correspondence_recovers_a_known_turn():
     ref = Shape(name="r", points=p, faces=None, corr=np.arange(len(p)), ref_map=np.arange(len(p)))
     sh = Shape(name="s", points=q, faces=None, corr=inv, ref_map=inv)
     assert yaw_from_correspondence(sh, ref) == pytest.approx(1.1, abs=1e-5)
+
+
+def test_augmented_batches_keep_the_facing_of_each_cloud():
+    """Mirrored (x -> -x), scaled, noisy, tilted copies of a body with a nose in front still
+    face the target direction: the exact nose frame reads the target back from every cloud,
+    and about half the clouds are mirror images (the nose does not tell, a marked left arm
+    does)."""
+    from canon.frame import _training_batch
+
+    rng = np.random.default_rng(3)
+    body = _body_with_nose(rng, 900)
+    left = rng.standard_normal((40, 3)) * 0.03 + [0.9, 0.3, 0.0]   # a marker on the left (+x)
+    pool = np.concatenate([body, left])[None].astype(np.float32)
+    clouds, targets = _training_batch(pool, step=5, seed=1, batch=64, n_points=pool.shape[1],
+                                      up_axis=1, augment=True)
+    frame = NoseFrame()
+    mirrored = 0
+    for x, y in zip(clouds.numpy(), targets.numpy()):
+        got = facing_angle(frame, x, views=1)
+        t = math.atan2(y[0], y[1])
+        assert math.cos(got - t) > math.cos(math.radians(12)), (got, t)
+        c = canonicalize(frame, x, views=1)
+        marker = c[-40:].mean(0) - c.mean(0)
+        mirrored += marker[0] < 0
+    assert 16 <= mirrored <= 48
+
+
+def test_frame_pool_takes_shapes_from_every_folder(tiny_dataset, tmp_path):
+    """Two folders with pool sizes (2, 3): a resumable run over both, and a clear error for
+    a pool-size list of the wrong length."""
+    out = tmp_path / "two.pt"
+    kw = dict(batch=8, n_points=64, pool_points=128, progress=False, log_every=10)
+    train_frame([tiny_dataset, tiny_dataset], out, steps=10, pool_size=[2, 3], **kw)
+    meta = torch.load(out, weights_only=True)["meta"]
+    assert meta["pool"][0] == [2, 3] and len(meta["data"]) == 2
+    with pytest.raises(ValueError, match="2 pool sizes for 3 datasets"):
+        train_frame([tiny_dataset] * 3, tmp_path / "bad.pt", steps=10, pool_size=[2, 3], **kw)

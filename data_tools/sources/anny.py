@@ -225,12 +225,32 @@ def _family_torso(rng):
     return o, {}
 
 
+def _family_stand(rng):
+    """Standing at ease, as in most scans: arms hanging 10-38 deg from the body (the rest
+    pose holds them at ~48), elbows nearly straight, legs straight and a little apart, the
+    spine and head near upright. Every joint is set (no free jitter)."""
+    o = {f"spine0{i}": {"x": (-8, 15), "y": (-8, 8), "z": (-12, 12)} for i in range(1, 5)}
+    o.update({j: {"x": (-15, 20), "y": (-10, 10), "z": (-25, 25)}
+              for j in ("neck01", "neck02", "head")})
+    for s in "LR":
+        o[f"clavicle.{s}"] = {"x": (-5, 5), "y": (-8, 3), "z": (-5, 5)}
+        o[f"upperarm01.{s}"] = {"x": (-25, 15), "y": (10, 38), "z": (-20, 20)}
+        o[f"lowerarm01.{s}"] = {"hinge": (-40, 0)}
+        o[f"wrist.{s}"] = {"x": (-20, 20), "y": (-10, 10), "z": (-15, 15)}
+        o[f"upperleg01.{s}"] = {"x": (-15, 10), "y": (-12, 8), "z": (-15, 15)}
+        o[f"lowerleg01.{s}"] = {"x": (0, 15), "z": (-3, 3)}
+        o[f"foot.{s}"] = {"x": (-10, 15), "y": (-8, 8), "z": (-10, 10)}
+    return o, {}
+
+
 def _family_free(rng):
     """Every joint uniform in :data:`FREE_RANGES` (generator version 2's distribution)."""
     return None, {}
 
 
-#: pose families: name -> (probability, sampler of the per-axis ranges it sets)
+#: pose families: name -> (default probability, sampler of the per-axis ranges it sets).
+#: ``stand`` has probability 0 in the default mixture (generator version 3's draws are
+#: unchanged); ``--families stand=1`` or a mixture such as ``stand=0.5,free=0.5`` uses it.
 POSE_FAMILIES = {
     "free": (0.25, _family_free),
     "arms_raised": (0.17, _family_arms_raised),
@@ -239,6 +259,7 @@ POSE_FAMILIES = {
     "kneel": (0.08, _family_kneel),
     "leg_lifted": (0.12, _family_leg_lifted),
     "torso": (0.15, _family_torso),
+    "stand": (0.0, _family_stand),
 }
 #: anny (x right-left, y back-front, z up) -> canon's frame (x, y up, z front)
 TO_CANON = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
@@ -256,6 +277,10 @@ def add_arguments(parser) -> None:
                         help="multiplier on every joint range (0: rest pose)")
     parser.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE",
                         help=f"pin a phenotype ({', '.join(PHENOTYPES)}) to a value in [0, 1]")
+    parser.add_argument("--families", default=None, metavar="NAME=W,...",
+                        help="pose-family mixture, e.g. stand=1 or stand=0.5,free=0.5 "
+                             f"(families: {', '.join(POSE_FAMILIES)}; default: every "
+                             "family but stand, at generator version 3's weights)")
     parser.add_argument("--max-intersect", type=float, default=0.002,
                         help="largest fraction of self-intersecting faces accepted")
     parser.add_argument("--remesh-vertices", type=int, default=5000,
@@ -395,11 +420,40 @@ def _elbow_axes(cache_dir: str) -> dict:
     return axes
 
 
-def sample_family(rng: np.random.Generator):
+def default_mix() -> dict:
+    """{family: probability} of the default mixture (families of probability 0 left out)."""
+    return {n: p for n, (p, _) in POSE_FAMILIES.items() if p > 0}
+
+
+def parse_mix(text: str) -> dict:
+    """``"stand=0.5,free=0.5"`` -> {family: probability}, normalised to sum 1; raises
+    ValueError naming an unknown family or a bad weight."""
+    mix = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, sep, value = item.partition("=")
+        if name not in POSE_FAMILIES:
+            raise ValueError(f"--families: unknown family {name!r} "
+                             f"(known: {', '.join(POSE_FAMILIES)})")
+        try:
+            w = float(value) if sep else float("nan")
+        except ValueError:
+            w = float("nan")
+        if not (w >= 0 and np.isfinite(w)):
+            raise ValueError(f"--families {item!r}: expected NAME=WEIGHT with WEIGHT >= 0")
+        mix[name] = w
+    total = sum(mix.values())
+    if total <= 0:
+        raise ValueError(f"--families {text!r}: the weights sum to 0")
+    return {n: w / total for n, w in mix.items() if w > 0}
+
+
+def sample_family(rng: np.random.Generator, mix: dict | None = None):
     """Draw a pose family: ``(name, ranges, info)``; ranges maps each joint to its per-axis
-    ``(lo, hi)`` degrees (left-side convention, whole-chain ranges for spine and neck)."""
+    ``(lo, hi)`` degrees (left-side convention, whole-chain ranges for spine and neck).
+    ``mix``: {family: probability} (default :func:`default_mix`)."""
     names = list(POSE_FAMILIES)
-    p = np.array([POSE_FAMILIES[n][0] for n in names])
+    mix = default_mix() if mix is None else mix
+    p = np.array([mix.get(n, 0.0) for n in names])
     name = names[int(rng.choice(len(names), p=p / p.sum()))]
     override, info = POSE_FAMILIES[name][1](rng)
     scale = 1.0 if override is None else JITTER
@@ -471,24 +525,25 @@ def _pose_tensors(pose: dict):
     return out
 
 
-def draw(index: int, seed: int, fixed: dict):
+def draw(index: int, seed: int, fixed: dict, mix: dict | None = None):
     """The random draws of shape ``index`` before its pose angles: ``(rng, phenotype,
-    (family, ranges, info))``; ``rng`` then draws the angles (and any redraws)."""
+    (family, ranges, info))``; ``rng`` then draws the angles (and any redraws). ``mix``: the
+    pose-family mixture (default :func:`default_mix`)."""
     rng = np.random.default_rng([seed, index])
     pheno = {k: fixed.get(k, float(rng.uniform(*PHENOTYPE_RANGES[k]))) for k in PHENOTYPES}
-    return rng, pheno, sample_family(rng)
+    return rng, pheno, sample_family(rng, mix)
 
 
 def posed_body(index: int, seed: int, pose_scale: float, fixed: dict, max_intersect: float,
-               cache_dir: str):
+               cache_dir: str, mix: dict | None = None):
     """Shape ``index``: vertices (n, 3) float64 in canon's frame (metres), and a meta dict
     (phenotype, pose family and its sides, pose, self-intersecting fraction of faces, tries,
-    final amplitude)."""
+    final amplitude). ``mix``: the pose-family mixture (default :func:`default_mix`)."""
     import torch
 
     model = body_model(cache_dir)
     collide = _collisions(cache_dir)
-    rng, pheno, (family, ranges, info) = draw(index, seed, fixed)
+    rng, pheno, (family, ranges, info) = draw(index, seed, fixed, mix)
     coeffs = torch.tensor([[pheno[k] for k in model.phenotype_labels]], dtype=torch.float64)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny problems: threads only contend (and prepare has --jobs)
@@ -541,12 +596,13 @@ def transfer_to_remeshed(V: np.ndarray, F: np.ndarray, sym_t: np.ndarray, R: np.
 
 def build_shape(index: int, name: str, split: str, seed: int, pose_scale: float,
                 fixed: tuple, max_intersect: float, remesh_vertices: int,
-                cache_dir: str) -> Shape:
+                cache_dir: str, mix: tuple | None = None) -> Shape:
     """One synthetic human; remeshed (and its correspondence transferred) unless ``train``."""
     from ..remesh import isotropic_remesh
 
     _, F, sym_t, _ = template(cache_dir)
-    V, meta = posed_body(index, seed, pose_scale, dict(fixed), max_intersect, cache_dir)
+    V, meta = posed_body(index, seed, pose_scale, dict(fixed), max_intersect, cache_dir,
+                         None if mix is None else dict(mix))
     n = len(V)
     if split == "train":
         ids = np.arange(n, dtype=np.int64)
@@ -577,6 +633,7 @@ def plan(args) -> Plan:
     if not 0.0 <= args.max_intersect <= 1.0:
         raise ValueError(f"--max-intersect {args.max_intersect}: must be in [0, 1]")
     fixed = _parse_fix(args.fix)
+    mix = None if getattr(args, "families", None) is None else parse_mix(args.families)
     cache_dir = str(Path(args.cache_dir or default_cache_dir()).expanduser().resolve())
     _, F, _, mismatch = template(cache_dir)
     import anny
@@ -586,7 +643,7 @@ def plan(args) -> Plan:
               "count": args.count, "val_count": args.val_count, "test_count": args.test_count,
               "seed": args.seed, "pose_scale": args.pose_scale, "fixed": fixed,
               "phenotype_ranges": PHENOTYPE_RANGES, "joint_limits_deg": JOINT_LIMITS,
-              "pose_families": {n: p for n, (p, _) in POSE_FAMILIES.items()},
+              "pose_families": default_mix() if mix is None else mix,
               "free_ranges_deg": FREE_RANGES, "jitter": JITTER,
               "max_intersect": args.max_intersect, "remesh_vertices": args.remesh_vertices,
               "reference_sampling": "every template vertex",
@@ -603,7 +660,7 @@ def plan(args) -> Plan:
             tasks.append(ShapeTask(name=name, split=split, key=key, build=partial(
                 build_shape, index, name, split, args.seed, args.pose_scale,
                 tuple(sorted(fixed.items())), args.max_intersect, args.remesh_vertices,
-                cache_dir)))
+                cache_dir, None if mix is None else tuple(sorted(mix.items())))))
             splits[split].append(name)
             index += 1
     if args.preview is not None:
