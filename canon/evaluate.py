@@ -7,6 +7,10 @@ embedding at full resolution), or re-score maps saved earlier::
         [--max-pairs N] [--save-maps FILE.npz] [--render]
     python -m canon.evaluate --maps FILE.npz --data DIR --out REPORT
 
+A dataset with pairing ``"target"`` and exact ground-truth side arrays (``prepare shrec16``)
+is scored with the SHREC'16 partial measure instead (:mod:`canon.partial_eval`;
+``--protocol samples`` keeps the reference-sample measure below).
+
 From Python, :func:`evaluate` takes either an ``embed_fn`` (points (n, 3) -> (n, k)) or a
 ``map_fn`` (shape_x, shape_y -> map_xy) and returns a :class:`Report`;
 :func:`rescore_maps` scores a saved ``.npz`` through the same code path.
@@ -651,7 +655,46 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seed of --rotate / --scale (each shape's draw also depends on its name)")
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--protocol", choices=("auto", "samples", "partial"), default="auto",
+                   help="auto: the SHREC'16 partial measure (canon.partial_eval: every "
+                        "partial vertex against its exact barycentric ground truth) for a "
+                        "dataset with pairing 'target' and baryc/ side arrays, the reference "
+                        "samples with cached geodesic matrices otherwise")
+    p.add_argument("--geodesics", choices=("heat", "exact", "graph"), default="heat",
+                   help="partial protocol only: solver on the null shapes, from the "
+                        "predicted vertices (default heat v2)")
     return p
+
+
+def _partial_argv(args) -> list[str]:
+    """The ``canon.partial_eval`` command line for these parsed ``canon.evaluate`` args."""
+    if args.refine != "none" or args.rotate != "none" or args.scale != "1:1":
+        raise ValueError("the partial protocol has no --refine / --rotate / --scale; "
+                         "use --protocol samples (needs geodesic matrices) or drop them")
+    argv = (["--checkpoint", str(args.checkpoint)] if args.checkpoint is not None
+            else ["--maps", str(args.maps)])
+    argv += ["--data", str(args.data), "--out", str(args.out), "--split", args.split,
+             "--geodesics", args.geodesics, "--up", args.up, "--device", args.device,
+             "--render-pairs", str(args.render_pairs)]
+    if args.max_pairs is not None:
+        argv += ["--max-pairs", str(args.max_pairs)]
+    if args.save_maps is not None:
+        argv += ["--save-maps", str(args.save_maps)]
+    if args.render:
+        argv.append("--render")
+    if args.no_progress:
+        argv.append("--no-progress")
+    return argv
+
+
+def _use_partial(args, ds) -> bool:
+    if args.protocol == "samples":
+        return False
+    target = ds.manifest.get("pairing") == "target" and (ds.root / "baryc").is_dir()
+    if args.protocol == "partial" and not target:
+        raise ValueError(f"{ds.root}: --protocol partial needs pairing 'target' and baryc/ "
+                         "side arrays (python -m data_tools.prepare shrec16)")
+    return target
 
 
 def _parse_scale(text: str) -> tuple:
@@ -673,6 +716,10 @@ def main(argv=None) -> int:
     up = "y" if args.up == "auto" else args.up
     try:
         ds = PreparedDataset(args.data)
+        if _use_partial(args, ds):
+            from .partial_eval import main as partial_main
+
+            return partial_main(_partial_argv(args))
         refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
                   if args.refine == "zoomout" else None)
         if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):
