@@ -28,6 +28,7 @@ Command line::
     python -m canon.frame train --data DIR --out frame.pt [--steps N]      # resumable
     python -m canon.frame eval --frame frame.pt --data DIR [--split val]     # angle errors
     python -m canon.frame real --frame frame.pt --data FAUST_R --ref tr_reg_000   # real scans
+    python -m canon.frame average A.pt B.pt --out AB.pt                     # mean weights
     python -m canon.frame attach --model CKPT --frame frame.pt --out CKPT2   # bundle
 """
 from __future__ import annotations
@@ -382,6 +383,27 @@ def correspondence_errors(frame: FrameNet, ds: PreparedDataset, splits, ref: str
     return out
 
 
+def average_frames(paths, out) -> FrameNet:
+    """Write (atomically) and return the frame network whose weights are the mean of the
+    frame checkpoints ``paths`` (snapshots of one run, same architecture): a cheap ensemble
+    that smooths over the snapshots' differences. Raises ValueError for different
+    architectures."""
+    frames = [load_frame(p) for p in paths]
+    if not frames:
+        raise ValueError("average: no frame checkpoints given")
+    arch = frames[0].arch()
+    for p, f in zip(paths, frames):
+        if f.arch() != arch:
+            raise ValueError(f"{p}: architecture {f.arch()} differs from {paths[0]}'s {arch}")
+    states = [f.state_dict() for f in frames]
+    mean = {k: sum(s[k].double() for s in states).div(len(states)).to(states[0][k].dtype)
+            for k in states[0]}
+    avg = FrameNet(**arch)
+    avg.load_state_dict(mean)
+    save_frame(out, avg, None, 0, {"average_of": [str(p) for p in paths]})
+    return avg.eval()
+
+
 # ----------------------------------------------------------------------------- command line
 
 def attach(model_path, frame_path, out_path) -> None:
@@ -434,6 +456,9 @@ def main(argv=None) -> int:
     c.add_argument("--splits", default="train,val")
     c.add_argument("--ref", required=True, help="a shape facing +z, e.g. tr_reg_000")
     c.add_argument("--views", type=int, default=8)
+    v = sub.add_parser("average", help="one frame network from the mean weights of several")
+    v.add_argument("frames", nargs="+", help="frame checkpoints (snapshots of one run)")
+    v.add_argument("--out", required=True)
     a = sub.add_parser("attach", help="bundle a frame network into a model checkpoint")
     a.add_argument("--model", required=True)
     a.add_argument("--frame", required=True)
@@ -462,6 +487,9 @@ def main(argv=None) -> int:
             print(f"{len(e)} shapes: angle error mean {e.mean():.1f} deg, median "
                   f"{np.median(e):.1f}, > 45 deg: {int((e > 45).sum())}, > 90 deg: "
                   f"{int((e > 90).sum())}; worst " + ", ".join(f"{n} {errs[n]:.0f}" for n in worst))
+        elif args.cmd == "average":
+            average_frames(args.frames, args.out)
+            print(f"wrote {args.out} (mean weights of {len(args.frames)} frame networks)")
         else:
             attach(args.model, args.frame, args.out)
             print(f"wrote {args.out}")

@@ -172,3 +172,20 @@ def test_frame_pool_takes_shapes_from_every_folder(tiny_dataset, tmp_path):
     assert meta["pool"][0] == [2, 3] and len(meta["data"]) == 2
     with pytest.raises(ValueError, match="2 pool sizes for 3 datasets"):
         train_frame([tiny_dataset] * 3, tmp_path / "bad.pt", steps=10, pool_size=[2, 3], **kw)
+
+
+def test_average_frames_is_the_mean_of_the_weights(tmp_path):
+    torch.manual_seed(0)
+    a, b = FrameNet(width=0.25), FrameNet(width=0.25)
+    save_frame(tmp_path / "a.pt", a)
+    save_frame(tmp_path / "b.pt", b)
+    from canon.frame import average_frames, main
+
+    assert main(["average", str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
+                 "--out", str(tmp_path / "ab.pt")]) == 0
+    ab = load_frame(tmp_path / "ab.pt").state_dict()
+    for k, v in a.state_dict().items():
+        torch.testing.assert_close(ab[k], (v + b.state_dict()[k]) / 2)
+    save_frame(tmp_path / "c.pt", FrameNet(width=0.5))
+    with pytest.raises(ValueError, match="differs"):
+        average_frames([tmp_path / "a.pt", tmp_path / "c.pt"], tmp_path / "x.pt")
