@@ -719,7 +719,8 @@ def main(argv=None) -> int:
         if _use_partial(args, ds):
             from .partial_eval import main as partial_main
 
-            return partial_main(_partial_argv(args))
+            return partial_main(_partial_argv(args), command="python -m canon.evaluate " + " ".join(
+                sys.argv[1:] if argv is None else map(str, argv)))
         refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
                   if args.refine == "zoomout" else None)
         if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):

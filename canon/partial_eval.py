@@ -481,7 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def main(argv=None, command: str | None = None) -> int:
+    """The CLI; ``command``: the command line to record in the report (default: this
+    module's, from ``argv``; ``canon.evaluate`` passes its own when it dispatches here)."""
     from .evaluate import _canon_version, file_sha256, save_maps
 
     args = build_parser().parse_args(argv)
@@ -520,7 +522,7 @@ def main(argv=None) -> int:
             meta = {"checkpoint": str(args.checkpoint.resolve()),
                     "checkpoint_sha256": file_sha256(args.checkpoint), "device": args.device}
         report.meta.update(meta, data_source=ds.source, canon_version=_canon_version(),
-                           command="python -m canon.partial_eval " + " ".join(
+                           command=command or "python -m canon.partial_eval " + " ".join(
                                sys.argv[1:] if argv is None else map(str, argv)))
         if args.save_maps:
             save_maps(report.maps, args.save_maps)

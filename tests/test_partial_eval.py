@@ -181,6 +181,7 @@ def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
     s = json.loads((rep / "summary.json").read_text())
     assert s["all"]["n_shapes"] == 2 and s["all"]["mean"] < 2.0
     assert s["geodesics_method"].startswith("heat, single level")
+    assert s["command"].startswith("python -m canon.evaluate --maps")
     assert (rep / "shapes.csv").read_text().count("\n") == 3
     assert (rep / "pck.png").is_file() and (rep / "area.png").is_file()
     with pytest.raises(SystemExit, match="no --refine"):
