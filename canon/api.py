@@ -87,6 +87,7 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
             f"(a checkpoint of a different architecture or canon version): "
             f"{' '.join(first[:3])}") from e
     model.config = ckpt["config_obj"]
+    model.data_frame = dict(ckpt.get("data_frame") or {})  # the training data's frame record
     model.frame = None
     if ckpt.get("frame") is not None:
         from .frame import frame_from_payload

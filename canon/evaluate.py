@@ -651,6 +651,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", default="1:1", metavar="LO:HI",
                    help="scale every shape by a seeded factor, log-uniform in [LO, HI], "
                         "before embedding it (e.g. 0.2:5)")
+    p.add_argument("--allow-frame-mismatch", action="store_true",
+                   help="score a dataset whose recorded up axis differs from the model's "
+                        "(refused by default)")
     p.add_argument("--perturb-seed", type=int, default=0,
                    help="seed of --rotate / --scale (each shape's draw also depends on its name)")
     p.add_argument("--device", default="cpu", help="device for the model")
@@ -708,6 +711,33 @@ def _parse_scale(text: str) -> tuple:
     return (lo, hi)
 
 
+def check_frame(model, ds, allow: bool = False) -> list[str]:
+    """Compare a prepared dataset's recorded frame (manifest ``"frame"``: up axis, units)
+    with what ``model`` was trained on. An up axis other than the model's
+    (``config.up_axis``) raises ValueError naming the dataset, unless ``allow`` (then it is
+    returned as a warning); for a model that keeps units (``normalize`` other than
+    ``"unit"``), units other than its training data's are returned as a warning. Nothing is
+    checked where the dataset (or the checkpoint) records no frame."""
+    frame = ds.manifest.get("frame") or {}
+    warnings = []
+    cfg = getattr(model, "config", None)
+    up = frame.get("up")
+    if cfg is not None and up in ("x", "y", "z") and up != "xyz"[cfg.up_axis]:
+        msg = (f"{ds.root}: its shapes are {up} up (manifest 'frame'), the model was trained "
+               f"{'xyz'[cfg.up_axis]} up: its maps would be meaningless; rotate the data, or "
+               "pass --allow-frame-mismatch to score it anyway")
+        if not allow:
+            raise ValueError(msg)
+        warnings.append(msg)
+    trained = getattr(model, "data_frame", None) or {}
+    if (cfg is not None and cfg.normalize != "unit" and frame.get("units")
+            and trained.get("units") and frame["units"] != trained["units"]):
+        warnings.append(f"{ds.root}: its shapes are in {frame['units']}, the model was trained "
+                        f"on {trained['units']} and keeps units (normalize: {cfg.normalize}): "
+                        "expect a large error (--scale shows how large)")
+    return warnings
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
@@ -737,6 +767,8 @@ def main(argv=None) -> int:
 
             errors += (CheckpointError,)
             model = load_model(args.checkpoint, device=args.device)
+            for warning in check_frame(model, ds, args.allow_frame_mismatch):
+                print(f"python -m canon.evaluate: warning: {warning}", file=sys.stderr)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
             perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,

@@ -398,6 +398,7 @@ class _RunState:
         self.model.config = cfg
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.start, self.best, self.origin = 0, float("inf"), None
+        self.data_frame: dict = {}  # the training data's manifest "frame" (up axis, units)
         self.ema = None  # the averaged copy validated and saved as "model" (ema_decay > 0)
         if ckpt is not None:
             self.origin = ckpt.get("init")
@@ -444,7 +445,8 @@ class _RunState:
         save_checkpoint(path, {
             "config": self.cfg.to_dict(), "arch": self.model.arch(),
             "model": self.infer.state_dict(), "optimizer": self.opt.state_dict(),
-            "step": step, "best_val": self.best, "rng": _rng_state(), **extra})
+            "step": step, "best_val": self.best, "rng": _rng_state(),
+            "data_frame": dict(self.data_frame), **extra})
 
 
 class _RunLog:
@@ -558,6 +560,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     dtype = resolve_precision(cfg.precision, device)
 
     state = _RunState(cfg, device, ckpt, init, out, resume, rank)
+    state.data_frame = ds.manifest.get("frame") or {}
     net = (torch.nn.parallel.DistributedDataParallel(
         state.model, device_ids=[device.index] if device.type == "cuda" else None)
         if ddp else state.model)

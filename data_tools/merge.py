@@ -121,6 +121,9 @@ def merge(inputs, out, prefixes=None, command: str | None = None) -> PreparedDat
         "symmetry": first.get("symmetry"),
         "shapes": shapes,
     })
+    frames = [ds.manifest.get("frame") for ds in sets]
+    if frames[0] and all(f == frames[0] for f in frames):
+        manifest["frame"] = dict(frames[0])  # the inputs agree on up axis and units
     if geo_record is not None:
         manifest["geodesics"] = dict(geo_record, shapes=geo_shapes)
     atomic_write_json(out / "manifest.json", manifest)

@@ -203,6 +203,8 @@ def main(argv=None) -> int:
         "symmetry": plan.symmetry,
         "shapes": shapes,
     }
+    if plan.frame:
+        manifest["frame"] = dict(plan.frame)
     if old_geo:
         # matrices of meshes that changed are dropped from the record (and so recomputed)
         old_geo["shapes"] = {n: h for n, h in old_geo["shapes"].items()

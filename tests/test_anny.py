@@ -88,6 +88,7 @@ def test_prepare_anny_with_a_remeshed_test_shape(tmp_path, cache_dir):
     assert np.median(d) < 1.5 * edge
     assert (tmp_path / "p.png").stat().st_size > 10_000
     assert ds.manifest["symmetry"]["method"] == "template-reflection"
+    assert ds.manifest["frame"] == {"up": "y", "facing": "+z", "units": "metres"}
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -344,3 +344,58 @@ def test_pair_matrix_plot_refuses_a_matrix_of_the_wrong_size(tmp_path):
     m = np.array([[np.nan, 1.0], [np.nan, np.nan]])       # one pair evaluated, the rest blank
     png = plots.plot_pair_matrix(["a", "b"], m, tmp_path / "m.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _framed_copy(ds, tmp_path, frame):
+    """A copy of the tiny dataset whose manifest records ``frame``."""
+    root = tmp_path / "framed"
+    shutil.copytree(ds.root, root)
+    man = json.loads((root / "manifest.json").read_text())
+    man["frame"] = frame
+    atomic_write_json(root / "manifest.json", man)
+    return root
+
+
+def _tiny_checkpoint(path, data_frame=None, **cfg_kw):
+    import torch
+
+    from canon import api
+    from canon.config import Config
+    from canon.model import PointNetSeg
+
+    torch.manual_seed(0)
+    cfg = Config(k=8, width=0.125, **cfg_kw)
+    model = PointNetSeg(k=8, width=0.125)
+    extra = {} if data_frame is None else {"data_frame": data_frame}
+    api.save_checkpoint(path, {"config": cfg.to_dict(), "arch": model.arch(),
+                               "model": model.state_dict(), "optimizer": None, "step": 0,
+                               "best_val": float("nan"), "rng": {}, **extra})
+    return path
+
+
+def test_a_dataset_in_another_up_axis_is_refused(ds, tmp_path, capsys):
+    """A y-up model on a z-up dataset (manifest 'frame') fails with the reason, unless
+    --allow-frame-mismatch, which scores it with a warning; units other than the training
+    data's are a warning for a model that keeps units (normalize: center)."""
+    from canon.api import load_model
+    from canon.evaluate import check_frame
+
+    ckpt = _tiny_checkpoint(tmp_path / "m.pt", data_frame={"up": "y", "units": "metres"})
+    zup = _framed_copy(ds, tmp_path, {"up": "z", "units": "metres"})
+    argv = ["--checkpoint", str(ckpt), "--data", str(zup), "--no-progress", "--max-pairs", "1"]
+    with pytest.raises(SystemExit, match="z up .* trained y up"):
+        main(argv + ["--out", str(tmp_path / "r1")])
+    assert not (tmp_path / "r1").exists()
+    assert main(argv + ["--out", str(tmp_path / "r2"), "--allow-frame-mismatch"]) == 0
+    assert "warning" in capsys.readouterr().err
+    model = load_model(ckpt)
+    assert model.data_frame == {"up": "y", "units": "metres"}
+    same = PreparedDataset(_framed_copy(ds, tmp_path / "b", {"up": "y", "units": "metres"}))
+    assert check_frame(model, same) == []
+    other = PreparedDataset(_framed_copy(ds, tmp_path / "c", {"up": "y", "units": "mm"}))
+    (w,) = check_frame(model, other)
+    assert "in mm" in w and "keeps units" in w
+    assert check_frame(model, ds) == []                       # no record: nothing checked
+    unit = load_model(_tiny_checkpoint(tmp_path / "u.pt", data_frame={"units": "metres"},
+                                       normalize="unit"))
+    assert check_frame(unit, other) == []                     # a unit-free model: no warning

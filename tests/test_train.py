@@ -130,6 +130,26 @@ def test_tiny_run_learns(tiny_dataset, tmp_path):
     err = validation_error(best, ds, pairs)
     assert err < 0.9 * err0, (err0, err)
     assert (run / "last.pt").is_file() and (run / "train.log").is_file()
+    assert best.data_frame == {}            # the toy data record no frame
+
+
+def test_checkpoints_record_the_training_data_frame(tiny_dataset, tmp_path):
+    """The manifest's "frame" (up axis, units) goes into every checkpoint of the run."""
+    import json
+    import shutil
+
+    from data_tools.cache import atomic_write_json
+
+    data = tmp_path / "framed"
+    shutil.copytree(tiny_dataset, data)
+    man = json.loads((data / "manifest.json").read_text())
+    man["frame"] = {"up": "y", "units": "metres"}
+    atomic_write_json(data / "manifest.json", man)
+    cfg_path = write_config(tmp_path, **{**TINY_RUN, "steps": 2, "val_every": 1})
+    assert main(["--config", cfg_path, "--data", str(data), "--out", str(tmp_path / "r"),
+                 "--no-progress"]) == 0
+    for name in ("last.pt", "best.pt"):
+        assert load_model(tmp_path / "r" / name).data_frame == {"up": "y", "units": "metres"}
 
 
 def straight_and_resumed(cfg, data, tmp_path):

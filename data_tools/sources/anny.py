@@ -671,6 +671,7 @@ def plan(args) -> Plan:
                       args.preview,
                       title=f"anny synthetic humans (seed {args.seed})")
     return Plan(tasks=tasks, splits=splits, pairing="all", params=params,
+                frame={"up": "y", "facing": "+z", "units": "metres"},
                 symmetry={"method": "template-reflection",
                           "plane": "x = 0 of the rest template (anny's sagittal plane)",
                           "max_mismatch_m": mismatch,

@@ -54,7 +54,8 @@ HELPS = {
 
 PRESETS = {
     "vts": {"classes": "none", "val_count": 0},
-    "faust_r": {"classes": "none", "val_count": 8},
+    "faust_r": {"classes": "none", "val_count": 8,
+                "frame": {"up": "y", "facing": "+z", "units": "FAUST_r's (about 1 unit tall)"}},
     "tosca_r": {"classes": "prefix", "val_count": 0},
 }
 
@@ -229,4 +230,5 @@ def plan(args) -> Plan:
     }[method]
     return Plan(tasks=tasks, splits=splits, pairing="class" if classes == "prefix" else "all",
                 params=params, symmetry=symmetry,
-                eval_splits=tuple(s for s in ("val", "test") if s in splits))
+                eval_splits=tuple(s for s in ("val", "test") if s in splits),
+                frame=dict(PRESETS[source].get("frame", {})))
