@@ -2,7 +2,8 @@
 are also ``python -m canon.train`` / ``python -m canon.evaluate``; ``curves`` plots runs'
 validation curves, ``compare`` puts evaluation reports side by side, ``pairs`` shows a
 report's per-pair errors as a matrix, ``match`` matches
-shapes from files, ``models`` lists the shipped models)."""
+shapes from files, ``models`` lists the shipped models, ``tables`` regenerates the results tables from the
+reports)."""
 import sys
 
 
@@ -12,9 +13,10 @@ def main(argv=None) -> int:
     commands = {"quickstart": "canon.quickstart", "train": "canon.train",
                 "evaluate": "canon.evaluate", "curves": "canon.curves",
                 "compare": "canon.compare", "pairs": "canon.pair_matrix",
-                "match": "canon.match_cli", "models": "canon.models"}
+                "match": "canon.match_cli", "models": "canon.models",
+                "tables": "canon.tables"}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: python -m canon {quickstart,train,evaluate,curves,compare,pairs,match,models} [--help]\n\n"
+        print("usage: python -m canon {quickstart,train,evaluate,curves,compare,pairs,match,models,tables} [--help]\n\n"
               "  quickstart  prepare synthetic humans, train the CPU preset, evaluate, report\n"
               "  train       train a model on a prepared dataset (python -m canon.train)\n"
               "  evaluate    score a checkpoint on a prepared dataset (python -m canon.evaluate)\n"
@@ -22,7 +24,8 @@ def main(argv=None) -> int:
               "  compare     PCK curves and numbers of several evaluation reports together\n"
               "  pairs       a report's per-pair errors as a source x target matrix\n"
               "  match       match two shapes (or lists of pairs): map, picture, HTML view\n"
-              "  models      the shipped models and their cards (--build regenerates them)")
+              "  models      the shipped models and their cards (--build regenerates them)\n"
+              "  tables      regenerate the results tables of the README and docs from the reports")
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     from importlib import import_module
 

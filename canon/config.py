@@ -105,6 +105,8 @@ class Config:
     val_every: int = 1000
     val_pairs: int = 20          # deterministic subset of the val split's pairs
     ckpt_every: int = 1000
+    snapshot_every: int = 0      # > 0: also keep RUN/stepN.pt every that many steps (for a
+                                 # choice of checkpoint on data the run does not validate on)
 
     def __post_init__(self):
         checks = [
@@ -128,6 +130,7 @@ class Config:
             (0 <= self.lr_min <= self.lr, "0 <= lr_min <= lr"),
             (0 <= self.ema_decay < 1, f"0 <= ema_decay < 1, got {self.ema_decay!r}"),
             (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
+            (self.snapshot_every >= 0, "snapshot_every >= 0"),
         ]
         for ok, msg in checks:
             if not ok:

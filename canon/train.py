@@ -15,7 +15,8 @@ weights of another run's checkpoint, e.g. to decay the rate of a run trained at 
 one; the architecture must match, and the checkpoints record where they started from.
 
 The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
-``best.pt`` (lowest validation error), ``log.csv`` (every term every ``log_every`` steps, and
+``best.pt`` (lowest validation error), ``stepN.pt`` every ``snapshot_every`` steps when that
+is > 0 (to choose a checkpoint on data the run does not validate on), ``log.csv`` (every term every ``log_every`` steps, and
 ``val_err`` at validation steps), ``train.log`` and, when ``torch.utils.tensorboard``
 imports, TensorBoard events. Checkpoints are written atomically and load with
 ``torch.load(weights_only=True)`` (:func:`canon.api.load_model`).
@@ -595,6 +596,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                                      dtype=torch.float64)
                 n_sum += 1
                 bar.update(1)
+                if rank == 0 and cfg.snapshot_every and step % cfg.snapshot_every == 0:
+                    state.save(out / f"step{step}.pt", step)
                 do_log = step % cfg.log_every == 0 or step == cfg.steps
                 do_val = step % cfg.val_every == 0 or step == cfg.steps
                 if not (do_log or do_val):

@@ -187,6 +187,26 @@ def test_cosine_run_logs_its_rate_and_resumes_exactly(tiny_dataset, tmp_path):
     assert rates[-1] == pytest.approx(1e-5)
 
 
+def test_snapshots_hold_the_weights_of_their_step(tiny_dataset, tmp_path):
+    data = str(tiny_dataset)
+    short = write_config(tmp_path, name="short", steps=2, ckpt_every=100)
+    snaps = write_config(tmp_path, name="snaps", steps=4, ckpt_every=100, snapshot_every=2)
+    assert main(["--config", short, "--data", data, "--out", str(tmp_path / "a"),
+                 "--no-progress"]) == 0
+    assert main(["--config", snaps, "--data", data, "--out", str(tmp_path / "b"),
+                 "--no-progress"]) == 0
+    b = tmp_path / "b"
+    assert sorted(p.name for p in b.glob("step*.pt")) == ["step2.pt", "step4.pt"]
+    assert read_checkpoint(b / "step2.pt")["step"] == 2
+    w2, wa, w4, wl = (weights(b / "step2.pt"), weights(tmp_path / "a" / "last.pt"),
+                      weights(b / "step4.pt"), weights(b / "last.pt"))
+    assert all(torch.equal(w2[k], wa[k]) for k in w2)      # the same run, stopped at step 2
+    assert all(torch.equal(w4[k], wl[k]) for k in w4)
+    assert not all(torch.equal(w2[k], w4[k]) for k in w2)
+    with pytest.raises(ConfigError, match="snapshot_every"):
+        config_from_dict({"name": "bad", "snapshot_every": -1})
+
+
 def test_init_starts_a_new_run_from_weights(tiny_dataset, tmp_path):
     cfg = write_config(tmp_path, steps=2)
     data = str(tiny_dataset)
