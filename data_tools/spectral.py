@@ -116,17 +116,22 @@ def zoomout(map_xy: np.ndarray, basis_x: SpectralBasis, basis_y: SpectralBasis, 
     """ZoomOut from X to Y over the spectral sizes ``sizes`` (increasing ints).
 
     map_xy: (n_x,) int64, values in [0, n_y) (checked by the caller); at each k the functional
-    map ``C = Phi_X[:, :k]^T M_X Phi_Y[map_xy, :k]`` (k, k) and the map it induces,
-    ``map_xy[i] = nearest(Phi_X[i, :k] C, Phi_Y[:, :k])``. nearest(A, B) -> (len(A),) int64,
-    the nearest row of B for each row of A (default :func:`nearest_rows`; canon passes its
-    exact :func:`canon.neighbors.nearest_neighbors`). Returns the refined map_xy.
+    map ``C = Phi_X[:, :k]^T M_X Phi_Y[map_xy, :k]`` (k, k; coefficients on Y -> X) and the
+    map it induces as in the ZoomOut paper (its eq. for T from C): the Dirac of each y_j
+    carried to X, ``Phi_Y[j, :k] C^T``, compared with X's Diracs,
+    ``map_xy[i] = nearest(Phi_X[i, :k], Phi_Y[:, :k] C^T)``. (The pull-back form
+    ``nearest(Phi_X C, Phi_Y)`` agrees for an orthogonal C but not for the shrunk C of a noisy
+    map: on 20 FAUST_r test pairs from the faust_r_full.pt maps it refined 4.39 to 3.68, this
+    form to 1.90.) nearest(A, B) -> (len(A),) int64, the nearest row of B for each row of A
+    (default :func:`nearest_rows`; canon passes its exact
+    :func:`canon.neighbors.nearest_neighbors`). Returns the refined map_xy.
     """
     nn = nearest_rows if nearest is None else nearest
     m = np.asarray(map_xy, np.int64)
     weighted_x = basis_x.evecs * basis_x.mass[:, None]          # M_X Phi_X, (n_x, k1)
     for k in sizes:
         C = weighted_x[:, :k].T @ basis_y.evecs[m, :k]          # (k, k): Y coeffs -> X coeffs
-        m = nn(basis_x.evecs[:, :k] @ C, basis_y.evecs[:, :k])
+        m = nn(basis_x.evecs[:, :k], basis_y.evecs[:, :k] @ C.T)
     return m
 
 

@@ -92,3 +92,24 @@ def test_match_with_zoomout_needs_faces(shape_pair):
         match(x.points, y.points, model, refine="zoomout")
     with pytest.raises(ValueError, match="'none' or 'zoomout'"):
         match(x.points, y.points, model, refine="icp")
+
+
+def test_each_step_compares_diracs_carried_by_the_map_as_in_the_zoomout_paper():
+    """One ZoomOut step from a many-to-one map, against a dense evaluation of its definition:
+    C = Phi_X^T M_X Phi_Y[map] (Y -> X coefficients), then map[i] = argmin_j
+    |Phi_X[i] - Phi_Y[j] C^T|. The pull-back form argmin_j |Phi_X[i] C - Phi_Y[j]| gives a
+    different map here (C is far from orthogonal), so the test tells the two apart."""
+    VX, F = _blob()
+    VY, _ = _blob(0.1)
+    rng = np.random.default_rng(3)
+    init = _noisy_map(VY, rng, k=12)
+    init[rng.random(len(init)) < 0.4] = init[0]          # collapse 40% onto one vertex
+    bx, by = spectral_basis(VX, F, 30), spectral_basis(VY, F, 30)
+    k = 20
+    out = zoomout(init, bx, by, (k, k, 1))
+    C = (bx.evecs[:, :k] * bx.mass[:, None]).T @ by.evecs[init, :k]
+    carried = by.evecs[:, :k] @ C.T
+    d = ((bx.evecs[:, None, :k] - carried[None]) ** 2).sum(-1)
+    assert np.array_equal(out, d.argmin(1))
+    pullback = ((bx.evecs[:, :k] @ C)[:, None] - by.evecs[None, :, :k]) ** 2
+    assert np.mean(pullback.sum(-1).argmin(1) != out) > 0.05
