@@ -21,6 +21,8 @@ setup(
         "libigl>=2.5",
         "pymeshlab>=2023.12",
         "potpourri3d>=1.0",
+        # point-cloud Laplace-Beltrami basis (ZoomOut on point clouds; data_tools.spectral)
+        "robust-laplacian>=1.0",
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "pyyaml>=6.0",

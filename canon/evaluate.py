@@ -4,7 +4,7 @@ Score a trained model (each shape embedded once, maps by nearest neighbours in t
 embedding at full resolution), or re-score maps saved earlier::
 
     python -m canon.evaluate --checkpoint CKPT --data DIR --out REPORT [--split test]
-        [--max-pairs N] [--save-maps FILE.npz] [--render]
+        [--max-pairs N] [--save-maps FILE.npz] [--render] [--html N]
     python -m canon.evaluate --maps FILE.npz --data DIR --out REPORT
 
 A dataset with pairing ``"target"`` and exact ground-truth side arrays (``prepare shrec16``)
@@ -529,7 +529,28 @@ def rescore_maps(data_dir, maps_npz, split: str = "test", max_pairs: int | None 
 
 # ----------------------------------------------------------------------------- report files
 
-def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "y") -> dict:
+def html_pairs(report: Report, n: int) -> list[tuple[str, str, str]]:
+    """The kept maps' pairs to show as HTML views: ``(source, target, label)`` for n pairs
+    evenly spaced in the ranking by mean error (``numpy.linspace(0, P - 1, n).round()`` of
+    the P ranked pairs, lowest error first): n = 1 the median, n = 2 the best and the worst,
+    n = 3 the best, the median and the worst. Pairs whose mean is NaN are not ranked."""
+    means = {(r.source, r.target): r.mean for r in report.results}
+    ranked = sorted((p for p in report.maps if np.isfinite(means.get(p, np.nan))),
+                    key=lambda p: (means[p], p))
+    if n < 1 or not ranked:
+        return []
+    P = len(ranked)
+    idx = [P // 2] if n == 1 else sorted(set(np.linspace(0, P - 1, min(n, P)).round().astype(int)))
+    out = []
+    for i in idx:
+        label = ("best" if i == 0 else "worst" if i == P - 1 else
+                 "median" if i == (P - 1) // 2 or i == P // 2 else f"rank {i + 1} of {P}")
+        out.append((*ranked[i], f"{label}, mean error {means[ranked[i]]:.2f}"))
+    return out
+
+
+def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "y",
+                 html: int = 0) -> dict:
     """Write the report folder; returns ``{kind: path}``.
 
     - ``pairs.csv``: source, target, class, mean, median, flip_mean_sym_err, flipped,
@@ -539,7 +560,11 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
     - ``pairs.png``: every pair's mean error as a source x target matrix (when the pairs
       involve 2 to :data:`MATRIX_MAX_SHAPES` shapes);
     - ``render.png`` when ``render`` > 0: that many of the kept maps as colour transfer
-      (needs ``dataset`` for the shapes).
+      (needs ``dataset`` for the shapes);
+    - ``views/SOURCE__TARGET.html`` when ``html`` > 0: that many of the kept maps as
+      self-contained rotatable 3D pages (:func:`canon.match_cli.write_html`, the view of
+      ``canon match --html``), chosen by :func:`html_pairs` (3: best, median, worst pair;
+      needs ``dataset``).
     """
     from . import plots
 
@@ -596,6 +621,18 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
             items, out / "render.png", up=up,
             title="target coloured by its coordinates, source by the colours pulled back "
                   "through the map")
+    if html > 0 and report.maps:
+        if dataset is None:
+            raise ValueError("HTML views need the dataset the maps were made on")
+        from .match_cli import shape_input, write_html
+
+        ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
+        for x, y, label in html_pairs(report, html):
+            sx, sy = ds.shape(x), ds.shape(y)
+            files[f"html {x}__{y}"] = write_html(
+                out / "views" / f"{pair_key(x, y)}.html", shape_input(x, sx.points, sx.faces),
+                shape_input(y, sy.points, sy.faces), report.maps[(x, y)],
+                f"{x} -> {y} ({label}; split {report.split})", up)
     return files
 
 
@@ -637,12 +674,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true",
                    help="write render.png: colour transfer through a few maps")
     p.add_argument("--render-pairs", type=int, default=4, help="pairs shown by --render")
+    p.add_argument("--html", type=int, default=0, metavar="N",
+                   help="write N self-contained rotatable 3D views of maps, "
+                        "REPORT/views/SOURCE__TARGET.html, evenly spaced in the ranking by "
+                        "mean error (3: the best, median and worst pair); keeps every map "
+                        "in memory")
     p.add_argument("--up", choices=("auto", "x", "y", "z"), default="auto",
-                   help="vertical axis of the shapes in --render (auto: the checkpoint's "
+                   help="vertical axis of the shapes in --render / --html (auto: the checkpoint's "
                         "training up axis, else y; FAUST_r: y, TOSCA_r: z)")
     p.add_argument("--refine", choices=("none", "zoomout"), default="none",
                    help="refine every map before scoring (zoomout: spectral upsampling, "
-                        "full meshes only; see canon.refine)")
+                        "full shapes, meshes or point clouds; see canon.refine)")
     p.add_argument("--zoomout", default="%d:%d:%d" % DEFAULT_SCHEDULE, metavar="K0:K1:STEP",
                    help="ZoomOut spectral sizes (default %(default)s)")
     p.add_argument("--rotate", choices=PERTURB_ROTATIONS, default="none",
@@ -671,6 +713,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _partial_argv(args) -> list[str]:
     """The ``canon.partial_eval`` command line for these parsed ``canon.evaluate`` args."""
+    if args.html:
+        raise ValueError("the partial protocol has no --html views; use --protocol samples")
     if args.refine != "none" or args.rotate != "none" or args.scale != "1:1":
         raise ValueError("the partial protocol has no --refine / --rotate / --scale; "
                          "use --protocol samples (needs geodesic matrices) or drop them")
@@ -741,7 +785,7 @@ def check_frame(model, ds, allow: bool = False) -> list[str]:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
-    keep = True if args.save_maps else (args.render_pairs if args.render else False)
+    keep = True if args.save_maps or args.html > 0 else (args.render_pairs if args.render else False)
     errors: tuple = (CacheError, ValueError, FileNotFoundError, KeyError)
     up = "y" if args.up == "auto" else args.up
     try:
@@ -787,7 +831,8 @@ def main(argv=None) -> int:
             report.meta["saved_maps"] = str(args.save_maps.resolve())
         report.meta["wall_time_with_loading_s"] = time.perf_counter() - t0
         files = write_report(report, args.out, dataset=ds,
-                             render=args.render_pairs if args.render else 0, up=up)
+                             render=args.render_pairs if args.render else 0, up=up,
+                             html=args.html)
     except errors as e:
         raise SystemExit(f"python -m canon.evaluate: error: {e}") from e
     print(report.table())

@@ -10,8 +10,10 @@
 
 Inputs: any mesh (OFF, PLY, OBJ) or point cloud (PLY without faces, XYZ/TXT/PTS) that
 :mod:`data_tools.io` reads. The map is nearest neighbours in the model's embedding space
-(:func:`canon.api.embed` + :func:`canon.neighbors.nearest_neighbors`), X -> Y
-(docs/conventions.md), optionally refined by ZoomOut (meshes). Written per pair: ``map.txt``
+(:func:`canon.api.embed` + the exact search of :func:`canon.neighbors.nearest_neighbors`,
+by :func:`nearest_neighbors_numpy` for small runs so that numba is not imported), X -> Y
+(docs/conventions.md), optionally refined by ZoomOut (meshes: cotangent Laplacian; point
+clouds: :func:`data_tools.spectral.cloud_basis`). Written per pair: ``map.txt``
 (one 0-based target vertex index per source vertex, line i = vertex i), ``map.npy`` (int64),
 ``match.png`` (the target coloured by its coordinates, the source by the colours pulled back
 through the map) and, with ``--html``, a self-contained rotatable 3D page.
@@ -29,8 +31,8 @@ What is done to the inputs before embedding (and undone on the map):
   than 1.5x off is reported. Models with ``normalize: unit`` need neither.
 
 Very large inputs: the embedding runs in chunks of :data:`canon.api.EMBED_CHUNK` points with
-the exact max-pool (:func:`canon.api.embed_chunked`), and the nearest-neighbour search keeps a
-few MiB of scratch, so memory stays O(n) (about 1.3 KB a point); time grows as n_x * n_y.
+the exact max-pool (:func:`canon.api.embed_chunked`), and the nearest-neighbour search keeps
+tens of MiB of scratch, so memory stays O(n) (about 1.3 KB a point); time grows as n_x * n_y.
 Nothing is subsampled for the map; pictures draw at most :data:`PICTURE_MAX` points.
 See docs/matching.md.
 """
@@ -53,6 +55,9 @@ from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh
 MIN_POINTS = 16
 #: pictures (PNG and HTML) draw at most this many points / faces of a shape
 PICTURE_MAX = 60_000
+#: a run's nearest-neighbour searches use NumPy up to this many distances in all (n_x * n_y
+#: summed over pairs; ~8 FAUST_r pairs), numba's faster kernel beyond (it costs an import)
+NUMPY_NN_WORK = 200_000_000
 SHAPE_FORMATS = tuple(sorted(set(MESH_FORMATS) | set(CLOUD_FORMATS)))
 AXES = "xyz"
 
@@ -126,6 +131,15 @@ class Input:
         return f"{self.path} ({kind}{'; ' + '; '.join(self.notes) if self.notes else ''})"
 
 
+def shape_input(name: str, V, F=None) -> Input:
+    """An :class:`Input` of arrays as they are (all points kept, no rotation or scaling): for
+    drawing a map between shapes that did not come through :func:`prepare_input`, e.g.
+    :func:`write_html` for the shapes of a prepared dataset (:mod:`canon.evaluate`)."""
+    V = np.asarray(V, np.float64)
+    F = None if F is None or len(F) == 0 else np.asarray(F, np.int64)
+    return Input(Path(name), name, V, F, np.arange(V.shape[0]), F, V.astype(np.float32))
+
+
 def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
                   rescale_to: float | None = None, reference_radius: float | None = None,
                   shape=None, check_topology: bool = True) -> Input:
@@ -178,14 +192,82 @@ def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
 def lift_map(map_kept: np.ndarray, x: Input, y: Input) -> np.ndarray:
     """A map between kept vertices -> the map on X's original vertices, into Y's original
     indices; dropped source vertices take the map of their nearest kept vertex."""
-    from .neighbors import nearest_neighbors
-
     out = np.empty(x.n, np.int64)
     out[x.keep] = y.keep[np.asarray(map_kept, np.int64)]
     if x.keep.size < x.n:
         dropped = np.setdiff1d(np.arange(x.n), x.keep)
-        near = nearest_neighbors(x.V[dropped], x.V[x.keep])
+        near = nearest_neighbors_numpy(x.V[dropped], x.V[x.keep])
         out[dropped] = out[x.keep[near]]
+    return out
+
+
+def nearest_neighbors_numpy(A, B, block_elements: int = 1 << 22) -> np.ndarray:
+    """Index of the nearest row of B for every row of A: exactly
+    :func:`canon.neighbors.nearest_neighbors` (the float64 argmin, ties to the lowest index
+    of B), by NumPy alone, so that a command-line run does not pay numba's import and
+    kernel-cache load (~1.5-4 s, more than the search itself; benchmarks/test_bench_match.py).
+
+    The same method: both sets centred on B's mean, scaled by a power of two and rounded to
+    float32; a float32 BLAS product ranks the candidates of row i (v_j = |b_j|^2 - 2 a.b_j
+    within the rounding bound 2 E_i of the smallest), which are re-ranked by their float64
+    squared distance on the original coordinates, summed in index order (most rows have
+    one candidate: those whose runner-up is within the bound are searched in full). A (n, k), B (m, k)
+    numpy arrays or torch tensors -> (n,) int64. Scratch: about ``block_elements`` float32
+    values (16 MiB) plus the candidates.
+    """
+    from .neighbors import _U32, _as_points
+
+    A = _as_points(A, "A")
+    B = _as_points(B, "B")
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
+    n, m, k = A.shape[0], B.shape[0], A.shape[1]
+    c = B.mean(axis=0, dtype=np.float64)
+    Ac, Bc = A - c, B - c
+    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
+    if scale > 0:
+        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
+        Ac, Bc = Ac * e, Bc * e
+    A32 = np.ascontiguousarray(Ac, dtype=np.float32)
+    B32 = np.ascontiguousarray(Bc, dtype=np.float32)
+    b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
+    an = np.sqrt(np.einsum("ij,ij->i", A32, A32, dtype=np.float64))
+    bmax = float(np.sqrt(b2.max(initial=0.0)))
+    tol = (4.0 * _U32 * (k + 8) * (an + bmax) ** 2).astype(np.float32)
+    A64, B64 = A.astype(np.float64, copy=False), B.astype(np.float64, copy=False)
+    BT = np.ascontiguousarray(B32.T)
+    r = max(64, block_elements // m)
+    rows, cols = [], []
+    for s in range(0, n, r):
+        v = A32[s:s + r] @ BT
+        v *= -2.0                      # exact; v = |b|^2 - 2 a.b (= b2 - (P + P) bit for bit)
+        v += b2
+        ii = np.arange(v.shape[0])
+        jmin = v.argmin(axis=1)
+        vmin = v[ii, jmin]
+        thr = vmin + tol[s:s + r]
+        v[ii, jmin] = np.inf           # the runner-up decides whether a row has other candidates
+        multi = np.flatnonzero(v.min(axis=1) <= thr)
+        v[ii, jmin] = vmin
+        single = np.ones(v.shape[0], bool)
+        single[multi] = False
+        rows.append(ii[single] + s)
+        cols.append(jmin[single])
+        if multi.size:
+            i, j = np.nonzero(v[multi] <= thr[multi, None])
+            rows.append(multi[i] + s)
+            cols.append(j)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    d = np.zeros(rows.size)
+    for j in range(k):                 # |a - b|^2 in float64, summed in index order
+        t = A64[rows, j] - B64[cols, j]
+        d += t * t
+    order = np.lexsort((cols, d, rows))
+    rows, cols = rows[order], cols[order]
+    first = np.ones(rows.size, bool)
+    first[1:] = rows[1:] != rows[:-1]
+    out = np.empty(n, np.int64)
+    out[rows[first]] = cols[first]
     return out
 
 
@@ -289,57 +371,114 @@ def _png_bytes(img: np.ndarray) -> bytes:
             + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
 
 
-_RASTER = None
+def _zbuffer_write(pix, depth, owner, colour, img, zbuf, zown):
+    """Draw fragments: pixel index ``pix`` into the flattened image, ``depth`` (larger is
+    nearer), ``owner`` (the face / point it comes from), ``colour`` (n, 3). A pixel shows its
+    nearest fragment, and among equally near ones that of the lowest owner, whatever the
+    order fragments come in (what drawing the owners one by one with a strict depth test
+    gives). zown (h, w) int64 keeps each pixel's owner."""
+    if pix.size == 0:
+        return
+    order = np.lexsort((owner, -depth, pix))
+    pix, depth, owner = pix[order], depth[order], owner[order]
+    first = np.ones(pix.size, bool)
+    first[1:] = pix[1:] != pix[:-1]
+    pix, depth, owner, colour = pix[first], depth[first], owner[first], colour[order[first]]
+    zf, of, imf = zbuf.reshape(-1), zown.reshape(-1), img.reshape(-1, 3)
+    win = (depth > zf[pix]) | ((depth == zf[pix]) & (owner < of[pix]))
+    zf[pix[win]] = depth[win]
+    of[pix[win]] = owner[win]
+    imf[pix[win]] = colour[win]
 
 
-def _raster_kernels():
-    """The numba z-buffer rasteriser (compiled once, cached on disk)."""
-    global _RASTER
-    if _RASTER is None:
-        import numba
+#: candidate pixels a rasterising step holds at once (~100 bytes each)
+RASTER_BATCH = 1 << 19
 
-        @numba.njit(cache=True)
-        def triangles(xy, z, faces, col, shade, img, zbuf):
-            h, w = zbuf.shape
-            for t in range(faces.shape[0]):
-                a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
-                ax, ay, bx, by, cx, cy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
-                area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-                if abs(area) < 1e-12:
-                    continue
-                x0 = max(int(min(ax, bx, cx)), 0)
-                x1 = min(int(max(ax, bx, cx)) + 1, w - 1)
-                y0 = max(int(min(ay, by, cy)), 0)
-                y1 = min(int(max(ay, by, cy)) + 1, h - 1)
-                for py in range(y0, y1 + 1):
-                    for px in range(x0, x1 + 1):
-                        fx, fy = px + 0.5, py + 0.5
-                        w0 = ((bx - fx) * (cy - fy) - (by - fy) * (cx - fx)) / area
-                        w1 = ((cx - fx) * (ay - fy) - (cy - fy) * (ax - fx)) / area
-                        w2 = 1.0 - w0 - w1
-                        if w0 < -1e-6 or w1 < -1e-6 or w2 < -1e-6:
-                            continue
-                        d = w0 * z[a] + w1 * z[b] + w2 * z[c]
-                        if d > zbuf[py, px]:
-                            zbuf[py, px] = d
-                            for k in range(3):
-                                v = shade[t] * (w0 * col[a, k] + w1 * col[b, k] + w2 * col[c, k])
-                                img[py, px, k] = min(max(v, 0.0), 1.0)
 
-        @numba.njit(cache=True)
-        def points(xy, z, col, r, img, zbuf):
-            h, w = zbuf.shape
-            for i in range(xy.shape[0]):
-                cx, cy = int(xy[i, 0]), int(xy[i, 1])
-                for py in range(max(cy - r, 0), min(cy + r, h - 1) + 1):
-                    for px in range(max(cx - r, 0), min(cx + r, w - 1) + 1):
-                        if z[i] > zbuf[py, px]:
-                            zbuf[py, px] = z[i]
-                            for k in range(3):
-                                img[py, px, k] = col[i, k]
+def _boxes(lo_x, hi_x, lo_y, hi_y, w, h):
+    """The pixels whose centres can lie in [lo_x, hi_x] x [lo_y, hi_y] (pixel p's centre is
+    p + 0.5), clipped to the image: inclusive int bounds (x0, x1, y0, y1), x1 < x0 or
+    y1 < y0 when none; with a margin of 0.01 pixel for the barycentric tolerance."""
+    x0 = np.maximum(np.ceil(lo_x - 0.51), 0).astype(np.int64)
+    x1 = np.minimum(np.floor(hi_x - 0.49), w - 1).astype(np.int64)
+    y0 = np.maximum(np.ceil(lo_y - 0.51), 0).astype(np.int64)
+    y1 = np.minimum(np.floor(hi_y - 0.49), h - 1).astype(np.int64)
+    return x0, x1, y0, y1
 
-        _RASTER = (triangles, points)
-    return _RASTER
+
+def _box_batches(x0, x1, y0, y1):
+    """Group boxes by size, width and height each exact up to 16 pixels and rounded up to a
+    power of two above, in batches of about :data:`RASTER_BATCH` pixels: yields
+    (indices, ox (1, 1, W), oy (1, H, 1)), the offsets of a W x H box."""
+    live = np.flatnonzero((x1 >= x0) & (y1 >= y0))
+
+    def rounded(n):
+        return np.where(n <= 16, n, 1 << np.ceil(np.log2(np.maximum(n, 1))).astype(np.int64))
+
+    bw, bh = rounded(x1[live] - x0[live] + 1), rounded(y1[live] - y0[live] + 1)
+    key = bw * (1 << 32) + bh
+    order = np.argsort(key, kind="stable")
+    keys, starts = np.unique(key[order], return_index=True)
+    for kv, s0, s1 in zip(keys, starts, np.r_[starts[1:], order.size]):
+        W, H = int(kv >> 32), int(kv & 0xFFFFFFFF)
+        idx = live[order[s0:s1]]
+        step = max(1, RASTER_BATCH // (W * H))
+        for s in range(0, idx.size, step):
+            yield idx[s:s + step], np.arange(W)[None, None, :], np.arange(H)[None, :, None]
+
+
+def _raster_triangles(xy, z, faces, col, shade, img, zbuf):
+    """Z-buffered triangles with interpolated vertex colours times a per-face shade, in
+    NumPy: the pixel centres of each face's bounding box are tested by their barycentric
+    coordinates, faces grouped by box size. Writes img (h, w, 3) float64 in [0, 1] and zbuf
+    (h, w); a pixel covered by several faces at the same depth shows the first face."""
+    h, w = zbuf.shape
+    zown = np.full((h, w), np.iinfo(np.int64).max)
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    ax, ay, bx, by, cx, cy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    x0, x1, y0, y1 = _boxes(np.minimum(np.minimum(ax, bx), cx), np.maximum(np.maximum(ax, bx), cx),
+                            np.minimum(np.minimum(ay, by), cy), np.maximum(np.maximum(ay, by), cy),
+                            w, h)
+    x1 = np.where(np.abs(area) < 1e-12, x0 - 1, x1)       # degenerate faces draw nothing
+    for t, ox, oy in _box_batches(x0, x1, y0, y1):
+        px = x0[t, None, None] + ox                         # (T, 1, S)
+        py = y0[t, None, None] + oy                         # (T, S, 1)
+        fx, fy = px + 0.5, py + 0.5
+        A = area[t, None, None]
+        tax, tay, tbx, tby, tcx, tcy = (v[t, None, None] for v in (ax, ay, bx, by, cx, cy))
+        w0 = ((tbx - fx) * (tcy - fy) - (tby - fy) * (tcx - fx)) / A
+        w1 = ((tcx - fx) * (tay - fy) - (tcy - fy) * (tax - fx)) / A
+        w2 = 1.0 - w0 - w1
+        ok = ((w0 >= -1e-6) & (w1 >= -1e-6) & (w2 >= -1e-6)
+              & (px <= x1[t, None, None]) & (py <= y1[t, None, None]))
+        ti, iy, ix = np.nonzero(ok)
+        f = t[ti]
+        w0, w1, w2 = w0[ti, iy, ix], w1[ti, iy, ix], w2[ti, iy, ix]
+        fa, fb, fc = a[f], b[f], c[f]
+        depth = w0 * z[fa] + w1 * z[fb] + w2 * z[fc]
+        colour = np.clip(shade[f, None] * (w0[:, None] * col[fa] + w1[:, None] * col[fb]
+                                           + w2[:, None] * col[fc]), 0.0, 1.0)
+        pix = (y0[f] + iy) * w + x0[f] + ix
+        _zbuffer_write(pix, depth, f, colour, img, zbuf, zown)
+
+
+def _raster_points(xy, z, col, r, img, zbuf):
+    """Z-buffered square dots of (2r + 1) pixels a side, one colour each (NumPy); a pixel
+    covered by several dots at the same depth shows the first."""
+    h, w = zbuf.shape
+    zown = np.full((h, w), np.iinfo(np.int64).max)
+    cx, cy = xy[:, 0].astype(np.int64), xy[:, 1].astype(np.int64)   # truncation, as int()
+    side = 2 * r + 1
+    off = np.arange(-r, r + 1)
+    step = max(1, RASTER_BATCH // (side * side))
+    for s in range(0, xy.shape[0], step):
+        i = np.arange(s, min(s + step, xy.shape[0]))
+        px = cx[i, None, None] + off[None, None, :]
+        py = cy[i, None, None] + off[None, :, None]
+        ii, iy, ix = np.nonzero((px >= 0) & (px < w) & (py >= 0) & (py < h))
+        p = i[ii]
+        _zbuffer_write((cy[p] + off[iy]) * w + cx[p] + off[ix], z[p], p, col[p], img, zbuf, zown)
 
 
 def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=None,
@@ -365,7 +504,6 @@ def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=Non
                    h / 2 - scale * (v - (v.max() + v.min()) / 2)], 1)
     img = np.ones((h, w, 3))
     zbuf = np.full((h, w), -np.inf)
-    tri, pts = _raster_kernels()
     col = np.ascontiguousarray(colors, np.float64)
     if faces is not None and len(faces):
         f = np.ascontiguousarray(faces, np.int64)
@@ -375,10 +513,10 @@ def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=Non
         light = cam + 0.4 * right + 0.3 * upv
         light /= np.linalg.norm(light)
         shade = 0.45 + 0.55 * np.abs(nrm @ light)
-        tri(xy, z, f, col, shade, img, zbuf)
+        _raster_triangles(xy, z, f, col, shade, img, zbuf)
     else:
         r = max(1, int(round(0.6 * np.sqrt(w * h / max(len(q), 1)) / 4)))
-        pts(xy, z, col, min(r, 4), img, zbuf)
+        _raster_points(xy, z, col, min(r, 4), img, zbuf)
     return (img * 255 + 0.5).astype(np.uint8)
 
 
@@ -482,6 +620,7 @@ for(const id of ["c0","c1"]){
 window.addEventListener("resize",drawAll);
 drawAll();
 document.title=document.title+" (drawn)";
+console.log("canon view drawn: "+shapes.map(s=>s.label+" "+s.p.length/3).join(", "));
 </script></body></html>
 """
 
@@ -553,11 +692,14 @@ class Matcher:
         if refine not in ("none", "zoomout"):
             raise MatchError(f"--refine must be none or zoomout, got {refine!r}")
         self.refine = refine
-        from .refine import DEFAULT_SCHEDULE, _check_schedule
+        self.schedule = None            # (k0, k1, step) of ZoomOut; canon.refine only if used
+        if refine == "zoomout" or schedule is not None:
+            from .refine import DEFAULT_SCHEDULE, _check_schedule
 
-        self.schedule = _check_schedule(schedule or DEFAULT_SCHEDULE)
+            self.schedule = _check_schedule(schedule or DEFAULT_SCHEDULE)
         self.shapes: dict[Path, Input] = {}
         self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0}
+        self._nn_work = 0
 
     def _reference_radius(self):
         from . import models
@@ -594,10 +736,7 @@ class Matcher:
         return self.shapes[key]
 
     def _basis(self, s: Input):
-        if s.basis is None:
-            if s.Fk is None:
-                raise MatchError(f"{s.path}: --refine zoomout needs a triangle mesh; this is a "
-                                 "point cloud (ZoomOut on point clouds is not implemented)")
+        if s.basis is None:       # a mesh's cotangent basis, or a point cloud's (no faces)
             from .refine import spectral_basis
 
             try:
@@ -606,12 +745,21 @@ class Matcher:
                 raise MatchError(f"{s.path}: {e}") from None
         return s.basis
 
+    def _nearest(self, A, B) -> np.ndarray:
+        """Nearest neighbours, the same map either way: NumPy while this run's searches
+        total at most :data:`NUMPY_NN_WORK` distance entries, numba's kernel after that
+        (its import and cache load, ~1.5-4 s, then pay off) or if numba is loaded already."""
+        self._nn_work += A.shape[0] * B.shape[0]
+        if self._nn_work > NUMPY_NN_WORK or "numba" in sys.modules:
+            from .neighbors import nearest_neighbors
+
+            return nearest_neighbors(A, B)
+        return nearest_neighbors_numpy(A, B)
+
     def match(self, x: Input, y: Input) -> np.ndarray:
         """map_xy (n_x,) int64 over X's original vertices, into Y's (kept) vertices."""
-        from .neighbors import nearest_neighbors
-
         t = time.perf_counter()
-        m = nearest_neighbors(x.phi, y.phi)
+        m = self._nearest(x.phi, y.phi)
         self.times["match"] += time.perf_counter() - t
         if self.refine == "zoomout":
             t = time.perf_counter()
@@ -649,7 +797,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a shipped model name (python -m canon models) or a checkpoint path "
                          "(default faust_r)")
     ap.add_argument("--refine", choices=("none", "zoomout"), default="none",
-                    help="zoomout: ZoomOut refinement (meshes only)")
+                    help="zoomout: ZoomOut refinement (a mesh's cotangent Laplace-Beltrami "
+                         "basis, a point cloud's robust_laplacian one)")
     ap.add_argument("--schedule", help="ZoomOut K0:K1:STEP (default 20:100:10)")
     ap.add_argument("--up", choices=tuple(AXES), default=None,
                     help="the inputs' up axis (default: the model's, y); rotated onto the model's")
@@ -698,10 +847,13 @@ def run(args) -> dict:
         print(f"map: nearest neighbours in embedding space + ZoomOut k = {k0}..{k1} step {step}")
     else:
         print("map: nearest neighbours in embedding space")
-    from tqdm.auto import tqdm
+    progress = pairs
+    if not single:                      # one pair: no bar, and no tqdm import
+        from tqdm.auto import tqdm
 
+        progress = tqdm(pairs, desc="match", unit="pair", file=sys.stderr)
     rows, t_pic = [], 0.0
-    for src, tgt in tqdm(pairs, desc="match", unit="pair", disable=single, file=sys.stderr):
+    for src, tgt in progress:
         x, y = matcher.shape(src, names[src]), matcher.shape(tgt, names[tgt])
         map_xy = matcher.match(x, y)
         folder = out if single else out / f"{x.name}__{y.name}"

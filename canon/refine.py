@@ -1,4 +1,4 @@
-"""Optional test-time refinement of a pointwise map between two full meshes: ZoomOut.
+"""Optional test-time refinement of a pointwise map between two full shapes: ZoomOut.
 
 The paper's map is the nearest neighbour in the learned embedding (:func:`canon.api.match`).
 Users of learned matchers usually also want it refined; ZoomOut (Melzi, Ren, Rodolà, Sharma,
@@ -14,10 +14,12 @@ alternates, for a growing spectral size k:
 
 Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (docs/conventions.md).
 
-It needs both shapes as meshes (cotangent Laplacian and Voronoi mass matrix from libigl, via
-:func:`data_tools.spectral.laplace_beltrami`; the basis and the ZoomOut loop live in
-:mod:`data_tools.spectral`, shared with the intrinsic symmetry; this module checks the user's
-input and caches bases) and is meant for full shapes: on a partial
+Each shape needs a Laplace–Beltrami basis: a mesh's from its cotangent Laplacian and Voronoi
+mass matrix (libigl, :func:`data_tools.spectral.laplace_beltrami`), a point cloud's from the
+``robust_laplacian`` point-cloud Laplacian (:func:`data_tools.spectral.cloud_basis`); a mesh
+may be matched to a cloud. The bases and the ZoomOut loop live in :mod:`data_tools.spectral`,
+shared with the intrinsic symmetry; this module checks the user's input and caches bases. It
+is meant for full shapes: on a partial
 shape the Laplacian spectrum no longer corresponds to the full one's. It keeps a symmetric
 flip a flip: it fixes local errors, not the global ambiguity the symmetry losses address.
 Reports say when it was used ("map" in ``summary.json``).
@@ -26,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_tools.spectral import SpectralBasis, mesh_basis
+from data_tools.spectral import CLOUD_NEIGHBORS, SpectralBasis, cloud_basis, mesh_basis
 from data_tools.spectral import zoomout as _spectral_zoomout
 
 __all__ = ["DEFAULT_SCHEDULE", "SpectralBasis", "spectral_basis", "parse_schedule", "zoomout",
@@ -39,18 +41,24 @@ __all__ = ["DEFAULT_SCHEDULE", "SpectralBasis", "spectral_basis", "parse_schedul
 DEFAULT_SCHEDULE = (20, 100, 10)
 
 
-def spectral_basis(points: np.ndarray, faces: np.ndarray, k: int = 100) -> SpectralBasis:
-    """Laplace–Beltrami basis of a triangle mesh. points (n, 3), faces (m, 3) -> k eigenpairs.
+def spectral_basis(points: np.ndarray, faces: np.ndarray | None = None,
+                   k: int = 100) -> SpectralBasis:
+    """Laplace–Beltrami basis of a shape: points (n, 3), faces (m, 3) or None -> its first k
+    eigenpairs. With faces: the mesh's cotangent basis; without (None or no rows): the point
+    cloud's (:func:`data_tools.spectral.cloud_basis`).
 
-    Raises ValueError for a point cloud (no faces), a mesh with fewer than k + 2 vertices, or
-    non-finite coordinates.
+    Raises ValueError for too few points (k + 2; a cloud also needs more than
+    :data:`data_tools.spectral.CLOUD_NEIGHBORS`) or non-finite coordinates.
     """
     V = np.asarray(points, dtype=np.float64)
-    if faces is None or len(faces) == 0:
-        raise ValueError("ZoomOut refinement needs a triangle mesh; this shape has no faces")
-    F = np.asarray(faces, dtype=np.int64)
     if V.ndim != 2 or V.shape[1] != 3 or not np.isfinite(V).all():
         raise ValueError(f"points must be finite (n, 3), got shape {V.shape}")
+    if faces is None or len(faces) == 0:
+        if V.shape[0] < max(k + 2, CLOUD_NEIGHBORS + 1):
+            raise ValueError(f"a {V.shape[0]}-point cloud has too few points for a "
+                             f"{k}-function spectral basis (needs {max(k + 2, CLOUD_NEIGHBORS + 1)})")
+        return cloud_basis(V, k)
+    F = np.asarray(faces, dtype=np.int64)
     if V.shape[0] < k + 2:
         raise ValueError(f"a {V.shape[0]}-vertex mesh has too few vertices for a "
                          f"{k}-function spectral basis")
@@ -101,7 +109,8 @@ def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
 class ZoomOutRefiner:
     """ZoomOut with each shape's basis computed once: ``refiner(x, y, map_xy) -> map_xy``.
 
-    x, y: :class:`data_tools.shape.Shape` (meshes); bases are cached by shape name, so an
+    x, y: :class:`data_tools.shape.Shape` (meshes, or point clouds with ``faces`` None: their
+    basis is the point-cloud one); bases are cached by shape name, so an
     evaluation over all pairs of a split solves one eigenproblem per shape.
     """
 
@@ -111,7 +120,8 @@ class ZoomOutRefiner:
 
     def describe(self) -> str:
         k0, k1, step = self.schedule
-        return f"ZoomOut refinement, k = {k0}..{k1} step {step} (Laplace-Beltrami, cotangent)"
+        return (f"ZoomOut refinement, k = {k0}..{k1} step {step} (Laplace-Beltrami: cotangent "
+                "on meshes, robust_laplacian on point clouds)")
 
     def basis(self, shape) -> SpectralBasis:
         if shape.name not in self._bases:

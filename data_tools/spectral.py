@@ -1,11 +1,17 @@
-"""Spectral geometry of triangle meshes: the Laplace-Beltrami basis, heat and wave kernel
-signatures, and ZoomOut, shared by the intrinsic symmetry (:mod:`data_tools.symmetry.intrinsic`)
-and the test-time refinement (:mod:`canon.refine`).
+"""Spectral geometry of triangle meshes and point clouds: the Laplace-Beltrami basis, heat and
+wave kernel signatures, and ZoomOut, shared by the intrinsic symmetry
+(:mod:`data_tools.symmetry.intrinsic`) and the test-time refinement (:mod:`canon.refine`).
 
 - :func:`laplace_beltrami`: the first k eigenpairs of the cotangent Laplacian (libigl
   cotmatrix / Voronoi massmatrix, scipy ``eigsh`` shift-invert); :func:`mesh_basis` wraps them
-  as a :class:`SpectralBasis`. Meshes only: a point-cloud Laplacian is not implemented here
-  (none of the project's callers needs one; ZoomOut refuses point clouds).
+  as a :class:`SpectralBasis`.
+- :func:`cloud_laplacian`: the Laplacian and lumped mass of a point cloud (no faces), by the
+  ``robust_laplacian`` package (Sharp & Crane, "A Laplacian for nonmanifold triangle meshes",
+  SGP 2020: the tufted intrinsic Delaunay Laplacian of a local triangulation of each point's
+  k nearest neighbours), the same operator a mesh's cotangent Laplacian approximates and in
+  the same convention (``L`` positive semi-definite, ``M`` diagonal areas, so eigenvalues
+  agree with a mesh's of the same surface); :func:`cloud_basis` its first k eigenpairs.
+  :func:`shape_basis` picks the mesh or the cloud basis.
 - :func:`hks`, :func:`wks`: heat / wave kernel signatures from an eigenbasis, functions every
   intrinsic isometry preserves.
 - :func:`zoomout`: ZoomOut between two shapes (Melzi et al. 2019): a pointwise map refined by
@@ -23,16 +29,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SpectralBasis", "laplace_beltrami", "mesh_basis", "hks", "wks", "zoomout",
-           "self_zoomout", "project_involution", "nearest_rows"]
+__all__ = ["SpectralBasis", "laplace_beltrami", "mesh_basis", "cloud_laplacian", "cloud_basis",
+           "shape_basis", "hks", "wks", "zoomout", "self_zoomout", "project_involution",
+           "nearest_rows"]
+
+#: neighbours of each point in :func:`cloud_laplacian`'s local triangulations (the package's
+#: default; 30 is robust to uneven sampling on FAUST_r-like clouds of ~5000 points)
+CLOUD_NEIGHBORS = 30
 
 
 @dataclass(frozen=True)
 class SpectralBasis:
-    """The first k eigenpairs of one mesh's Laplace–Beltrami operator.
+    """The first k eigenpairs of one shape's Laplace–Beltrami operator (mesh or point cloud).
 
     evecs (n, k) float64, M-orthonormal (``evecs.T @ diag(mass) @ evecs = I``); evals (k,)
-    ascending; mass (n,) float64, the diagonal (Voronoi) mass matrix.
+    ascending; mass (n,) float64, the diagonal mass matrix (a mesh's Voronoi areas, a
+    cloud's lumped areas).
     """
 
     evals: np.ndarray
@@ -48,6 +60,19 @@ class SpectralBasis:
         return self.evecs.shape[1]
 
 
+def _eigenpairs(L, M, k: int):
+    """First k eigenpairs of ``L phi = lambda M phi`` (L, M sparse (n, n), L positive
+    semi-definite): ``(evals (k,) ascending, clipped at 0, evecs (n, k) M-orthonormal)``,
+    shift-invert Lanczos just below 0."""
+    from scipy.sparse.linalg import eigsh
+
+    n = L.shape[0]
+    k = min(k, n - 2)
+    evals, evecs = eigsh(L, k, M, sigma=-1e-8, which="LM", v0=np.ones(n))
+    order = np.argsort(evals)
+    return np.maximum(evals[order], 0.0), evecs[:, order]
+
+
 def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
     """First k eigenpairs of the cotangent Laplacian: ``L phi = lambda M phi``.
 
@@ -55,14 +80,11 @@ def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
     M (n, n) sparse Voronoi mass matrix)``, eigenvalues ascending (shift-invert Lanczos).
     """
     import igl
-    from scipy.sparse.linalg import eigsh
 
     L = -igl.cotmatrix(V, F)
     M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
-    k = min(k, len(V) - 2)
-    evals, evecs = eigsh(L, k, M, sigma=-1e-8, which="LM", v0=np.ones(len(V)))
-    order = np.argsort(evals)
-    return np.maximum(evals[order], 0.0), evecs[:, order], M
+    evals, evecs = _eigenpairs(L, M, k)
+    return evals, evecs, M
 
 
 def mesh_basis(V: np.ndarray, F: np.ndarray, k: int) -> SpectralBasis:
@@ -70,6 +92,34 @@ def mesh_basis(V: np.ndarray, F: np.ndarray, k: int) -> SpectralBasis:
     :func:`canon.refine.spectral_basis` for the checked, user-facing version)."""
     evals, evecs, M = laplace_beltrami(V, F, k)
     return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
+
+
+def cloud_laplacian(P: np.ndarray, n_neighbors: int = CLOUD_NEIGHBORS):
+    """Laplacian of a point cloud P (n, 3): ``(L (n, n) sparse, positive semi-definite,
+    M (n, n) sparse diagonal lumped areas)``, computed by ``robust_laplacian``
+    (``point_cloud_laplacian``, its default mollification) from each point's ``n_neighbors``
+    nearest neighbours. Needs no faces and downloads nothing."""
+    import robust_laplacian
+
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    L, M = robust_laplacian.point_cloud_laplacian(P, n_neighbors=int(n_neighbors))
+    return L.tocsc(), M.tocsc()
+
+
+def cloud_basis(P: np.ndarray, k: int, n_neighbors: int = CLOUD_NEIGHBORS) -> SpectralBasis:
+    """First k eigenpairs of :func:`cloud_laplacian` as a :class:`SpectralBasis` (no input
+    checks: see :func:`canon.refine.spectral_basis`)."""
+    L, M = cloud_laplacian(P, n_neighbors)
+    evals, evecs = _eigenpairs(L, M, k)
+    return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
+
+
+def shape_basis(V: np.ndarray, F: np.ndarray | None, k: int) -> SpectralBasis:
+    """The mesh basis (:func:`mesh_basis`) when there are faces, else the point-cloud basis
+    (:func:`cloud_basis`)."""
+    if F is None or len(F) == 0:
+        return cloud_basis(V, k)
+    return mesh_basis(V, F, k)
 
 
 def hks(evals: np.ndarray, evecs: np.ndarray, n: int) -> np.ndarray:

@@ -112,15 +112,106 @@ def test_point_cloud_input_and_zoomout(pair, tmp_path, model, capsys):
     rc, _, _ = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pc", "--html", "v.html"], capsys)
     assert rc == 0
     np.testing.assert_array_equal(np.load(tmp_path / "pc" / "map.npy"), canon.match(Vx, Vy, model))
-    rc, _, err = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pcz", "--refine", "zoomout"],
-                     capsys)
-    assert rc == 2 and "b.xyz" in err and "point cloud" in err
+    # a point cloud is refined in its own (robust_laplacian) basis, the mesh in its cotangent one
+    rc, _, err = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pcz", "--refine", "zoomout",
+                      "--schedule", "5:30:5", "--no-picture"], capsys)
+    assert rc == 0, err
+    from canon.refine import spectral_basis, zoomout
+
+    ref = zoomout(canon.match(Vx, Vy, model), spectral_basis(Vx, Fx, 30),
+                  spectral_basis(Vy, None, 30), (5, 30, 5))
+    np.testing.assert_array_equal(np.load(tmp_path / "pcz" / "map.npy"), ref)
+    mesh_ref = canon.match(Vx, Vy, model, refine="zoomout", faces_x=Fx, faces_y=Fy,
+                           schedule=(5, 30, 5))
+    assert not np.array_equal(ref, mesh_ref)        # the cloud's basis is not the mesh's
+    write_points(tmp_path / "small.xyz", Vy[:60])
+    rc, _, err = run([tmp_path / "small.xyz", a, "--out", tmp_path / "pcz2", "--refine",
+                      "zoomout", "--no-picture"], capsys)    # default k up to 100: too few points
+    assert rc == 2 and "small.xyz" in err and "too few points" in err
     # meshes: ZoomOut as canon.match does it (small schedule for the small mesh)
     rc, out, _ = run([a, b, "--out", tmp_path / "z", "--refine", "zoomout", "--schedule", "5:30:5",
                       "--no-picture"], capsys)
     assert rc == 0 and "ZoomOut" in out
     ref = canon.match(Vx, Vy, model, refine="zoomout", faces_x=Fx, faces_y=Fy, schedule=(5, 30, 5))
     np.testing.assert_array_equal(np.load(tmp_path / "z" / "map.npy"), ref)
+
+
+# ----------------------------------------------------------------------------- speed paths
+
+def test_numpy_nearest_neighbors_is_canon_nearest_neighbors():
+    import torch
+
+    from canon.neighbors import nearest_neighbors
+
+    rng = np.random.default_rng(0)
+    for n, m, k, dt in [(1500, 1200, 50, np.float32), (400, 700, 3, np.float64),
+                        (900, 300, 8, np.float32)]:
+        A = rng.standard_normal((n, k)).astype(dt)
+        B = rng.standard_normal((m, k)).astype(dt)
+        B[10] = B[3]                         # duplicate rows of B: ties go to the lower index
+        A[:5] = B[3]
+        A[5:10] = 1e6 + 1e-6 * A[5:10]       # far away, nearly equal distances
+        got = match_cli.nearest_neighbors_numpy(A, B, block_elements=1 << 16)  # several blocks
+        np.testing.assert_array_equal(got, nearest_neighbors(A, B))
+        assert (got[:5] == 3).all() and got.dtype == np.int64
+    A = rng.integers(0, 3, (800, 4)).astype(np.float32)   # a grid: many exact ties
+    B = rng.integers(0, 3, (600, 4)).astype(np.float32)
+    np.testing.assert_array_equal(match_cli.nearest_neighbors_numpy(A, B), nearest_neighbors(A, B))
+    np.testing.assert_array_equal(match_cli.nearest_neighbors_numpy(torch.from_numpy(A), B),
+                                  nearest_neighbors(A, B))
+    with pytest.raises(ValueError, match="differ in dimension"):
+        match_cli.nearest_neighbors_numpy(A, B[:, :3])
+
+
+def test_rasteriser_depth_order_and_coverage():
+    h, w = 20, 30
+    corners = np.array([[0, 0], [30, 0], [0, 20], [30, 20]], float)
+    xy = np.vstack([corners, corners[:3]])                # 4-6: copies of 0-2, in red
+    col = np.array([[0, 0, 1]] * 4 + [[1, 0, 0]] * 3, float)
+    z = np.array([0.0] * 4 + [1.0] * 3)                   # the red copy is nearer
+    near, far = [[4, 5, 6]], [[0, 1, 2], [1, 3, 2]]
+    py, px = np.mgrid[0:h, 0:w] + 0.5
+    upper_left = px / 30 + py / 20 <= 1 - 1e-6
+
+    def draw(faces, shade=None, depth=z):
+        img, zbuf = np.ones((h, w, 3)), np.full((h, w), -np.inf)
+        faces = np.array(faces, np.int64)
+        match_cli._raster_triangles(xy, depth, faces, col,
+                                    np.ones(len(faces)) if shade is None else np.array(shade),
+                                    img, zbuf)
+        return img, zbuf
+
+    img, zbuf = draw(far)
+    assert np.isfinite(zbuf).all() and np.allclose(img, [0, 0, 1])   # two faces tile the image
+    for faces in (near + far, far + near):                          # drawn first or last
+        img, _ = draw(faces)
+        assert np.allclose(img[upper_left], [1, 0, 0])                # the nearer face wins
+        assert np.allclose(img[~upper_left], [0, 0, 1])
+    img, _ = draw(near + near, shade=[0.5, 1.0])      # equal depth: the first face wins
+    assert np.allclose(img[upper_left], [0.5, 0, 0])
+    img, _ = draw(near + near, shade=[1.0, 0.5])
+    assert np.allclose(img[upper_left], [1, 0, 0])
+    # dots: 3 x 3 squares, the nearer on top, clipped at the image's edge
+    img, zbuf = np.ones((h, w, 3)), np.full((h, w), -np.inf)
+    match_cli._raster_points(np.array([[5.0, 5.0], [6.0, 5.0], [29.5, 19.5]]),
+                             np.array([0.0, 1.0, 0.0]),
+                             np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]], float), 1, img, zbuf)
+    assert (img[4:7, 5:8] == [0, 1, 0]).all() and (img[4:7, 4] == [1, 0, 0]).all()
+    assert (img[18:20, 28:30] == [0, 0, 1]).all()
+    assert np.isfinite(zbuf).sum() == 9 + 3 + 4
+
+
+def test_a_cli_run_imports_neither_numba_nor_scipy(pair, tmp_path):
+    a, b, _, _ = pair
+    code = ("import sys\nfrom canon import match_cli\n"
+            f"assert match_cli.main([{str(a)!r}, {str(b)!r}, '--out', {str(tmp_path / 'm')!r}, "
+            "'--html', 'v.html']) == 0\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'scipy', "
+            "'matplotlib', 'llvmlite', 'igl'}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
+                         check=True)
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
+    assert (tmp_path / "m" / "match.png").stat().st_size > 1000
 
 
 @pytest.mark.parametrize("kind", ["empty", "nan", "small", "format", "missing", "flat"])

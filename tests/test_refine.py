@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from canon.refine import ZoomOutRefiner, parse_schedule, spectral_basis, zoomout
+from data_tools.spectral import cloud_basis, mesh_basis, shape_basis
 
 
 def _blob(deform: float = 0.0):
@@ -63,8 +64,8 @@ def test_bad_input():
         zoomout(np.zeros(len(V) - 1, np.int64), b, b, (10, 20, 5))
     with pytest.raises(ValueError, match="at least 30"):
         zoomout(np.arange(len(V)), b, b, (10, 30, 5))
-    with pytest.raises(ValueError, match="no faces"):
-        spectral_basis(V, np.zeros((0, 3), np.int64), 20)
+    with pytest.raises(ValueError, match="too few points"):
+        spectral_basis(V[:25], None, 20)        # a cloud: more than 30 neighbours needed
     with pytest.raises(ValueError, match="too few vertices"):
         spectral_basis(V[:4], F[:2], 20)
     with pytest.raises(ValueError, match="K0:K1:STEP"):
@@ -92,6 +93,72 @@ def test_match_with_zoomout_needs_faces(shape_pair):
         match(x.points, y.points, model, refine="zoomout")
     with pytest.raises(ValueError, match="'none' or 'zoomout'"):
         match(x.points, y.points, model, refine="icp")
+
+
+# ----------------------------------------------------------------------------- point clouds
+
+def _sphere_cloud(n, seed=0):
+    rng = np.random.default_rng(seed)
+    P = rng.standard_normal((n, 3))
+    return P / np.linalg.norm(P, axis=1, keepdims=True)
+
+
+def test_cloud_basis_of_a_random_sphere_has_the_closed_form_spectrum():
+    b = cloud_basis(_sphere_cloud(2000), 16)
+    exact = np.array([l * (l + 1) for l in range(4) for _ in range(2 * l + 1)], float)
+    assert b.evals[0] < 1e-6
+    rel = b.evals[1:] / exact[1:] - 1
+    assert np.abs(rel).max() < 0.08, rel              # 2, 6, 12 (x3, x5, x7) within 8%
+    # the multiplicities: a gap between the eigenvalue groups l = 1, 2, 3
+    assert b.evals[4] > 2.5 * b.evals[3] and b.evals[9] > 1.7 * b.evals[8]
+    assert abs(b.mass.sum() / (4 * np.pi) - 1) < 0.02  # lumped areas sum to the area
+    G = b.evecs.T @ (b.mass[:, None] * b.evecs)        # M-orthonormal
+    np.testing.assert_allclose(G, np.eye(16), atol=1e-8)
+
+
+def test_cloud_basis_agrees_with_the_mesh_basis_on_an_ellipsoid():
+    from data_tools.sources.toy import icosphere
+
+    V, F = icosphere(4)
+    V = V * np.array([1.0, 0.7, 0.5])                   # no closed form: compare with the mesh
+    mesh = mesh_basis(V, F, 20)
+    same = cloud_basis(V, 20)                           # the mesh's own vertices, no faces
+    assert np.abs(same.evals[1:] / mesh.evals[1:] - 1).max() < 0.01
+    idx = np.random.default_rng(1).choice(len(V), 1500, replace=False)
+    sub = cloud_basis(V[idx], 20)                       # an uneven subsample
+    assert np.abs(sub.evals[1:] / mesh.evals[1:] - 1).max() < 0.07
+    # the same functions: the first non-constant mode of the cloud is a mesh mode restricted
+    # to the cloud's points (|cosine| in the M inner product, mode 1 is simple here)
+    f, g = mesh.evecs[idx, 1], sub.evecs[:, 1]
+    cos = abs((f * sub.mass) @ g) / np.sqrt(((f * f) @ sub.mass) * ((g * g) @ sub.mass))
+    assert cos > 0.98, cos
+    assert shape_basis(V, None, 5).evals.shape == (5,)
+    np.testing.assert_allclose(shape_basis(V, F, 5).evals, mesh.evals[:5])
+
+
+@pytest.mark.parametrize("deform", [0.0, 0.1])
+def test_zoomout_on_point_clouds_fixes_local_errors(deform):
+    VX, _ = _blob()
+    VY, _ = _blob(deform)
+    rng = np.random.default_rng(0)
+    init = _noisy_map(VY, rng)                         # ground truth is the identity
+    bx, by = spectral_basis(VX, None, 40), spectral_basis(VY, None, 40)   # clouds: no faces
+    out = zoomout(init, bx, by, (10, 40, 2))
+    err0 = np.linalg.norm(VY[init] - VY, axis=1).mean()
+    err1 = np.linalg.norm(VY[out] - VY, axis=1).mean()
+    assert err1 < 0.5 * err0, (err0, err1)
+
+
+def test_refiner_uses_the_cloud_basis_for_a_shape_without_faces(shape_pair):
+    from dataclasses import replace
+
+    x, y = shape_pair
+    cx = replace(x, faces=None)
+    ref = ZoomOutRefiner((10, 30, 10))
+    out = ref(cx, y, np.arange(x.n) % y.n)
+    assert out.shape == (x.n,) and out.min() >= 0 and out.max() < y.n
+    np.testing.assert_allclose(ref._bases[cx.name].evals, cloud_basis(x.points, 30).evals)
+    assert "point clouds" in ref.describe()
 
 
 def test_each_step_compares_diracs_carried_by_the_map_as_in_the_zoomout_paper():
