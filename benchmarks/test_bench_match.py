@@ -1,0 +1,182 @@
+"""python -m canon match: the NumPy paths that replaced numba in a command-line run, against
+the numba paths they replaced, results asserted identical.
+
+    PYTHONPATH=. pytest benchmarks/test_bench_match.py --benchmark-group-by=group \
+        --benchmark-columns=min,mean,rounds
+
+- nearest neighbours of two FAUST_r-sized embeddings (5000 x 5000, k = 50) in a *fresh
+  process*, as one ``canon match`` run meets them: numba (import, kernel-cache load, search)
+  vs :func:`canon.match_cli.nearest_neighbors_numpy` (NumPy only); and the same searches
+  warm, in this process, where numba's kernel is the faster one;
+- match.png's rasteriser on a FAUST_r-like mesh (an ellipsoid, 10k faces) in a fresh process:
+  the numba z-buffer (import, cache load, draw) vs the NumPy one.
+
+``extra_info`` records ``loadavg_1min`` (the machine is shared); compare the two rows of a
+group (the ratio), not absolute times.
+"""
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+N, M, K = 5000, 5001, 50
+NN_GROUP = f"match: nearest neighbours {N}x{M} k={K}"
+
+
+@pytest.fixture(scope="module")
+def embeddings(tmp_path_factory):
+    """Two FAUST_r-sized embeddings (random, seeded) saved for the fresh processes."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((N, K)).astype(np.float32)
+    B = rng.standard_normal((M, K)).astype(np.float32)
+    root = tmp_path_factory.mktemp("emb")
+    np.save(root / "A.npy", A)
+    np.save(root / "B.npy", B)
+    return root, A, B
+
+
+_NN_CODE = {
+    "numba": "from canon.neighbors import nearest_neighbors as nn",
+    "numpy": "from canon.match_cli import nearest_neighbors_numpy as nn",
+}
+
+
+def _fresh(code: str) -> None:
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO,
+                   env={**os.environ, "PYTHONPATH": str(REPO)})
+
+
+def _record(benchmark, group, fn, rounds):
+    benchmark.group = group
+    benchmark.extra_info["loadavg_1min"] = os.getloadavg()[0]
+    return benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=1)
+
+
+@pytest.mark.parametrize("path", ["numba", "numpy"])
+def test_nn_in_a_fresh_process(benchmark, embeddings, path, tmp_path):
+    """What one ``canon match`` run pays for its search: import, (cache load,) search."""
+    root, A, B = embeddings
+    out = tmp_path / "out.npy"
+    code = (f"import numpy as np\n{_NN_CODE[path]}\n"
+            f"np.save({str(out)!r}, nn(np.load({str(root / 'A.npy')!r}), "
+            f"np.load({str(root / 'B.npy')!r})))")
+    _record(benchmark, NN_GROUP + ", fresh process (python + numpy start included)",
+            lambda: _fresh(code), rounds=3)
+    from canon.neighbors import nearest_neighbors
+
+    np.testing.assert_array_equal(np.load(out), nearest_neighbors(A, B))
+
+
+@pytest.mark.parametrize("path", ["numba", "numpy"])
+def test_nn_warm(benchmark, embeddings, path):
+    """The same searches in a process that has paid the imports (numba's kernel wins)."""
+    from canon.match_cli import nearest_neighbors_numpy
+    from canon.neighbors import nearest_neighbors
+
+    _, A, B = embeddings
+    fn = nearest_neighbors if path == "numba" else nearest_neighbors_numpy
+    got = _record(benchmark, NN_GROUP + ", warm", lambda: fn(A, B), rounds=5)
+    np.testing.assert_array_equal(got, nearest_neighbors(A, B))
+
+
+def _ellipsoid_mesh(n_lat=70, n_lon=72):
+    """A body-sized ellipsoid, about FAUST_r's size: 10k faces."""
+    th = np.linspace(0, np.pi, n_lat + 2)[1:-1]
+    ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    V = np.stack([0.25 * np.sin(T) * np.cos(P), 0.85 * np.cos(T) + 0.9,
+                  0.15 * np.sin(T) * np.sin(P)], -1).reshape(-1, 3)
+    F = []
+    for i in range(n_lat - 1):
+        for j in range(n_lon):
+            a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
+            F += [[a, a + n_lon, b + n_lon], [a, b + n_lon, b]]
+    return V, np.array(F, np.int64)
+
+
+_RASTER_CODE = {
+    "numba": ("from benchmarks.test_bench_match import numba_raster_kernels\n"
+              "from canon import match_cli\n"
+              "tri, pts = numba_raster_kernels()\n"
+              "match_cli._raster_triangles, match_cli._raster_points = tri, pts\n"),
+    "numpy": "from canon import match_cli\n",
+}
+
+
+@pytest.mark.parametrize("path", ["numba", "numpy"])
+def test_picture_in_a_fresh_process(benchmark, path, tmp_path):
+    """match.png's panel of a 10k-face mesh: the numba z-buffer (import, cache load, draw)
+    against the NumPy one; the two images are asserted identical."""
+    V, F = _ellipsoid_mesh()
+    np.save(tmp_path / "V.npy", V)
+    np.save(tmp_path / "F.npy", F)
+    out = tmp_path / "img.npy"
+    code = ("import numpy as np\n" + _RASTER_CODE[path]
+            + f"V, F = np.load({str(tmp_path / 'V.npy')!r}), np.load({str(tmp_path / 'F.npy')!r})\n"
+            + f"np.save({str(out)!r}, match_cli.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))")
+    _record(benchmark, "match: match.png panel, 10k faces, fresh process", lambda: _fresh(code),
+            rounds=3)
+    from canon import match_cli
+
+    img = np.load(out)
+    np.testing.assert_array_equal(img, match_cli.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))
+    assert (img < 250).any(-1).mean() > 0.2
+
+
+_RASTER = None
+
+
+def numba_raster_kernels():
+    """The numba z-buffer rasteriser canon.match_cli used before (kept here as the
+    reference: same pictures, bit for bit)."""
+    global _RASTER
+    if _RASTER is None:
+        import numba
+
+        @numba.njit(cache=True)
+        def triangles(xy, z, faces, col, shade, img, zbuf):
+            h, w = zbuf.shape
+            for t in range(faces.shape[0]):
+                a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+                ax, ay, bx, by, cx, cy = xy[a, 0], xy[a, 1], xy[b, 0], xy[b, 1], xy[c, 0], xy[c, 1]
+                area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+                if abs(area) < 1e-12:
+                    continue
+                x0 = max(int(min(ax, bx, cx)), 0)
+                x1 = min(int(max(ax, bx, cx)) + 1, w - 1)
+                y0 = max(int(min(ay, by, cy)), 0)
+                y1 = min(int(max(ay, by, cy)) + 1, h - 1)
+                for py in range(y0, y1 + 1):
+                    for px in range(x0, x1 + 1):
+                        fx, fy = px + 0.5, py + 0.5
+                        w0 = ((bx - fx) * (cy - fy) - (by - fy) * (cx - fx)) / area
+                        w1 = ((cx - fx) * (ay - fy) - (cy - fy) * (ax - fx)) / area
+                        w2 = 1.0 - w0 - w1
+                        if w0 < -1e-6 or w1 < -1e-6 or w2 < -1e-6:
+                            continue
+                        d = w0 * z[a] + w1 * z[b] + w2 * z[c]
+                        if d > zbuf[py, px]:
+                            zbuf[py, px] = d
+                            for k in range(3):
+                                v = shade[t] * (w0 * col[a, k] + w1 * col[b, k] + w2 * col[c, k])
+                                img[py, px, k] = min(max(v, 0.0), 1.0)
+
+        @numba.njit(cache=True)
+        def points(xy, z, col, r, img, zbuf):
+            h, w = zbuf.shape
+            for i in range(xy.shape[0]):
+                cx, cy = int(xy[i, 0]), int(xy[i, 1])
+                for py in range(max(cy - r, 0), min(cy + r, h - 1) + 1):
+                    for px in range(max(cx - r, 0), min(cx + r, w - 1) + 1):
+                        if z[i] > zbuf[py, px]:
+                            zbuf[py, px] = z[i]
+                            for k in range(3):
+                                img[py, px, k] = col[i, k]
+
+        _RASTER = (triangles, points)
+    return _RASTER
