@@ -15,16 +15,16 @@ reports:
     data: faust_r_exact
     args: --checkpoint checkpoints/faust_r_full.pt
   faust_r_full_zoomout:
-    path: docs/results/faust_r_full_zoomout
-    data: faust_r_exact
+    path: docs/results/faust_r_full_zoomout_heat
+    data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_full.pt --refine zoomout
   faust_r_euc:
     path: docs/results/faust_r_euc
     data: faust_r_exact
     args: --checkpoint checkpoints/faust_r_euc.pt
   faust_r_euc_zoomout:
-    path: docs/results/faust_r_euc_zoomout
-    data: faust_r_exact
+    path: docs/results/faust_r_euc_zoomout_heat
+    data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_euc.pt --refine zoomout
   synthetic:
     path: docs/results/synthetic_mix_faust
@@ -53,10 +53,10 @@ reports:
 tables:
   shipped_models:
     file: README.md
-    header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), + ZoomOut, flip rate]
+    header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), + ZoomOut\*, flip rate]
     rows:
-      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1)", FAUST_r 000–071, "**{faust_r_full:mean}**", "{faust_r_full_zoomout:mean}", "{faust_r_full:flip_rate}"]
-      - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "{faust_r_euc_zoomout:mean}", "{faust_r_euc:flip_rate}"]
+      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1)", FAUST_r 000–071, "**{faust_r_full:mean}**", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
+      - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc:flip_rate}"]
       - ["[`checkpoints/synthetic_full.pt`](checkpoints/synthetic_full.md) (full loss, λ = γ = 1, learned frame, any units)", 6500 synthetic anny humans, "**{synthetic:mean}**\\*", "—", "{synthetic:flip_rate}"]
   partial_models:
     file: README.md
@@ -73,3 +73,15 @@ tables:
       - ["FAUST_r test, each shape turned about y at random", nearest neighbour, "{synthetic_up:mean}", "{synthetic_up:median}", "{synthetic_up:flip_rate}", "`docs/results/synthetic_mix_faust_up/`"]
       - ["FAUST_r test, each shape scaled by 0.2–5", nearest neighbour, "{synthetic_scale:mean}", "{synthetic_scale:median}", "{synthetic_scale:flip_rate}", "`docs/results/synthetic_mix_faust_scale/`"]
       - ["FAUST_r test, each shape rotated on SO(3)", nearest neighbour, "{synthetic_so3:mean}", "{synthetic_so3:median}", "{synthetic_so3:flip_rate}", "`docs/results/synthetic_mix_faust_so3/`"]
+  faust_r_full_card:
+    file: checkpoints/faust_r_full.md
+    header: [map, mean, median, flip rate, geodesics, report]
+    rows:
+      - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_full:median}", "{faust_r_full:flip_rate}", "{faust_r_full:geodesics_method}", "`docs/results/faust_r_full/`"]
+      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_full_zoomout:mean}**", "{faust_r_full_zoomout:median}", "{faust_r_full_zoomout:flip_rate}", "{faust_r_full_zoomout:geodesics_method}", "`docs/results/faust_r_full_zoomout_heat/`"]
+  faust_r_euc_card:
+    file: checkpoints/faust_r_euc.md
+    header: [map, mean, median, flip rate, geodesics, report]
+    rows:
+      - [nearest neighbour, "**{faust_r_euc:mean}**", "{faust_r_euc:median}", "{faust_r_euc:flip_rate}", "{faust_r_euc:geodesics_method}", "`docs/results/faust_r_euc/`"]
+      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc_zoomout:median}", "{faust_r_euc_zoomout:flip_rate}", "{faust_r_euc_zoomout:geodesics_method}", "`docs/results/faust_r_euc_zoomout_heat/`"]
