@@ -547,3 +547,105 @@ def test_exact_given_involution_reaches_the_dense_optimum(blob):
     assert np.array_equal(part < 0, symmetry_from_samples(n, corr, missing, ref_map) < 0)
     have = np.flatnonzero(part >= 0)
     assert np.array_equal(part[part[have]], have)
+
+
+def _lopsided_blob(blob):
+    """The blob with every fourth vertex of one side (x > 0.3) removed: sampled
+    asymmetrically, like FAUST_r tr_reg_028, so an exact involution must pair some
+    vertices within one side. Returns V, F and the given map (each vertex's nearest vertex
+    to its mirror image: not an involution)."""
+    from scipy.spatial import cKDTree
+
+    V, F, _ = blob
+    drop = (V[:, 0] > 0.3) & (np.arange(len(V)) % 4 == 0)
+    F2 = F[~drop[F].any(1)]
+    used = np.unique(F2)
+    remap = np.full(len(V), -1)
+    remap[used] = np.arange(len(used))
+    V2, F2 = V[used], remap[F2]
+    return V2, F2, cKDTree(V2).query(V2 * [-1.0, 1.0, 1.0])[1].astype(np.int64)
+
+
+def _given_problem(V, F, corr, given):
+    """The given symmetry's involution problem on a small mesh, with the dense (m, m)
+    directed costs a from full Dijkstra rows: (ok, rows, tv, graph, a, ext, ref_map)."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from data_tools.shape import nearest_sample_map
+    from data_tools.symmetry.given import _directed_targets
+
+    n = len(V)
+    ref_map = nearest_sample_map(V, corr)
+    ext = symmetry_from_samples(n, corr, given, ref_map)
+    ok = np.flatnonzero(ext >= 0)
+    graph = _edge_graph(V, F)
+    rows, tv = _directed_targets(n, ok, corr, given, ext)
+    a = np.zeros((len(ok), len(ok)))
+    np.add.at(a, rows, dijkstra(graph)[tv][:, ok])  # a[r, b] = sum_t g(t, ok[b])
+    return ok, rows, tv, graph, a, ext, ref_map
+
+
+@pytest.mark.parametrize("case", ["random samples", "lopsided"])
+def test_fast_given_involution_against_the_dense_assignment(blob, case):
+    """method="fast" (candidates within a few edges + auction, the fixed points re-paired
+    densely): an exact involution whose total cost is within 2% of the dense
+    linear_sum_assignment step's (built here from full Dijkstra rows), also with a radius
+    too small to hold the pairs the mesh needs, and on an asymmetrically sampled mesh where
+    some vertices must pair within one side."""
+    from data_tools.symmetry.fast import fast_given_involution
+    from data_tools.symmetry.involution import _pair_by_assignment
+
+    rng = np.random.default_rng(1)
+    if case == "lopsided":
+        V, F, T = _lopsided_blob(blob)
+        corr = np.arange(len(V))
+        given = T
+    else:
+        V, F, sym_true = blob
+        corr = rng.choice(len(V), size=len(V) // 2, replace=True)
+        given = sym_true[corr]
+    ok, rows, tv, graph, a, _, _ = _given_problem(V, F, corr, given)
+    m = len(ok)
+
+    def total(inv):
+        assert inv.dtype == np.int64 and np.array_equal(inv[inv], np.arange(m))
+        return a[np.arange(m), inv].sum()
+
+    dense = total(_pair_by_assignment(a))
+    for radius in (8.0, 2.0):
+        st = {}
+        fast = total(fast_given_involution(graph, V, ok, rows, tv, radius=radius, stats=st))
+        assert fast <= 1.02 * dense, (radius, fast, dense)
+    if case == "lopsided":
+        # the surplus side's vertices: the auction leaves some fixed, the dense re-pairing
+        # pairs most of them (a fixed point costs about twice a pair within one side)
+        assert st["fixed"] < st["fixed_before"]
+
+
+def test_fast_given_symmetry_keeps_missing_counterparts_and_checks_input(blob):
+    """symmetry_from_samples(method="fast"): -1 where the given counterpart is missing (as
+    the dense step), an exact involution elsewhere, scoring like the dense step against the
+    given counterparts; bad targets are refused."""
+    from data_tools.symmetry.fast import fast_given_involution
+
+    V, F, sym_true = blob
+    n = len(V)
+    rng = np.random.default_rng(2)
+    corr = rng.choice(n, size=n // 2, replace=True)
+    given = sym_true[corr].copy()
+    given[:25] = -1
+    ref_map = __import__("data_tools.shape", fromlist=["x"]).nearest_sample_map(V, corr)
+    dense = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F)
+    fast = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="fast")
+    np.testing.assert_array_equal(fast < 0, dense < 0)
+    assert (fast < 0).any()
+    ok = np.flatnonzero(fast >= 0)
+    np.testing.assert_array_equal(fast[fast[ok]], ok)
+    have = given >= 0
+    e_dense, e_fast = (_mean_error(V, F, s[corr[have]], given[have]) for s in (dense, fast))
+    assert e_fast <= 1.05 * e_dense
+    graph = _edge_graph(V, F)
+    with pytest.raises(ValueError, match="rows must name every vertex"):
+        fast_given_involution(graph, V, np.arange(n), np.arange(n - 1), np.arange(n - 1))
+    with pytest.raises(ValueError, match="method must be one of"):
+        symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="quick")

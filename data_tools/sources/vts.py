@@ -39,7 +39,9 @@ from . import Plan, ShapeTask
 # how the given sample symmetry becomes a per-vertex involution; part of every shape's input
 # key, so a change here rebuilds the shapes (their geodesic matrices stay: same meshes)
 SYM_EXTENSION = "nearest-sample, geodesic assignment involution"
-GIVEN_METHODS = ("dense", "exact", "sparse")
+GIVEN_METHODS = ("dense", "fast", "exact", "sparse")
+# the default stays dense (docs/symmetry.md: fast is opt-in until it is measured on every shape)
+DEFAULT_GIVEN_METHOD = "dense"
 # the intrinsic method's version, part of the input key of the shapes whose symmetry it computes:
 # bump it whenever intrinsic_symmetry's result changes
 SYM_INTRINSIC = "intrinsic v5: sign/mixed-mode candidates, orientation-aware ZoomOut, assignment"
@@ -72,10 +74,12 @@ def add_arguments(parser) -> None:
                         help="self-symmetry maps: the given corres/*.sym.vts, computed from each "
                              "mesh (intrinsic, ~15 s a shape), or none; auto: given when every "
                              "shape has a .sym.vts, intrinsic when none has")
-    parser.add_argument("--given-method", choices=GIVEN_METHODS, default="dense",
+    parser.add_argument("--given-method", choices=GIVEN_METHODS, default=DEFAULT_GIVEN_METHOD,
                         help="how the given symmetry is made an exact involution "
                              "(data_tools.symmetry.symmetry_from_samples): dense assignment "
-                             "(default, ~10-60 s a shape), exact (same optimum value, sparse "
+                             "(default, ~10-60 s a shape), fast (candidates within 8 edges + "
+                             "auction, the fixed points re-paired densely; ~1.3 CPU s a shape, "
+                             "docs/symmetry.md), exact (same optimum value, sparse "
                              "with a dual check), sparse (candidates within 6 edges, 3-6 s a "
                              "shape, errs ~2-6%% more against the given .sym.vts)")
 
@@ -122,7 +126,7 @@ def _sample_file(root: Path, cls: str) -> Path | None:
 
 
 def build_shape(name: str, root: str, cls: str, symmetry: str = "given",
-                given_method: str = "dense") -> Shape:
+                given_method: str = DEFAULT_GIVEN_METHOD) -> Shape:
     """Read one shape of a vts folder (mesh, samples, symmetry) into a :class:`Shape`.
 
     symmetry: ``"given"`` (the ``*.sym.vts`` when present), ``"intrinsic"`` or ``"none"``;
@@ -195,11 +199,11 @@ def plan(args) -> Plan:
     method = _symmetry_method(root, [n for n in names if n in split_of],
                               getattr(args, "symmetry", "auto"))
     params["symmetry"] = method
-    given_method = getattr(args, "given_method", "dense")
+    given_method = getattr(args, "given_method", DEFAULT_GIVEN_METHOD)
     if given_method not in GIVEN_METHODS:
         raise ValueError(f"--given-method {given_method!r}: one of {GIVEN_METHODS}")
     how = {"given": SYM_EXTENSION, "intrinsic": SYM_INTRINSIC, "none": "none"}[method]
-    if method == "given" and given_method != "dense":
+    if method == "given" and given_method != DEFAULT_GIVEN_METHOD:
         how += f" ({given_method})"           # other maps: another input key
         params["given_method"] = given_method
     tasks = []

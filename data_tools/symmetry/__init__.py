@@ -22,6 +22,7 @@ and their measured errors)::
     given.py        2. symmetry_from_samples (and its involution step)
     intrinsic.py    3. intrinsic_symmetry, choose_candidate
     involution.py   making a map an exact involution: make_involution, the dense assignment
+    fast.py         the given symmetry's involution step in about a second (method="fast")
     quality.py      scores: symmetry_quality, the benchmark (--benchmark), --given-stats
     graph.py        the mesh edge graph and graph geodesics between vertex pairs
     cli.py          python -m data_tools.symmetry (via __main__.py)

@@ -47,10 +47,14 @@ def main(argv=None) -> int:
     p.add_argument("--given-stats", nargs="+", type=Path, metavar="DIR",
                    help="how far the given symmetry, extended to every vertex, is from an "
                         "involution")
-    p.add_argument("--given-method", choices=["dense", "sparse", "exact"], default="dense",
+    p.add_argument("--given-method", choices=["dense", "fast", "sparse", "exact"],
+                   default="dense",
                    help="--given-stats: the involution step to score (dense: what prepared "
-                        "datasets store; sparse: the faster candidate-pair version; exact: the dense "
-                        "minimum by column generation)")
+                        "datasets store, one assignment on the (n, n) costs; fast: candidates "
+                        "within "
+                        "8 edges + auction + the fixed points re-paired densely; sparse: "
+                        "candidate pairs + auction; exact: the dense minimum by column "
+                        "generation)")
     p.add_argument("--k", type=int, default=100, help="eigenfunctions (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--raw", action="store_true",

@@ -9,6 +9,10 @@ from .graph import _edge_graph
 from .involution import DENSE_MAX, _pair_by_assignment, _sparse_pair_by_assignment, make_involution
 
 
+#: the involution steps of :func:`symmetry_from_samples` (docs/symmetry.md compares them)
+GIVEN_INVOLUTION_METHODS = ("dense", "fast", "exact", "sparse")
+
+
 def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
                           ref_map: np.ndarray, points: np.ndarray | None = None,
                           faces: np.ndarray | None = None, dense_max: int = DENSE_MAX,
@@ -44,7 +48,12 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
     ``method="sparse"`` solves the same problem on candidate pairs within a few edges
     (:func:`_given_sparse_involution`: several times faster, slightly less accurate);
     ``method="exact"`` reaches the dense minimum by column generation without the (n, n)
-    problem (:func:`_given_exact_involution`; 1.2-2x faster measured, docs/symmetry.md). Above
+    problem (:func:`_given_exact_involution`; 1.2-2x faster measured, docs/symmetry.md);
+    ``method="fast"`` (opt-in, ``prepare --given-method fast``) solves it on candidates
+    within 8 edges and re-pairs the vertices that leaves fixed densely among themselves
+    (:func:`_given_fast_involution`: about 1.3 CPU seconds a shape; on the 20 FAUST_r shapes
+    measured it errs about as the dense step against the given ``*.sym.vts``, 1.776 vs 1.783,
+    docs/symmetry.md). Above
     ``dense_max`` vertices (or without ``faces``) the vertices are paired greedily on
     positions instead (:func:`make_involution`, ``method="greedy"``).
     """
@@ -77,11 +86,27 @@ def symmetry_from_samples(n: int, corr: np.ndarray, sym_samples: np.ndarray,
             out[ok] = ok[_given_sparse_involution(graph, ok, corr, sym_samples, sym)]
         elif method == "exact":
             out[ok] = ok[_given_exact_involution(graph, P, ok, corr, sym_samples, sym)]
+        elif method == "fast":
+            out[ok] = ok[_given_fast_involution(graph, P, ok, corr, sym_samples, sym)]
         else:
-            raise ValueError(f"method must be 'exact', 'sparse' or 'dense', got {method!r}")
+            raise ValueError(f"method must be one of {GIVEN_INVOLUTION_METHODS}, got {method!r}")
     else:
         out[ok] = ok[make_involution(P[sym[ok]], P[ok], k=8, method="greedy")]
     return out
+
+
+def _given_fast_involution(graph: sp.csr_matrix, points: np.ndarray, ok: np.ndarray,
+                           corr: np.ndarray, sym_samples: np.ndarray, sym: np.ndarray,
+                           stats: dict | None = None) -> np.ndarray:
+    """:func:`_given_assignment_involution`'s problem in about a second (``method="fast"``,
+    opt-in: ``prepare --given-method fast``): candidates within 8 edges and an auction, then
+    the vertices it leaves fixed paired again densely among themselves
+    (:func:`data_tools.symmetry.fast.fast_given_involution`). Returns (m,) int64, indices
+    into ``ok``: an involution."""
+    from .fast import fast_given_involution
+
+    rows, tv = _directed_targets(graph.shape[0], ok, corr, sym_samples, sym)
+    return fast_given_involution(graph, points, ok, rows, tv, stats=stats)
 
 
 def _given_assignment_involution(graph: sp.csr_matrix, ok: np.ndarray, corr: np.ndarray,
