@@ -67,7 +67,8 @@ __all__ = ["AxiomaticParams", "ShapeFeatures", "AxiomaticMatcher", "outward_face
 
 @dataclass(frozen=True)
 class AxiomaticParams:
-    """Every choice of the pipeline (the defaults are the ones chosen on FAUST_r val).
+    """Every choice of the pipeline; the defaults were chosen on FAUST_r val (072-079, 56
+    pairs; docs/results.md, "The axiomatic baseline"), never on test.
 
     k: size of the functional map C (k x k); k_basis: eigenpairs computed per shape (at least
     k, k_descr and ZoomOut's last size); descriptor: ``"wks"`` or ``"hks"``; n_descr: the
@@ -86,10 +87,10 @@ class AxiomaticParams:
     descr_step: int = 5
     k_descr: int = 100
     w_descr: float = 1.0
-    w_lap: float = 1e-2
-    w_orient: float = 1e-1
-    w_dcomm: float = 0.0
-    zoomout: tuple | None = (30, 100, 5)
+    w_lap: float = 50.0
+    w_orient: float = 3e-4
+    w_dcomm: float = 0.1
+    zoomout: tuple | None = (30, 100, 10)
     unit_area: bool = True
 
     def __post_init__(self):

@@ -181,7 +181,8 @@ def test_solve_matches_an_explicitly_stacked_least_squares():
     Z = rng.normal(size=(k, k))
     assert np.allclose(prob.dense() @ Z.ravel(), prob.apply(Z).ravel())
     # without coupling terms the per-row solve is the same least squares
-    p0 = AxiomaticParams(k=k, k_basis=10, k_descr=10, w_lap=0.3, w_orient=0.0, zoomout=None)
+    p0 = AxiomaticParams(k=k, k_basis=10, k_descr=10, w_lap=0.3, w_orient=0.0, w_dcomm=0.0,
+                         zoomout=None)
     A = np.kron(fy.coeffs.T, np.eye(k))                  # vec_c(C A) = (A^T kron I) vec_c(C)
     A = np.vstack([A, np.diag(np.sqrt(p0.w_lap * lam).ravel(order="F"))])
     bb = np.concatenate([fx.coeffs.ravel(order="F"), np.zeros(k * k)])

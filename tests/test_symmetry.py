@@ -494,8 +494,8 @@ def test_sparse_given_involution_matches_the_dense_one_on_the_pear(blob):
     assert np.array_equal(part < 0, symmetry_from_samples(n, corr, missing, ref_map) < 0)
     have = np.flatnonzero(part >= 0)
     assert np.array_equal(part[part[have]], have)
-    with pytest.raises(ValueError, match="'sparse' or 'dense'"):
-        symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="fast")
+    with pytest.raises(ValueError, match="method must be one of"):
+        symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="bogus")
 
 
 def test_exact_given_involution_reaches_the_dense_optimum(blob):
