@@ -215,25 +215,14 @@ def nearest_neighbors_numpy(A, B, block_elements: int = 1 << 22) -> np.ndarray:
     numpy arrays or torch tensors -> (n,) int64. Scratch: about ``block_elements`` float32
     values (16 MiB) plus the candidates.
     """
-    from .neighbors import _U32, _as_points
+    from .neighbors import _as_points, _float32_ranking
 
     A = _as_points(A, "A")
     B = _as_points(B, "B")
     if A.shape[1] != B.shape[1]:
         raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
     n, m, k = A.shape[0], B.shape[0], A.shape[1]
-    c = B.mean(axis=0, dtype=np.float64)
-    Ac, Bc = A - c, B - c
-    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
-    if scale > 0:
-        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
-        Ac, Bc = Ac * e, Bc * e
-    A32 = np.ascontiguousarray(Ac, dtype=np.float32)
-    B32 = np.ascontiguousarray(Bc, dtype=np.float32)
-    b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
-    an = np.sqrt(np.einsum("ij,ij->i", A32, A32, dtype=np.float64))
-    bmax = float(np.sqrt(b2.max(initial=0.0)))
-    tol = (4.0 * _U32 * (k + 8) * (an + bmax) ** 2).astype(np.float32)
+    A32, B32, b2, tol = _float32_ranking(A, B)
     A64, B64 = A.astype(np.float64, copy=False), B.astype(np.float64, copy=False)
     BT = np.ascontiguousarray(B32.T)
     r = max(64, block_elements // m)

@@ -38,27 +38,7 @@ def nearest_neighbors(A, B):
     from ._kernels.neighbors import CHUNK, nearest
 
     n, m = A.shape[0], B.shape[0]
-    k = A.shape[1]
-    # Centre on B's mean and scale by a power of two (neither changes the ranking, and the
-    # float64 re-check uses the original coordinates), so that the float32 products neither
-    # lose digits to a common offset nor over/underflow.
-    c = B.mean(axis=0, dtype=np.float64)
-    Ac = A - c
-    Bc = B - c
-    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
-    if scale > 0:
-        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
-        Ac = Ac * e
-        Bc = Bc * e
-    A32 = np.ascontiguousarray(Ac, dtype=np.float32)
-    B32 = np.ascontiguousarray(Bc, dtype=np.float32)
-    b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
-    # |v_j - (|a - b_j|^2 - |a|^2)| <= E_i = u (k/2 + 4)(|a| + max|b|)^2 covers rounding the
-    # inputs, the BLAS dot product and the final subtraction; doubled for safety, and the
-    # candidate margin is 2 E_i.
-    an = np.sqrt(np.einsum("ij,ij->i", A32, A32, dtype=np.float64))
-    bmax = float(np.sqrt(b2.max(initial=0.0)))
-    tol = (4.0 * _U32 * (k + 8) * (an + bmax) ** 2).astype(np.float32)
+    A32, B32, b2, tol = _float32_ranking(A, B)
     out = np.empty(n, dtype=np.int64)
     nt = max(1, min(numba.get_num_threads(), n))
     r = int(min(-(-n // nt), max(16, _BLOCK_ELEMENTS // m)))
@@ -67,6 +47,31 @@ def nearest_neighbors(A, B):
     with single_threaded_blas():
         nearest(A32, np.ascontiguousarray(B32.T), b2, tol, A, B, Pbuf, cmin, out)
     return out
+
+
+def _float32_ranking(A, B):
+    """The float32 inputs of the candidate ranking shared by :func:`nearest_neighbors` and
+    :func:`canon.match_cli.nearest_neighbors_numpy`. A (n, k), B (m, k) float arrays ->
+    (A32 (n, k), B32 (m, k), b2 (m,) = |B32_j|^2, tol (n,) float32): both sets centred on B's
+    mean and scaled by a power of two (neither changes the ranking, and the float64 re-check
+    uses the original coordinates), so the float32 products neither lose digits to a common
+    offset nor over/underflow; ``tol`` = 2 E_i, where |v_j - (|a - b_j|^2 - |a|^2)| <= E_i =
+    u (k/2 + 4)(|a| + max|b|)^2 covers rounding the inputs, the BLAS dot product and the final
+    subtraction, doubled for safety."""
+    k = A.shape[1]
+    c = B.mean(axis=0, dtype=np.float64)
+    Ac, Bc = A - c, B - c
+    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
+    if scale > 0:
+        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
+        Ac, Bc = Ac * e, Bc * e
+    A32 = np.ascontiguousarray(Ac, dtype=np.float32)
+    B32 = np.ascontiguousarray(Bc, dtype=np.float32)
+    b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
+    an = np.sqrt(np.einsum("ij,ij->i", A32, A32, dtype=np.float64))
+    bmax = float(np.sqrt(b2.max(initial=0.0)))
+    tol = (4.0 * _U32 * (k + 8) * (an + bmax) ** 2).astype(np.float32)
+    return A32, B32, b2, tol
 
 
 def _as_points(X, name):

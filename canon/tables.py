@@ -171,11 +171,11 @@ def render_table(table: TableSpec, reports: dict[str, ReportSpec], root=None) ->
     return "\n".join(lines)
 
 
-def replace_blocks(text: str, blocks: dict[str, str], where: str) -> tuple[str, list[str]]:
+def replace_blocks(text: str, blocks: dict[str, str], where: str) -> tuple[str, dict[str, str]]:
     """``text`` with the body of every ``canon-table`` block named in ``blocks`` replaced;
-    returns (new text, names of the blocks found). Raises TableError naming ``where`` for a
+    returns (new text, {name: old body} of every block found). Raises TableError naming ``where`` for a
     block without its end line or a block opened twice."""
-    out, found, lines, i = [], [], text.split("\n"), 0
+    out, found, lines, i = [], {}, text.split("\n"), 0
     while i < len(lines):
         m = BEGIN.match(lines[i])
         out.append(lines[i])
@@ -191,7 +191,7 @@ def replace_blocks(text: str, blocks: dict[str, str], where: str) -> tuple[str, 
             raise TableError(f"{where}: table block {name!r} has no '{END}' line") from None
         if any(BEGIN.match(line) for line in lines[i:end]):
             raise TableError(f"{where}: table block {name!r} is not closed before the next one")
-        found.append(name)
+        found[name] = "\n".join(lines[i:end])
         out.extend(blocks[name].split("\n") if name in blocks else lines[i:end])
         out.append(lines[end])
         i = end + 1
@@ -216,29 +216,13 @@ def update_files(reports, tables, root=None, write: bool = True) -> list[str]:
         if missing:
             raise TableError(f"{file}: no block '<!-- canon-table: {missing[0]} -->' "
                              f"(the spec puts table {missing[0]!r} there)")
-        old_blocks = dict(zip(*_block_bodies(text)))
-        changed += [n for n in found if n in blocks
-                    and old_blocks.get(n, "").strip() != blocks[n].strip()]
+        changed += [n for n, old in found.items() if n in blocks
+                    and old.strip() != blocks[n].strip()]
         if write and new != text:
             tmp = file.with_name(f".{file.name}.tmp{os.getpid()}")
             tmp.write_text(new, encoding="utf-8")
             os.replace(tmp, file)
     return changed
-
-
-def _block_bodies(text: str) -> tuple[list[str], list[str]]:
-    names, bodies, cur, body = [], [], None, []
-    for line in text.split("\n"):
-        m = BEGIN.match(line)
-        if m:
-            cur, body = m["name"], []
-        elif cur is not None and line.strip() == END:
-            names.append(cur)
-            bodies.append("\n".join(body))
-            cur = None
-        elif cur is not None:
-            body.append(line)
-    return names, bodies
 
 
 def rerun_command(rep: ReportSpec, data_dirs: dict[str, str], out_root) -> list[str] | None:

@@ -35,6 +35,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .involution import _auction_kernel
+
 #: candidate radius in mean edge lengths, and the auction's last epsilon in mean edge lengths
 FAST_RADIUS = 8.0
 FAST_EPS = 1e-2
@@ -265,51 +267,6 @@ def _kernels():
         return optr, oc[:pos], ov[:pos], estimated
 
     @numba.njit(cache=True, nogil=True)
-    def auction(indptr, indices, cost, price, eps_start, eps_end, factor, cap):
-        """Minimum-cost permutation over a sparse cost (every row holding an entry, a perfect
-        matching among them); epsilon-scaling Gauss-Seidel auction from ``price`` (updated in
-        place). The total is within m * eps_end of the optimum. Returns assign (row -> col)."""
-        n = len(indptr) - 1
-        owner = np.full(n, -1, np.int64)
-        assign = np.full(n, -1, np.int64)
-        stack = np.empty(n, np.int64)
-        eps = eps_start
-        while True:
-            owner[:] = -1
-            assign[:] = -1
-            top = n
-            for i in range(n):
-                stack[i] = n - 1 - i
-            while top > 0:
-                top -= 1
-                i = stack[top]
-                best = np.inf
-                second = np.inf
-                bj = -1
-                for e in range(indptr[i], indptr[i + 1]):
-                    v = cost[e] + price[indices[e]]
-                    if v < best:
-                        second = best
-                        best = v
-                        bj = indices[e]
-                    elif v < second:
-                        second = v
-                if second == np.inf:
-                    second = best + cap
-                price[bj] += second - best + eps
-                old = owner[bj]
-                owner[bj] = i
-                assign[i] = bj
-                if old >= 0:
-                    assign[old] = -1
-                    stack[top] = old
-                    top += 1
-            if eps <= eps_end:
-                break
-            eps = max(eps / factor, eps_end)
-        return assign
-
-    @numba.njit(cache=True, nogil=True)
     def cut_cycles(perm, row_cost):
         """:func:`data_tools.symmetry.involution._cut_cycles` with pair_cost(a, b) =
         row_cost[a] (the cost of a's entry, a -> perm[a]): 2-cycles kept, each longer cycle
@@ -351,7 +308,7 @@ def _kernels():
                 out[z] = z
         return out
 
-    _KERNELS = {"balls": balls, "directed": directed, "pairs": pairs, "auction": auction,
+    _KERNELS = {"balls": balls, "directed": directed, "pairs": pairs, "auction": _auction_kernel(),
                 "cut_cycles": cut_cycles}
     return _KERNELS
 

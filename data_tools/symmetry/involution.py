@@ -299,9 +299,12 @@ def _auction_kernel():
         import numba
 
         @numba.njit(cache=True, nogil=True)
-        def auction(indptr, indices, cost, eps_start, eps_end, factor, cap):
+        def auction(indptr, indices, cost, price, eps_start, eps_end, factor, cap):
+            """Minimum-cost permutation over a sparse cost (csr rows, every row holding an
+            entry, a perfect matching among them): epsilon-scaling Gauss-Seidel auction
+            from ``price`` (n,) float64, updated in place. The total is within n * eps_end
+            of the optimum. Returns assign (row -> col), (n,) int64."""
             n = len(indptr) - 1
-            price = np.zeros(n)
             owner = np.full(n, -1, np.int64)
             assign = np.full(n, -1, np.int64)
             stack = np.empty(n, np.int64)
@@ -359,8 +362,8 @@ def _sparse_pair_by_assignment(C: sp.csr_matrix, eps_end: float) -> np.ndarray:
     C.sort_indices()
     cap = max(float(C.data.max()), 1e-30)
     perm = _auction_kernel()(C.indptr.astype(np.int64), C.indices.astype(np.int64),
-                             C.data.astype(np.float64), cap / 4, max(eps_end, 1e-12 * cap), 6.0,
-                             cap)
+                             C.data.astype(np.float64), np.zeros(C.shape[0]), cap / 4,
+                             max(eps_end, 1e-12 * cap), 6.0, cap)
     m = len(perm)
     row_cost = np.asarray(C[np.arange(m), perm]).ravel()  # pairs cut from a cycle are its edges
 
