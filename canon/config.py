@@ -95,6 +95,8 @@ class Config:
     up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
     flip_axis: int = 0           # X_f = (X - centroid) * [-1, 1, 1] for axis 0
     split: str = "train"
+    train_shapes: int = 0        # > 0: train on the split's first N shapes only (dataset
+                                 # order; anny draws them i.i.d.): the data-size curves
     # -- loss: L = L_euc + lam * L_lin + gam * L_comm
     lam: float = 5.0
     gam: float = 5.0
@@ -142,6 +144,7 @@ class Config:
             (0 <= self.ema_decay < 1, f"0 <= ema_decay < 1, got {self.ema_decay!r}"),
             (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
             (self.snapshot_every >= 0, "snapshot_every >= 0"),
+            (self.train_shapes >= 0, "train_shapes >= 0 (0: every shape of the split)"),
             (self.method in METHODS, f"method must be one of {METHODS}, got {self.method!r}"),
             (self.marin_stage in MARIN_STAGES,
              f"marin_stage must be one of {MARIN_STAGES}, got {self.marin_stage!r}"),

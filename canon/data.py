@@ -151,6 +151,12 @@ class PairSampler:
         self.names = dataset.names(cfg.split)
         if not self.names:
             raise ValueError(f"{dataset.root}: split {cfg.split!r} is empty")
+        n_keep = getattr(cfg, "train_shapes", 0)
+        if n_keep:
+            if n_keep > len(self.names):
+                raise ValueError(f"{dataset.root}: train_shapes {n_keep} > the "
+                                 f"{len(self.names)} shapes of split {cfg.split!r}")
+            self.names = self.names[:n_keep]
         sym_method = (dataset.manifest.get("symmetry") or {}).get("method")
         if cfg.uses_symmetry and sym_method == "none":
             raise ValueError(f"{dataset.root}: no symmetry maps (symmetry method 'none'); "
@@ -158,7 +164,8 @@ class PairSampler:
         pairing = dataset.manifest.get("pairing", "all")
         self._target_pairs: list[tuple[str, str]] | None = None
         if pairing == "target":
-            self._target_pairs = dataset.pairs(cfg.split)
+            kept = set(self.names)
+            self._target_pairs = [p for p in dataset.pairs(cfg.split) if p[0] in kept]
             if not self._target_pairs:
                 raise ValueError(f"{dataset.root}: split {cfg.split!r} has no pairs "
                                  "(pairing 'target': no shape with a target of its class)")

@@ -51,6 +51,8 @@ MATRIX_MAX_SHAPES = 150
 ERROR_UNIT = "geodesic distance on the target / sqrt(total surface area of the target) x 100"
 UNREACHABLE = ("an unreachable (inf) geodesic distance counts as the target shape's largest "
                "finite geodesic distance")
+EVAL_POINTS = ("the dataset's reference samples present on both shapes "
+               "(FAUST_r / TOSCA_r: the corres/*.vts samples)")
 FLIP_RULE = ("a pair is flipped when its map is closer, on average over the evaluation points, "
              "to the left-right symmetric ground truth sym_Y[dst] than to the ground truth dst "
              "(points whose symmetric counterpart is missing are skipped; pairs whose target "
@@ -125,6 +127,8 @@ class Report:
     wall_time_s: float
     maps: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    evaluation_points: str = ""
+    floor: list = field(default_factory=list)   # per pair, with a Resampling (else empty)
 
     @property
     def n_pairs(self) -> int:
@@ -196,8 +200,9 @@ class Report:
             "pair_selection": self.selection,
             "n_pairs_in_split": self.n_pairs_split,
             "error_unit": ERROR_UNIT,
-            "evaluation_points": "the dataset's reference samples present on both shapes "
-                                 "(FAUST_r / TOSCA_r: the corres/*.vts samples)",
+            "evaluation_points": self.evaluation_points or EVAL_POINTS,
+            **({"sampling_floor_mean_of_pair_means": float(np.nanmean(self.floor))}
+               if self.floor else {}),
             "geodesics_method": self.geodesics_method,
             "unreachable": UNREACHABLE,
             "n_unreachable_points": int(sum(r.n_unreachable for r in self.results)),
@@ -347,6 +352,62 @@ class Perturbation:
         return "each shape moved by " + " and ".join(parts) + f" (seed {self.seed})"
 
 
+@dataclass(frozen=True)
+class Resampling:
+    """Every test shape seen as a cloud of ``points`` of its vertices: the test resolution.
+
+    The cloud is a farthest-point sampling (:func:`canon.geometry.farthest_point_sampling`)
+    from a start vertex drawn from ``(seed, crc32(name))``, so a shape is sampled the same way
+    in every pair and run. The matcher sees only the two clouds (a point cloud: no faces);
+    source samples map to target samples, and every other source vertex takes the map of
+    its nearest source sample in R^3, so a map stays (n_x,) over all vertices. A pair is
+    scored at the source samples with a true image, ``err_i = D_Y[map_xy[s_i], gt_xy[s_i]]``
+    on the full target's geodesics: a target seen at m points cannot score below the
+    *sampling floor*, the distance from each true image to its nearest target sample.
+    """
+
+    points: int
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.points < 1:
+            raise ValueError(f"resampling needs >= 1 point per shape, got {self.points}")
+
+    def indices(self, shape: Shape) -> np.ndarray:
+        """(m,) int64 vertex indices of ``shape``'s cloud, m = min(points, n)."""
+        import zlib
+
+        from .geometry import farthest_point_sampling
+
+        start = np.random.default_rng([self.seed, zlib.crc32(shape.name.encode())]
+                                      ).integers(shape.n)
+        return farthest_point_sampling(shape.points, self.points, int(start))
+
+    def cloud(self, shape: Shape, idx: np.ndarray) -> Shape:
+        """The cloud ``shape.points[idx]`` as a Shape of its own (no faces; reference samples
+        re-indexed, -1 where a sample's vertex is not in the cloud; symmetry dropped)."""
+        import dataclasses
+
+        where = np.full(shape.n, -1, dtype=np.int64)
+        where[idx] = np.arange(idx.size)
+        corr = np.where(shape.corr >= 0, where[np.maximum(shape.corr, 0)], -1)
+        return dataclasses.replace(shape, points=shape.points[idx], faces=None, corr=corr,
+                                   ref_map=shape.ref_map[idx], sym=None)
+
+    def describe(self) -> str:
+        return (f"each shape seen as {self.points} of its vertices (farthest-point sampling, "
+                f"seed {self.seed}); every other source vertex takes its nearest sample's map")
+
+
+def sampling_floor(D: np.ndarray, cloud_y: np.ndarray, dst: np.ndarray, area: float
+                   ) -> np.ndarray:
+    """(s,) the least error a map onto the target cloud ``cloud_y`` (m,) can reach at true
+    images ``dst`` (s,): min_j D_Y[cloud_y[j], dst_i] / sqrt(area) * 100 (errors' units)."""
+    sub = np.asarray(D[np.asarray(cloud_y)][:, np.asarray(dst)], dtype=np.float64)
+    sub[~np.isfinite(sub)] = np.inf
+    return sub.min(axis=0) / np.sqrt(area) * 100.0
+
+
 def _embedder(embed_fn: Callable, perturb: Perturbation | None = None
               ) -> Callable[[Shape], np.ndarray]:
     """Wrap ``embed_fn`` so each shape is embedded once (after ``perturb``) and checked."""
@@ -377,7 +438,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
              map_fn: Callable | None = None, max_pairs: int | None = None,
              pairs: list | None = None, keep_maps: bool | int = False, progress: bool = True,
              map_method: str | None = None, refine: Callable | None = None,
-             perturb: Perturbation | None = None) -> Report:
+             perturb: Perturbation | None = None,
+             resample: Resampling | None = None) -> Report:
     """Score maps on the evaluated pairs of a split.
 
     dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
@@ -395,6 +457,9 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     :class:`~data_tools.cache.CacheError` naming the command to run when a target has no
     geodesic matrix, before anything is embedded. perturb: a :class:`Perturbation` of every
     shape before ``embed_fn`` sees it (robustness to frame and units; ``embed_fn`` only).
+    resample: a :class:`Resampling`: the matcher sees each shape as a cloud of that many
+    vertices, and pairs are scored at the source samples (``Report.floor`` holds each
+    pair's sampling floor).
     """
     from tqdm.auto import tqdm
 
@@ -436,8 +501,29 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
         map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
                                    else "refined by the caller")
 
+    clouds: dict[str, tuple[np.ndarray, np.ndarray, Shape]] = {}
+    if resample is not None:
+        from scipy.spatial import cKDTree
+
+        def cloud_of(shape: Shape):
+            """(cloud indices (m,), each vertex's nearest cloud point (n,), cloud Shape)."""
+            if shape.name not in clouds:
+                idx = resample.indices(shape)
+                _, near = cKDTree(shape.points[idx]).query(shape.points)
+                clouds[shape.name] = (idx, near.astype(np.int64), resample.cloud(shape, idx))
+            return clouds[shape.name]
+
+        match_clouds = map_fn
+
+        def map_fn(x, y):
+            (ix, near_x, cx), (iy, _, cy) = cloud_of(x), cloud_of(y)
+            m = _check_map(match_clouds(cx, cy), cx, cy)
+            return iy[m][near_x]
+
+        map_method = resample.describe() + "; " + map_method
+
     inf_cache: dict[str, float] = {}
-    results, pair_errors, maps = [], [], {}
+    results, pair_errors, maps, floors = [], [], {}, []
     t0 = time.perf_counter()
     for xn, yn in tqdm(chosen, desc=f"evaluate {split}", unit="pair", disable=not progress,
                        dynamic_ncols=True):
@@ -450,6 +536,14 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
         if refine is not None:
             map_xy = _check_map(refine(x, y, map_xy), x, y)
         D = ds.geodesics(yn)
+        if resample is not None:          # scored at the source samples, not the reference ones
+            from data_tools.shape import ground_truth_map
+
+            ix = clouds[xn][0]
+            gt = ground_truth_map(x, y)[ix]
+            src, dst = ix[gt >= 0], gt[gt >= 0]
+            floors.append(float(sampling_floor(D, clouds[yn][0], dst, y.area).mean())
+                          if dst.size else float("nan"))
 
         def inf_value(name=yn, D=D):
             if name not in inf_cache:
@@ -475,7 +569,10 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     return Report(split=split, pairing=pairing_text, selection=selection,
                   n_pairs_split=len(split_pairs), results=results, pair_errors=pair_errors,
                   geodesics_method=ds.geodesics_method, data=str(ds.root),
-                  map_method=map_method, wall_time_s=wall, maps=maps)
+                  map_method=map_method, wall_time_s=wall, maps=maps,
+                  evaluation_points=EVAL_POINTS if resample is None else
+                  f"the source shape's {resample.points} cloud vertices with a true image",
+                  floor=floors)
 
 
 # ----------------------------------------------------------------------------- saved maps
@@ -693,6 +790,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", default="1:1", metavar="LO:HI",
                    help="scale every shape by a seeded factor, log-uniform in [LO, HI], "
                         "before embedding it (e.g. 0.2:5)")
+    p.add_argument("--points", type=int, default=None, metavar="N",
+                   help="see each shape as a cloud of N of its vertices (farthest-point "
+                        "sampling, seeded by --perturb-seed) and score at the source "
+                        "samples: the test sampling resolution (default: every vertex)")
     p.add_argument("--allow-frame-mismatch", action="store_true",
                    help="score a dataset whose recorded up axis differs from the model's "
                         "(refused by default)")
@@ -797,6 +898,9 @@ def main(argv=None) -> int:
                 sys.argv[1:] if argv is None else map(str, argv)))
         refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
                   if args.refine == "zoomout" else None)
+        if args.maps is not None and args.points is not None:
+            raise ValueError("--points chooses what a model sees; --maps re-scores maps "
+                             "already made (score them at the reference samples)")
         if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):
             raise ValueError("--rotate / --scale move shapes before a model embeds them; "
                              "--maps re-scores maps already made")
@@ -823,7 +927,9 @@ def main(argv=None) -> int:
                    else {"embed_fn": lambda pts: embed(model, pts)})
             report = evaluate(ds, args.split, **how,
                               max_pairs=args.max_pairs, keep_maps=keep,
-                              progress=not args.no_progress, refine=refine, perturb=perturb)
+                              progress=not args.no_progress, refine=refine, perturb=perturb,
+                              resample=None if args.points is None
+                              else Resampling(args.points, args.perturb_seed))
             meta = {"checkpoint": str(args.checkpoint.resolve()),
                     "checkpoint_sha256": file_sha256(args.checkpoint),
                     "device": args.device}

@@ -143,3 +143,25 @@ def face_forward(predict: Predict, points: np.ndarray, up_axis: int = 1,
     p = np.asarray(points, dtype=np.float64)
     theta = mean_facing(predict, p, up_axis, views)
     return turn(p, -theta, up_axis, center=p.mean(axis=0))
+
+
+def farthest_point_sampling(points: np.ndarray, m: int, start: int = 0) -> np.ndarray:
+    """Indices (m,) int64 of ``m`` of ``points`` (n, 3), each the farthest (Euclidean) from
+    those already chosen, beginning with vertex ``start``: an even cover of the shape at
+    any resolution, independent of how its vertices were laid out. ``m >= n`` returns all n.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    n = p.shape[0]
+    if n == 0:
+        raise ValueError("farthest_point_sampling: no points")
+    if m >= n:
+        return np.arange(n, dtype=np.int64)
+    if m < 1:
+        raise ValueError(f"farthest_point_sampling: m must be >= 1, got {m}")
+    chosen = np.empty(m, dtype=np.int64)
+    chosen[0] = int(start) % n
+    d2 = ((p - p[chosen[0]]) ** 2).sum(axis=1)
+    for i in range(1, m):
+        chosen[i] = int(np.argmax(d2))
+        np.minimum(d2, ((p - p[chosen[i]]) ** 2).sum(axis=1), out=d2)
+    return chosen

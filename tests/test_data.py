@@ -123,3 +123,17 @@ def test_batches_are_a_function_of_seed_and_step(ds):
     assert a["names"] == b["names"] and torch.equal(a["euc_target"], b["euc_target"])
     c = PairSampler(ds, cfg).batch(12)
     assert not torch.equal(a["p_x"], c["p_x"])
+
+
+def test_train_shapes_keeps_the_first_shapes_of_the_split(ds):
+    """``train_shapes`` (the data-size curves): every drawn pair uses only the split's first
+    N shapes, all N of them are drawn over enough steps, and asking for more is an error."""
+    names = ds.names("train")
+    assert len(names) >= 3
+    sampler = PairSampler(ds, config_from_dict({**QUICK, "train_shapes": 2}))
+    assert sampler.names == names[:2]
+    rng = np.random.default_rng(0)
+    seen = {n for _ in range(30) for pair in sampler.draw_pairs(rng) for n in pair}
+    assert seen == set(names[:2])
+    with pytest.raises(ValueError, match=f"train_shapes {len(names) + 1} > the {len(names)}"):
+        PairSampler(ds, config_from_dict({**QUICK, "train_shapes": len(names) + 1}))

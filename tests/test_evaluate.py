@@ -320,6 +320,15 @@ def test_cli_with_a_checkpoint(ds, tmp_path):
             errs.append(by_hand(ds, x, y, m))
     assert summary["mean"] == pytest.approx(np.concatenate(errs).mean(), rel=1e-6)
     assert rescore_maps(ds, maps, "test", progress=False).mean == pytest.approx(summary["mean"])
+    # --points 15: the same model on 15-vertex clouds, scored at the 15 source samples
+    low = tmp_path / "low"
+    assert main(["--checkpoint", str(ckpt), "--data", str(ds.root), "--out", str(low),
+                 "--points", "15", "--perturb-seed", "2", "--no-progress"]) == 0
+    s15 = json.loads((low / "summary.json").read_text())
+    assert s15["n_points"] == 15 * 6 and s15["sampling_floor_mean_of_pair_means"] > 0
+    assert "15 of its vertices (farthest-point sampling, seed 2)" in s15["map"]
+    with pytest.raises(SystemExit, match="--points chooses what a model sees"):
+        main(["--maps", str(maps), "--data", str(ds.root), "--out", str(low), "--points", "15"])
 
 
 def test_zoomout_refinement_improves_noisy_maps_and_is_reported(ds, saved, tmp_path):
@@ -399,3 +408,75 @@ def test_a_dataset_in_another_up_axis_is_refused(ds, tmp_path, capsys):
     unit = load_model(_tiny_checkpoint(tmp_path / "u.pt", data_frame={"units": "metres"},
                                        normalize="unit"))
     assert check_frame(unit, other) == []                     # a unit-free model: no warning
+
+
+def test_farthest_point_sampling_against_a_dense_reference():
+    """Each chosen point is the one farthest from those chosen before it, checked on a full
+    distance matrix; m >= n keeps every point."""
+    from scipy.spatial.distance import cdist
+
+    from canon.geometry import farthest_point_sampling
+
+    p = np.random.default_rng(1).normal(size=(300, 3)) * [3.0, 1.0, 0.5]
+    idx = farthest_point_sampling(p, 40, start=17)
+    assert idx[0] == 17 and len(set(idx.tolist())) == 40
+    D = cdist(p, p)
+    for i in range(1, 40):
+        d_to_chosen = D[:, idx[:i]].min(axis=1)
+        assert d_to_chosen[idx[i]] == pytest.approx(d_to_chosen.max(), rel=1e-12)
+    np.testing.assert_array_equal(farthest_point_sampling(p, 500), np.arange(300))
+
+
+def test_resampled_maps_are_scored_at_the_cloud_against_their_floor(ds):
+    """--points: the matcher sees clouds of m vertices; a map that sends each source sample
+    to the target sample geodesically nearest its true image scores exactly the sampling
+    floor (> 0), at the source samples; with m >= n the cloud is the whole shape, and the
+    ground truth read on the clouds' re-indexed samples scores 0."""
+    from canon.evaluate import Resampling
+
+    res = Resampling(12, seed=3)
+
+    def best_on_cloud(cx, cy):
+        x, y = ds.shape(cx.name), ds.shape(cy.name)
+        ix, iy = res.indices(x), res.indices(y)
+        assert cx.n == cy.n == 12 and cx.faces is None
+        np.testing.assert_array_equal(cx.points, x.points[ix])
+        gt = ground_truth_map(x, y)[ix]
+        D = np.asarray(ds.geodesics(y.name))
+        return np.argmin(D[iy][:, gt], axis=0)
+
+    r = evaluate(ds, "test", map_fn=best_on_cloud, resample=res, progress=False)
+    assert len(r.floor) == r.n_pairs == 6
+    for pair, floor, err in zip(r.results, r.floor, r.pair_errors):
+        assert pair.n_points == 12 and floor > 0.5
+        assert pair.mean == pytest.approx(floor, rel=1e-9)
+    assert r.summary()["evaluation_points"].startswith("the source shape's 12 cloud vertices")
+    whole = evaluate(ds, "test", map_fn=ground_truth_map, resample=Resampling(10 ** 6),
+                     progress=False)
+    assert whole.mean == 0.0 and max(whole.floor) == 0.0
+    assert whole.results[0].n_points == ds.shape(whole.results[0].source).n
+
+
+def test_resampled_embedding_sees_the_cloud_and_extends_by_nearest_sample(ds):
+    """The embed_fn gets the m-point clouds only; source sample i goes to the nearest target
+    sample in the embedding, every other vertex to its nearest source sample's image."""
+    from scipy.spatial import cKDTree
+
+    from canon.evaluate import Resampling
+
+    calls = []
+
+    def embed_fn(points):
+        calls.append(len(points))
+        return points * [1.0, 2.0, 0.5]
+
+    res = Resampling(20, seed=0)
+    r = evaluate(ds, "test", embed_fn, keep_maps=True, progress=False, resample=res)
+    assert calls == [20] * len(ds.names("test"))
+    for (xn, yn), m in r.maps.items():
+        x, y = ds.shape(xn), ds.shape(yn)
+        ix, iy = res.indices(x), res.indices(y)
+        a, b = x.points[ix] * [1.0, 2.0, 0.5], y.points[iy] * [1.0, 2.0, 0.5]
+        on_cloud = iy[np.linalg.norm(a[:, None] - b[None], axis=-1).argmin(axis=1)]
+        nearest = cKDTree(x.points[ix]).query(x.points)[1]
+        np.testing.assert_array_equal(m, on_cloud[nearest])
