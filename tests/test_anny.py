@@ -140,7 +140,7 @@ def test_family_ranges_lie_within_the_joint_limits():
 @pytest.mark.parametrize("amplitude, mix", [(1.0, None), (2.0, None), (1.0, {"stand": 1.0}),
                                             (1.0, {"swing": 1.0, "reach": 1.0, "tree": 1.0,
                                                    "point": 1.0, "stride": 1.0,
-                                                   "tree_overhead": 1.0})])
+                                                   "tree_overhead": 1.0, "tree_side": 1.0})])
 def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude, mix):
     seen = set()
     for seed in range(400):
@@ -167,7 +167,8 @@ def test_every_sampled_angle_stays_within_the_joint_limits(cache_dir, amplitude,
 
 
 def test_family_mixtures():
-    for opt_in in ("stand", "swing", "reach", "tree", "point", "stride", "tree_overhead"):  # generator v3's default draws unchanged
+    for opt_in in ("stand", "swing", "reach", "tree", "point", "stride", "tree_overhead",
+                   "tree_side"):  # generator v3's default draws unchanged
         assert opt_in in source.POSE_FAMILIES and opt_in not in source.default_mix()
     assert source.parse_mix("stand=3,free=1") == {"stand": 0.75, "free": 0.25}
     draws = [source.draw(i, 2, {}, {"stand": 1.0})[2][0] for i in range(50)]
@@ -353,6 +354,28 @@ def test_tree_overhead_joins_the_hands_above_the_head(cache_dir, regions):
         gaps.append(np.linalg.norm(hands["L"] - hands["R"]))
         assert out > 0.1 and above > -0.08 and gaps[-1] < 0.65, (index, out, above, gaps)
     assert sum(g < 0.3 for g in gaps) >= 2, gaps
+
+
+def test_tree_side_turns_the_knee_out_and_brings_the_foot_to_the_standing_knee(cache_dir,
+                                                                             regions):
+    """FAUST's pose 7: the lifted knee out to the side and the foot by the standing knee, in
+    the body's plane. Shapes 0-3 of seed 0 measured (tree_side / tree): knee out 0.18-0.41 /
+    0.18-0.37 m, ankle to the standing knee 0.26-0.42 / 0.34-0.58 m, ankle behind the pelvis
+    0.14-0.18 / 0.22-0.25 m; the plain tree's foot hangs behind (fails the last bound)."""
+    V0 = template(cache_dir)[0]
+    y = V0[:, 1]
+    ankle_y = y.min() + 0.06 * (y.max() - y.min())
+    ankles = {"L": np.flatnonzero((V0[:, 0] > 0.02) & (np.abs(y - ankle_y) < 0.02)),
+              "R": np.flatnonzero((V0[:, 0] < -0.02) & (np.abs(y - ankle_y) < 0.02))}
+    for index in range(4):
+        V, rest, meta = _posed_and_rest(index, "tree_side", cache_dir)
+        (lifted,) = meta["family_info"]["sides"]
+        other = "R" if lifted == "L" else "L"
+        out = abs(V[regions["knees"][lifted], 0].mean()) - abs(rest[regions["knees"][lifted], 0].mean())
+        ankle = V[ankles[lifted]].mean(0)
+        to_knee = np.linalg.norm(ankle - V[regions["knees"][other]].mean(0))
+        behind = V[regions["pelvis"], 2].mean() - ankle[2]
+        assert out > 0.15 and to_knee < 0.45 and behind < 0.2, (index, out, to_knee, behind)
 
 
 def test_family_is_in_the_meta_and_deterministic(cache_dir):

@@ -11,7 +11,9 @@
   distribution of per-axis angles of the major joints (spine, neck, head, clavicles,
   shoulders, elbows, wrists, hips, knees, ankles), inside anatomical limits
   (:data:`JOINT_LIMITS`: flexion / extension, ab- / adduction, twist, in degrees; shoulder
-  flexion to 170 and abduction to ~178 from the body, hip flexion 120, knee flexion 140).
+  flexion to 170 and abduction to ~178 from the body, hip flexion 120, knee flexion 140, hip
+  twist -40 .. 85: the outward 85 only in ``tree_side``, the tree pose as FAUST's subjects
+  hold it).
   ``free`` (25%) draws every joint uniformly in :data:`FREE_RANGES` (version 2's ranges);
   ``arms_raised`` (17%, one or both arms above the head), ``arms_forward`` (13%),
   ``crouch`` (10%, squat), ``kneel`` (8%, on both knees or on one), ``leg_lifted`` (12%, one
@@ -106,8 +108,8 @@ JOINT_LIMITS = {
     "lowerarm01.R": {"hinge": (-40, 100)},
     "wrist.L": {"x": (-60, 60), "y": (-20, 20), "z": (-30, 30)},
     "wrist.R": {"x": (-60, 60), "y": (-20, 20), "z": (-30, 30)},
-    "upperleg01.L": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 40)},
-    "upperleg01.R": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 40)},
+    "upperleg01.L": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 85)},
+    "upperleg01.R": {"x": (-120, 25), "y": (-45, 20), "z": (-40, 85)},
     "lowerleg01.L": {"x": (0, 140), "z": (-8, 8)},
     "lowerleg01.R": {"x": (0, 140), "z": (-8, 8)},
     "foot.L": {"x": (-30, 45), "y": (-20, 20), "z": (-20, 20)},
@@ -343,6 +345,21 @@ def _family_tree_overhead(rng):
     return o, {"sides": [s]}
 
 
+def _family_tree_side(rng):
+    """The tree pose as FAUST's pose 7 stands (hands as in ``tree_overhead``): the lifted
+    thigh out to the side in the body's plane (abducted 55-80 deg, flexed only 5-30, turned
+    out 30-55), the knee bent 120-150 so the foot comes to the standing leg's knee, where
+    ``tree`` lifts the thigh forward and lets the shin hang."""
+    s = "L" if rng.uniform() < 0.5 else "R"
+    o = {f"upperleg01.{s}": {"x": (-50, -30), "y": (-45, -35), "z": (65, 85)},
+         f"lowerleg01.{s}": {"x": (120, 140), "z": (-5, 5)}}
+    for a in "LR":
+        o[f"upperarm01.{a}"] = {"x": (-25, -5), "y": (-130, -122), "z": (40, 60)}
+        o[f"lowerarm01.{a}"] = {"hinge": (45, 70)}
+        o[f"clavicle.{a}"] = {"x": (-5, 5), "y": (-25, -15), "z": (-5, 5)}
+    return o, {"sides": [s]}
+
+
 def _family_free(rng):
     """Every joint uniform in :data:`FREE_RANGES` (generator version 2's distribution)."""
     return None, {}
@@ -366,6 +383,7 @@ POSE_FAMILIES = {
     "point": (0.0, _family_point),
     "stride": (0.0, _family_stride),
     "tree_overhead": (0.0, _family_tree_overhead),
+    "tree_side": (0.0, _family_tree_side),
 }
 #: anny (x right-left, y back-front, z up) -> canon's frame (x, y up, z front)
 TO_CANON = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
