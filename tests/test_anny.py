@@ -359,9 +359,9 @@ def test_tree_overhead_joins_the_hands_above_the_head(cache_dir, regions):
 def test_tree_side_turns_the_knee_out_and_brings_the_foot_to_the_standing_knee(cache_dir,
                                                                              regions):
     """FAUST's pose 7: the lifted knee out to the side and the foot by the standing knee, in
-    the body's plane. Shapes 0-3 of seed 0 measured (tree_side / tree): knee out 0.18-0.41 /
-    0.18-0.37 m, ankle to the standing knee 0.26-0.42 / 0.34-0.58 m, ankle behind the pelvis
-    0.14-0.18 / 0.22-0.25 m; the plain tree's foot hangs behind (fails the last bound)."""
+    the body's plane. Shapes 0-3 of seed 0 measured (tree_side / tree): knee out 0.19-0.43 /
+    0.18-0.37 m, ankle to the standing knee 0.21-0.40 / 0.34-0.58 m, ankle behind the pelvis
+    0.09-0.11 / 0.22-0.25 m; the plain tree's foot hangs behind (fails the last bound)."""
     V0 = template(cache_dir)[0]
     y = V0[:, 1]
     ankle_y = y.min() + 0.06 * (y.max() - y.min())
@@ -375,7 +375,7 @@ def test_tree_side_turns_the_knee_out_and_brings_the_foot_to_the_standing_knee(c
         ankle = V[ankles[lifted]].mean(0)
         to_knee = np.linalg.norm(ankle - V[regions["knees"][other]].mean(0))
         behind = V[regions["pelvis"], 2].mean() - ankle[2]
-        assert out > 0.15 and to_knee < 0.45 and behind < 0.2, (index, out, to_knee, behind)
+        assert out > 0.15 and to_knee < 0.45 and behind < 0.15, (index, out, to_knee, behind)
 
 
 def test_family_is_in_the_meta_and_deterministic(cache_dir):

@@ -347,12 +347,15 @@ def _family_tree_overhead(rng):
 
 def _family_tree_side(rng):
     """The tree pose as FAUST's pose 7 stands (hands as in ``tree_overhead``): the lifted
-    thigh out to the side in the body's plane (abducted 55-80 deg, flexed only 5-30, turned
-    out 30-55), the knee bent 120-150 so the foot comes to the standing leg's knee, where
-    ``tree`` lifts the thigh forward and lets the shin hang."""
+    thigh flexed 45-65 deg, abducted 30-40 and turned out 78-85 about the vertical, so the
+    knee (bent 130-140) points out to the side and folds the shin across the body's plane
+    until the foot reaches the midline by the standing knee, where ``tree`` lets the shin
+    hang behind. The foot then touches the standing leg (0.2-0.5% of the faces intersect):
+    prepare this family with ``--max-intersect 0.01``, or the collision check redraws it
+    smaller, with the foot away from the knee."""
     s = "L" if rng.uniform() < 0.5 else "R"
-    o = {f"upperleg01.{s}": {"x": (-50, -30), "y": (-45, -35), "z": (65, 85)},
-         f"lowerleg01.{s}": {"x": (120, 140), "z": (-5, 5)}}
+    o = {f"upperleg01.{s}": {"x": (-65, -45), "y": (-40, -30), "z": (78, 85)},
+         f"lowerleg01.{s}": {"x": (130, 140), "z": (-5, 5)}}
     for a in "LR":
         o[f"upperarm01.{a}"] = {"x": (-25, -5), "y": (-130, -122), "z": (40, 60)}
         o[f"lowerarm01.{a}"] = {"hinge": (45, 70)}
