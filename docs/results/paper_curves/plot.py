@@ -1,5 +1,6 @@
-"""The paper's curves from the reports of ``job.sh`` / ``resolution.sh``: three PNGs and
-their tables (markdown, printed), canon and Marin et al. 2020 on the same axes.
+"""The paper's curves from the reports of ``job.sh`` / ``resolution.sh``: three PNGs, canon
+and Marin et al. 2020 on the same axes (the tables are ``python -m canon tables`` blocks of
+docs/results.md, from the same reports).
 
     python docs/results/paper_curves/plot.py          (from the repository root)
 
@@ -93,31 +94,9 @@ def plot(figure: str, data: dict) -> Path:
     return HERE / png
 
 
-def table(figure: str, data: dict) -> str:
-    xs = sorted({x for names in data.values() for x in names})
-    head = LABELS[figure][0]
-    lines = [f"| {head} | " + " | ".join(str(x) for x in xs) + " |",
-             "|---|" + "---|" * len(xs)]
-    for method, names in data.items():
-        cells = []
-        for x in xs:
-            s = summary(names[x]) if x in names else None
-            cells.append("" if s is None else f"{s['mean']:.2f}")
-        lines.append(f"| {METHODS[method]} | " + " | ".join(cells) + " |")
-    if figure == "points":
-        cells = []
-        for x in xs:
-            s = summary(data["canon"][x]) if x in data["canon"] else None
-            f = None if s is None else s.get("sampling_floor_mean_of_pair_means")
-            cells.append("" if f is None else f"{f:.2f}")
-        lines.append("| sampling floor | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def main() -> int:
     for figure, data in curves().items():
         print(f"wrote {plot(figure, data)}")
-        print(table(figure, data) + "\n")
     return 0
 
 
