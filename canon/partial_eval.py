@@ -516,7 +516,11 @@ def main(argv=None, command: str | None = None) -> int:
             model = load_model(args.checkpoint, device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
-            report = evaluate_partial(ds, args.split, lambda pts: embed(model, pts),
+            # the Marin baseline's maps need both shapes (C from the pair's descriptors)
+            how = ({"map_fn": model.matcher(), "map_method": model.describe()}
+                   if getattr(model, "pairwise", False)
+                   else {"embed_fn": lambda pts: embed(model, pts)})
+            report = evaluate_partial(ds, args.split, **how,
                                       geodesics=args.geodesics, max_pairs=args.max_pairs,
                                       keep_maps=keep, progress=not args.no_progress)
             meta = {"checkpoint": str(args.checkpoint.resolve()),

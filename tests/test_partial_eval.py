@@ -186,3 +186,36 @@ def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
     assert (rep / "pck.png").is_file() and (rep / "area.png").is_file()
     with pytest.raises(SystemExit, match="no --refine"):
         main(["--maps", str(npz), "--data", str(out), "--out", str(rep), "--refine", "zoomout"])
+
+
+def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path):
+    """The Marin baseline's maps need both shapes: canon.evaluate on a partial dataset runs
+    its pairwise matcher (once a TypeError), and the report holds exactly the errors of
+    canon.marin.match's maps scored by evaluate_partial."""
+    import yaml
+
+    from canon.api import load_model
+    from canon.evaluate import main
+    from canon.marin import match
+    from canon.partial_eval import evaluate_partial
+    from canon.train import main as train_main
+
+    out, _ = standin
+    cfg = tmp_path / "marin.yaml"
+    cfg.write_text(yaml.safe_dump({"name": "marin_tiny", "method": "marin", "lam": 0.0,
+                                   "gam": 0.0, "k": 6, "marin_d": 8, "width": 0.25,
+                                   "n_points": 64, "batch_size": 2, "rotation": "none",
+                                   "val_every": 100, "log_every": 1, "lr": 1e-3}))
+    common = ["--config", str(cfg), "--data", str(out), "--steps", "2", "--no-progress"]
+    assert train_main(common + ["--out", str(tmp_path / "basis")]) == 0
+    assert train_main(common + ["--set", "marin_stage=desc", "--out", str(tmp_path / "desc"),
+                                "--init", str(tmp_path / "basis" / "last.pt")]) == 0
+    ckpt, rep = tmp_path / "desc" / "last.pt", tmp_path / "rep"
+    assert main(["--checkpoint", str(ckpt), "--data", str(out), "--out", str(rep),
+                 "--no-progress"]) == 0
+    s = json.loads((rep / "summary.json").read_text())
+    assert "Marin" in s["map"] and s["all"]["n_shapes"] == 2
+    model = load_model(ckpt)
+    direct = evaluate_partial(out, "test", map_fn=lambda x, y: match(x.points, y.points, model),
+                              progress=False)
+    assert s["all"]["mean"] == pytest.approx(direct.summary()["all"]["mean"], rel=1e-9)
