@@ -27,6 +27,8 @@ train() {  # train RUN ARGS...: one stage, resumed if cut off, skipped when done
 }
 
 case $name in
+  full_k50_n5000_s*) seed=${name##*_s}   # a seed replicate of the k = 50, 5000-shape point
+              train "$RUNS/$name" --config synthetic_cpu --set train_shapes=5000 --seed "$seed" ;;
   full_k*_n*) k=${name#full_k}; k=${k%_n*}; n=${name##*_n}
               train "$RUNS/$name" --config synthetic_cpu --set k="$k" --set train_shapes="$n" ;;
   euc_n5000)  train "$RUNS/$name" --config synthetic_cpu --set lam=0 --set gam=0 --set train_shapes=5000 ;;

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-K_CANON, K_MARIN = (10, 20, 30, 50, 80), (10, 20, 50)
+K_CANON, K_MARIN = (10, 20, 50, 80), (10, 20)
 SHAPES = (1000, 3000, 5000)
 POINTS = (500, 1000, 2000, 3000)          # and the full meshes (~5000 vertices)
 METHODS = {"canon": "canon (full loss, k = 50 unless varied)",
@@ -51,16 +51,18 @@ def curves() -> dict:
         "shapes": {"canon": {n: f"full_k50_n{n}" for n in SHAPES},
                    "marin": {n: f"marin_k20_n{n}" for n in SHAPES}},
         "points": {"canon": {**{p: f"full_k50_n5000_p{p}" for p in POINTS},
-                             full_mesh: "full_k50_n5000"},
+                             full_mesh: "full_k50_n5000_pall"},
                    "marin": {**{p: f"marin_k20_n5000_p{p}" for p in POINTS},
-                             full_mesh: "marin_k20_n5000"}},
+                             full_mesh: "marin_k20_n5000_pall"}},
     }
 
 
 LABELS = {"k": ("embedding size k (canon) / basis size k (Marin)", "curve_k.png"),
           "shapes": ("training shapes (anny humans)", "curve_shapes.png"),
-          "points": ("test points per shape (5000: the full FAUST_r meshes)",
+          "points": ("test points per shape (5000: every vertex of the FAUST_r meshes)",
                      "curve_points.png")}
+#: the standard protocol (full meshes, scored at the reference samples), beside the curve
+REFERENCE = {"canon": "full_k50_n5000", "marin": "marin_k20_n5000"}
 
 
 def plot(figure: str, data: dict) -> Path:
@@ -71,7 +73,11 @@ def plot(figure: str, data: dict) -> Path:
     for method, names in data.items():
         xs, ys, ss = series(names)
         if xs:
-            ax.plot(xs, ys, "o-", label=METHODS[method])
+            line, = ax.plot(xs, ys, "o-", label=METHODS[method])
+            ref = summary(REFERENCE[method]) if figure == "points" else None
+            if ref is not None:
+                ax.plot([5000], [ref["mean"]], "s", mfc="none", color=line.get_color(),
+                        label="  the same, full meshes at the reference samples")
         if figure == "points":
             floor = [(x, s.get("sampling_floor_mean_of_pair_means")) for x, s in zip(xs, ss)]
             floor = [(x, f) for x, f in floor if f is not None]
