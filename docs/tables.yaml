@@ -68,6 +68,81 @@ reports:
     path: docs/results/shrec16_partial_euc_long
     data: shrec16
 
+  marin_shrec16:                # Marin et al. 2020, 3500 + 3500 steps (docs/results/marin_shrec16/run.sh); not shipped
+    path: docs/results/marin_shrec16
+    data: shrec16
+  # the paper's curves and the ablation (docs/results/paper_curves/job.sh; their
+  # checkpoints are not in the tree: the job script retrains them)
+  curves_full_k10_n5000:
+    path: docs/results/paper_curves/full_k10_n5000
+    data: faust_r_heat
+  curves_full_k20_n5000:
+    path: docs/results/paper_curves/full_k20_n5000
+    data: faust_r_heat
+  curves_full_k50_n5000:
+    path: docs/results/paper_curves/full_k50_n5000
+    data: faust_r_heat
+  curves_full_k80_n5000:
+    path: docs/results/paper_curves/full_k80_n5000
+    data: faust_r_heat
+  curves_marin_k10_n5000:
+    path: docs/results/paper_curves/marin_k10_n5000
+    data: faust_r_heat
+  curves_marin_k20_n5000:
+    path: docs/results/paper_curves/marin_k20_n5000
+    data: faust_r_heat
+  curves_full_k50_n1000:
+    path: docs/results/paper_curves/full_k50_n1000
+    data: faust_r_heat
+  curves_full_k50_n3000:
+    path: docs/results/paper_curves/full_k50_n3000
+    data: faust_r_heat
+  curves_marin_k20_n1000:
+    path: docs/results/paper_curves/marin_k20_n1000
+    data: faust_r_heat
+  curves_marin_k20_n3000:
+    path: docs/results/paper_curves/marin_k20_n3000
+    data: faust_r_heat
+  curves_euc_n5000:
+    path: docs/results/paper_curves/euc_n5000
+    data: faust_r_heat
+  curves_euccomm_n5000:
+    path: docs/results/paper_curves/euccomm_n5000
+    data: faust_r_heat
+  curves_full_k50_n5000_p500:
+    path: docs/results/paper_curves/full_k50_n5000_p500
+    data: faust_r_heat
+  curves_full_k50_n5000_p1000:
+    path: docs/results/paper_curves/full_k50_n5000_p1000
+    data: faust_r_heat
+  curves_full_k50_n5000_p2000:
+    path: docs/results/paper_curves/full_k50_n5000_p2000
+    data: faust_r_heat
+  curves_full_k50_n5000_p3000:
+    path: docs/results/paper_curves/full_k50_n5000_p3000
+    data: faust_r_heat
+  curves_full_k50_n5000_pall:
+    path: docs/results/paper_curves/full_k50_n5000_pall
+    data: faust_r_heat
+  curves_marin_k20_n5000_p500:
+    path: docs/results/paper_curves/marin_k20_n5000_p500
+    data: faust_r_heat
+  curves_marin_k20_n5000_p1000:
+    path: docs/results/paper_curves/marin_k20_n5000_p1000
+    data: faust_r_heat
+  curves_marin_k20_n5000_p2000:
+    path: docs/results/paper_curves/marin_k20_n5000_p2000
+    data: faust_r_heat
+  curves_marin_k20_n5000_p3000:
+    path: docs/results/paper_curves/marin_k20_n5000_p3000
+    data: faust_r_heat
+  curves_marin_k20_n5000_pall:
+    path: docs/results/paper_curves/marin_k20_n5000_pall
+    data: faust_r_heat
+  curves_full_k50_n5000_s1:
+    path: docs/results/paper_curves/full_k50_n5000_s1
+    data: faust_r_heat
+
 tables:
   shipped_models:
     file: README.md
@@ -84,7 +159,8 @@ tables:
       - ["the same, its first 1000 steps", "{partial_full_1000:by_kind.cuts.mean}", "{partial_full_1000:by_kind.holes.mean}", "{partial_full_1000:all.flip_rate}", "`python -m canon.train --config partial_cpu --data DIR --out RUN --steps 1000`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 + 2500 steps (the shipped model's budget)", "{partial_euc_long:by_kind.cuts.mean}", "{partial_euc_long:by_kind.holes.mean}", "{partial_euc_long:all.flip_rate}", "the card's two commands with `--set lam=0 --set gam=0`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 steps", "{partial_euc:by_kind.cuts.mean}", "{partial_euc:by_kind.holes.mean}", "{partial_euc:all.flip_rate}", "the same with `--set lam=0 --set gam=0 --steps 1000`"]
-      - ["the paper: full / Euclidean embedding", 13 / 20, 10 / 18, "", ""]
+      - ["Marin et al. 2020 (k = 20, d = 40; 3500 + 3500 steps, the partial model's input handling)", "{marin_shrec16:by_kind.cuts.mean}", "{marin_shrec16:by_kind.holes.mean}", "{marin_shrec16:all.flip_rate}", "`bash docs/results/marin_shrec16/run.sh`"]
+      - ["the paper: full / Euclidean embedding / Marin et al. 2020", 13 / 20 / 15, 10 / 18 / 12, "", ""]
   synthetic_card:
     file: checkpoints/synthetic_full.md
     header: [test set, map, mean, median, flip rate, report]
@@ -108,3 +184,31 @@ tables:
     rows:
       - [nearest neighbour, "**{faust_r_euc:mean}**", "{faust_r_euc:median}", "{faust_r_euc:flip_rate}", "{faust_r_euc:geodesics_method}", "`docs/results/faust_r_euc/`"]
       - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc_zoomout:median}", "{faust_r_euc_zoomout:flip_rate}", "{faust_r_euc_zoomout:geodesics_method}", "`docs/results/faust_r_euc_zoomout_heat/`"]
+
+  curves_ablation:
+    file: docs/results.md
+    header: [loss (2500 steps from scratch on 5000 anny humans), λ, γ, FAUST_r test mean, median, flip rate, the paper (SURREAL → FAUST)]
+    rows:
+      - ["Euc. Emb.", 0, 0, "{curves_euc_n5000:mean}", "{curves_euc_n5000:median}", "{curves_euc_n5000:flip_rate}", 12]
+      - ["Euc. + comm.", 0, 1, "{curves_euccomm_n5000:mean}", "{curves_euccomm_n5000:median}", "{curves_euccomm_n5000:flip_rate}", 10]
+      - ["full", 1, 1, "{curves_full_k50_n5000:mean}", "{curves_full_k50_n5000:median}", "{curves_full_k50_n5000:flip_rate}", 5]
+      - ["full, seed 1 (the same run, another seed)", 1, 1, "{curves_full_k50_n5000_s1:mean}", "{curves_full_k50_n5000_s1:median}", "{curves_full_k50_n5000_s1:flip_rate}", ""]
+  curves_k:
+    file: docs/results.md
+    header: [k, 10, 20, 50, 80]
+    rows:
+      - ["canon (embedding size)", "{curves_full_k10_n5000:mean}", "{curves_full_k20_n5000:mean}", "{curves_full_k50_n5000:mean}", "{curves_full_k80_n5000:mean}"]
+      - ["Marin et al. 2020 (basis size; d = 40)", "{curves_marin_k10_n5000:mean}", "{curves_marin_k20_n5000:mean}", "", ""]
+  curves_shapes:
+    file: docs/results.md
+    header: [training shapes, 1000, 3000, 5000]
+    rows:
+      - ["canon (k = 50)", "{curves_full_k50_n1000:mean}", "{curves_full_k50_n3000:mean}", "{curves_full_k50_n5000:mean}"]
+      - ["Marin et al. 2020 (k = 20, d = 40)", "{curves_marin_k20_n1000:mean}", "{curves_marin_k20_n3000:mean}", "{curves_marin_k20_n5000:mean}"]
+  curves_points:
+    file: docs/results.md
+    header: [test points per shape, 500, 1000, 2000, 3000, every vertex (~5000), full meshes at the reference samples (the standard protocol)]
+    rows:
+      - ["canon (k = 50, 5000 shapes)", "{curves_full_k50_n5000_p500:mean}", "{curves_full_k50_n5000_p1000:mean}", "{curves_full_k50_n5000_p2000:mean}", "{curves_full_k50_n5000_p3000:mean}", "{curves_full_k50_n5000_pall:mean}", "{curves_full_k50_n5000:mean}"]
+      - ["Marin et al. 2020", "{curves_marin_k20_n5000_p500:mean}", "{curves_marin_k20_n5000_p1000:mean}", "{curves_marin_k20_n5000_p2000:mean}", "{curves_marin_k20_n5000_p3000:mean}", "{curves_marin_k20_n5000_pall:mean}", "{curves_marin_k20_n5000:mean}"]
+      - ["sampling floor (the best map onto the target cloud)", "{curves_full_k50_n5000_p500:sampling_floor_mean_of_pair_means}", "{curves_full_k50_n5000_p1000:sampling_floor_mean_of_pair_means}", "{curves_full_k50_n5000_p2000:sampling_floor_mean_of_pair_means}", "{curves_full_k50_n5000_p3000:sampling_floor_mean_of_pair_means}", "{curves_full_k50_n5000_pall:sampling_floor_mean_of_pair_means}", "0"]

@@ -2,7 +2,7 @@
 # Marin et al. 2020 on SHREC'16 partial (issue 19 item 1), with the shipped partial model's
 # input handling (partial_cpu: 1024 points, unit scale, +-30 deg about z, z up): stage 1
 # (basis, k = 20) then stage 2 (descriptors, d = 40), each STEPS (3500: the shipped partial
-# model's 1000 + 2500 steps), cosine 1e-3 -> 1e-5; scored with the contest's measure.
+# model's 1000 + 2250 steps, rounded up), cosine 1e-3 -> 1e-5; scored with the contest's measure.
 #   bash docs/results/marin_shrec16/run.sh       (resumes a cut-off stage)
 set -euo pipefail
 cd "$(dirname "$0")/../../.."

@@ -88,6 +88,7 @@ def plot(figure: str, data: dict) -> Path:
     ax.set_ylabel("FAUST_r test mean geodesic error (x100)")
     if figure != "k":
         ax.set_xscale("log")
+        ax.minorticks_off()
         ax.set_xticks(sorted({x for names in data.values() for x in names}))
         ax.set_xticklabels([str(x) for x in ax.get_xticks()])
     ax.set_ylim(bottom=0)
