@@ -10,6 +10,9 @@ cd "$(dirname "$0")/../../.."
 DATA=${DATA:-/work/data/anny_mix4}; FAUST=${FAUST:-/work/data/faust_r_heat}
 RUNS=${RUNS:-/work/runs/paper_curves}; STEPS=${STEPS:-2500}
 OUT=docs/results/paper_curves; name=$1
+# NAME_sS: the same point with seed S (default 0): a seed replicate
+seed=0; base=$name
+if [[ $name =~ ^(.*)_s([0-9]+)$ ]]; then base=${BASH_REMATCH[1]}; seed=${BASH_REMATCH[2]}; fi
 SCHED=(--steps "$STEPS" --set lr_schedule=cosine --set lr_decay_steps="$STEPS"
        --set lr_min=1e-5 --set val_every=250 --set ckpt_every=250 --no-progress)
 # Marin et al. 2020 with canon's input handling (unit scale, area sampling, canonical frame).
@@ -21,19 +24,17 @@ train() {  # train RUN ARGS...: one stage, resumed if cut off, skipped when done
   if [[ -f $run/last.pt ]]; then   # cut off: continue bit for bit, config from last.pt
     python -m canon.train --data "$DATA" --out "$run" --resume --steps "$STEPS" --no-progress
   else
-    python -m canon.train --data "$DATA" --out "$run" "${SCHED[@]}" "$@"
+    python -m canon.train --data "$DATA" --out "$run" "${SCHED[@]}" --seed "$seed" "$@"
   fi
   touch "$run/done"
 }
 
-case $name in
-  full_k50_n5000_s*) seed=${name##*_s}   # a seed replicate of the k = 50, 5000-shape point
-              train "$RUNS/$name" --config synthetic_cpu --set train_shapes=5000 --seed "$seed" ;;
-  full_k*_n*) k=${name#full_k}; k=${k%_n*}; n=${name##*_n}
+case $base in
+  full_k*_n*) k=${base#full_k}; k=${k%_n*}; n=${base##*_n}
               train "$RUNS/$name" --config synthetic_cpu --set k="$k" --set train_shapes="$n" ;;
   euc_n5000)  train "$RUNS/$name" --config synthetic_cpu --set lam=0 --set gam=0 --set train_shapes=5000 ;;
   euccomm_n5000) train "$RUNS/$name" --config synthetic_cpu --set lam=0 --set train_shapes=5000 ;;
-  marin_k*_n*) k=${name#marin_k}; k=${k%_n*}; n=${name##*_n}
+  marin_k*_n*) k=${base#marin_k}; k=${k%_n*}; n=${base##*_n}
               train "$RUNS/$name/basis" --config marin_cpu "${MARIN_IN[@]}" --set k="$k" --set train_shapes="$n"
               train "$RUNS/$name/desc" --config marin_cpu "${MARIN_IN[@]}" --set k="$k" --set train_shapes="$n" \
                     --set marin_stage=desc --init "$RUNS/$name/basis/best.pt" ;;
