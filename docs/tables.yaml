@@ -142,6 +142,12 @@ reports:
   curves_full_k50_n5000_s1:
     path: docs/results/paper_curves/full_k50_n5000_s1
     data: faust_r_heat
+  curves_euc_n5000_s1:
+    path: docs/results/paper_curves/euc_n5000_s1
+    data: faust_r_heat
+  curves_euccomm_n5000_s1:
+    path: docs/results/paper_curves/euccomm_n5000_s1
+    data: faust_r_heat
 
 tables:
   shipped_models:
@@ -187,12 +193,11 @@ tables:
 
   curves_ablation:
     file: docs/results.md
-    header: [loss (2500 steps from scratch on 5000 anny humans), λ, γ, FAUST_r test mean, median, flip rate, the paper (SURREAL → FAUST)]
+    header: [loss (2500 steps from scratch on 5000 anny humans), λ, γ, "FAUST_r test mean, seed 0", "seed 1", "flip rate (seeds 0 / 1)", the paper (SURREAL → FAUST)]
     rows:
-      - ["Euc. Emb.", 0, 0, "{curves_euc_n5000:mean}", "{curves_euc_n5000:median}", "{curves_euc_n5000:flip_rate}", 12]
-      - ["Euc. + comm.", 0, 1, "{curves_euccomm_n5000:mean}", "{curves_euccomm_n5000:median}", "{curves_euccomm_n5000:flip_rate}", 10]
-      - ["full", 1, 1, "{curves_full_k50_n5000:mean}", "{curves_full_k50_n5000:median}", "{curves_full_k50_n5000:flip_rate}", 5]
-      - ["full, seed 1 (the same run, another seed)", 1, 1, "{curves_full_k50_n5000_s1:mean}", "{curves_full_k50_n5000_s1:median}", "{curves_full_k50_n5000_s1:flip_rate}", ""]
+      - ["Euc. Emb.", 0, 0, "{curves_euc_n5000:mean}", "{curves_euc_n5000_s1:mean}", "{curves_euc_n5000:flip_rate} / {curves_euc_n5000_s1:flip_rate}", 12]
+      - ["Euc. + comm.", 0, 1, "{curves_euccomm_n5000:mean}", "{curves_euccomm_n5000_s1:mean}", "{curves_euccomm_n5000:flip_rate} / {curves_euccomm_n5000_s1:flip_rate}", 10]
+      - ["full", 1, 1, "{curves_full_k50_n5000:mean}", "{curves_full_k50_n5000_s1:mean}", "{curves_full_k50_n5000:flip_rate} / {curves_full_k50_n5000_s1:flip_rate}", 5]
   curves_k:
     file: docs/results.md
     header: [k, 10, 20, 50, 80]
