@@ -883,6 +883,17 @@ def check_frame(model, ds, allow: bool = False) -> list[str]:
     return warnings
 
 
+def matcher_args(model) -> dict:
+    """How a loaded model makes maps, as :func:`evaluate` / ``evaluate_partial`` keywords:
+    ``{"embed_fn": ...}`` for an embedding model, ``{"map_fn": ..., "map_method": ...}`` for
+    the Marin baseline, whose maps need both shapes (C from the pair's descriptors)."""
+    if getattr(model, "pairwise", False):
+        return {"map_fn": model.matcher(), "map_method": model.describe()}
+    from .api import embed
+
+    return {"embed_fn": lambda pts: embed(model, pts)}
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
@@ -911,7 +922,7 @@ def main(argv=None) -> int:
             meta = {"maps_file": str(args.maps.resolve()),
                     "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, embed, load_model
+            from .api import CheckpointError, load_model
 
             errors += (CheckpointError,)
             model = load_model(args.checkpoint, device=args.device)
@@ -921,11 +932,7 @@ def main(argv=None) -> int:
                 up = "xyz"[model.config.up_axis]
             perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,
                                    "xyz".index(up) if up in ("x", "y", "z") else 1)
-            # the Marin baseline's maps need both shapes (C from the pair's descriptors)
-            how = ({"map_fn": model.matcher(), "map_method": model.describe()}
-                   if getattr(model, "pairwise", False)
-                   else {"embed_fn": lambda pts: embed(model, pts)})
-            report = evaluate(ds, args.split, **how,
+            report = evaluate(ds, args.split, **matcher_args(model),
                               max_pairs=args.max_pairs, keep_maps=keep,
                               progress=not args.no_progress, refine=refine, perturb=perturb,
                               resample=None if args.points is None

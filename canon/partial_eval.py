@@ -510,17 +510,14 @@ def main(argv=None, command: str | None = None) -> int:
                                       map_method=f"maps saved in {args.maps}")
             meta = {"maps_file": str(args.maps.resolve()), "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, embed, load_model
+            from .api import CheckpointError, load_model
+            from .evaluate import matcher_args
 
             errors += (CheckpointError,)
             model = load_model(args.checkpoint, device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
-            # the Marin baseline's maps need both shapes (C from the pair's descriptors)
-            how = ({"map_fn": model.matcher(), "map_method": model.describe()}
-                   if getattr(model, "pairwise", False)
-                   else {"embed_fn": lambda pts: embed(model, pts)})
-            report = evaluate_partial(ds, args.split, **how,
+            report = evaluate_partial(ds, args.split, **matcher_args(model),
                                       geodesics=args.geodesics, max_pairs=args.max_pairs,
                                       keep_maps=keep, progress=not args.no_progress)
             meta = {"checkpoint": str(args.checkpoint.resolve()),

@@ -330,19 +330,24 @@ def _family_stride(rng):
     return o, {"front_leg": front, "arm": "raised" if raised else "swung"}
 
 
-def _family_tree_overhead(rng):
-    """The tree pose with the hands joined above the head, as FAUST's pose 7 holds them: the
-    legs as in ``tree``; both arms raised (abducted 122-130 deg), turned out 40-60 deg about
-    the vertical so the elbows bend in the body's plane (45-70 deg), which brings the hands
-    together over the head."""
+def _tree_overhead_pose(rng, hip: dict, knee: tuple):
+    """A tree pose on one leg (drawn here) with the given hip and knee ranges, and both arms
+    raised (abducted 122-130 deg), turned out 40-60 deg about the vertical so the elbows bend
+    in the body's plane (45-70 deg), which brings the hands together over the head."""
     s = "L" if rng.uniform() < 0.5 else "R"
-    o = {f"upperleg01.{s}": {"x": (-60, -20), "y": (-45, -25), "z": (20, 40)},
-         f"lowerleg01.{s}": {"x": (110, 140), "z": (-5, 5)}}
+    o = {f"upperleg01.{s}": hip, f"lowerleg01.{s}": {"x": knee, "z": (-5, 5)}}
     for a in "LR":
         o[f"upperarm01.{a}"] = {"x": (-25, -5), "y": (-130, -122), "z": (40, 60)}
         o[f"lowerarm01.{a}"] = {"hinge": (45, 70)}
         o[f"clavicle.{a}"] = {"x": (-5, 5), "y": (-25, -15), "z": (-5, 5)}
     return o, {"sides": [s]}
+
+
+def _family_tree_overhead(rng):
+    """The tree pose with the hands joined above the head, as FAUST's pose 7 holds them: the
+    legs as in ``tree``, the arms as :func:`_tree_overhead_pose` raises them."""
+    return _tree_overhead_pose(rng, {"x": (-60, -20), "y": (-45, -25), "z": (20, 40)},
+                               (110, 140))
 
 
 def _family_tree_side(rng):
@@ -353,14 +358,8 @@ def _family_tree_side(rng):
     hang behind. The foot then touches the standing leg (0.2-0.5% of the faces intersect):
     prepare this family with ``--max-intersect 0.01``, or the collision check redraws it
     smaller, with the foot away from the knee."""
-    s = "L" if rng.uniform() < 0.5 else "R"
-    o = {f"upperleg01.{s}": {"x": (-65, -45), "y": (-40, -30), "z": (78, 85)},
-         f"lowerleg01.{s}": {"x": (130, 140), "z": (-5, 5)}}
-    for a in "LR":
-        o[f"upperarm01.{a}"] = {"x": (-25, -5), "y": (-130, -122), "z": (40, 60)}
-        o[f"lowerarm01.{a}"] = {"hinge": (45, 70)}
-        o[f"clavicle.{a}"] = {"x": (-5, 5), "y": (-25, -15), "z": (-5, 5)}
-    return o, {"sides": [s]}
+    return _tree_overhead_pose(rng, {"x": (-65, -45), "y": (-40, -30), "z": (78, 85)},
+                               (130, 140))
 
 
 def _family_free(rng):
