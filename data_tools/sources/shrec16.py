@@ -119,6 +119,16 @@ def add_arguments(parser) -> None:
                         help="the null shapes' symmetry: intrinsic_symmetry (default; ~87 s "
                              "for wolf's 4344 vertices at load 4), given (from the train/val "
                              "shapes' .baryc_gt_sym, seconds) or none")
+    parser.add_argument("--extra-tosca", type=Path, default=None, metavar="TOSCA_R",
+                        help="add partial shapes cut from this TOSCA_r folder's poses to the "
+                             "train split, leaving out every pose a test shape was cut from "
+                             "(data_tools.sources.tosca_partial)")
+    parser.add_argument("--extra-per-pose", default="cuts=2,holes=2,view=2",
+                        metavar="KIND=N,...",
+                        help="generated shapes per TOSCA_r pose and kind (cuts, holes, view; "
+                             "default cuts=2,holes=2,view=2)")
+    parser.add_argument("--extra-seed", type=int, default=0,
+                        help="seed of the generated cuts, holes and views (default 0)")
 
 
 # ----------------------------------------------------------------------------- reading
@@ -500,6 +510,11 @@ def plan(args) -> Plan:
                           tuple(f for f, _ in sides[cls]) if given else (),
                           args.sym_threshold)))
     tasks = null_tasks + tasks
+    extra = None
+    if getattr(args, "extra_tosca", None) is not None:
+        extra_tasks, extra = _extra_tasks(args, root, classes, test)
+        tasks += extra_tasks
+        splits["train"] += [t.name for t in extra_tasks]
     params = {"root": str(root), "test_file": str(test_file), "val_per_kind": args.val_per_kind,
               "val_rule": f"per class and kind (cuts/holes) the {args.val_per_kind} "
                           "highest-numbered shapes not in the test file",
@@ -508,6 +523,8 @@ def plan(args) -> Plan:
               "baryc": "baryc/NAME.npz: tri, tri_vertices, weights (+ _sym), null, key "
                        "(data_tools.sources.shrec16.load_baryc)",
               "samples": "sample j of a class = null vertex j (corr of the null = arange)"}
+    if extra is not None:
+        params["extra"] = extra
     symmetry = {"method": "given", "from": "*.baryc_gt_sym",
                 "partial": f"nearest ground-truth point to the symmetric point, -1 beyond "
                            f"{args.sym_threshold} median edge lengths; paired greedily "
@@ -519,3 +536,52 @@ def plan(args) -> Plan:
                          "none": {"method": "none"}}[args.null_symmetry]}
     return Plan(tasks=tasks, splits=splits, pairing="target", params=params,
                 symmetry=symmetry, eval_splits=(TARGET_SPLIT,))
+
+
+def _extra_tasks(args, root: Path, classes: list[str], test: list[str]):
+    """The generated partial shapes of ``--extra-tosca`` (:mod:`.tosca_partial`): tasks for
+    split ``train`` and the manifest's record of what was made and which poses were left
+    out."""
+    from . import tosca_partial as tp
+
+    troot = Path(args.extra_tosca).resolve()
+    per_pose = tp.parse_kinds(args.extra_per_pose)
+    poses = tp.tosca_poses(troot, classes)
+    null_edge = {}
+    for cls in classes:
+        V, _, F = _null_cached(str(root / "null" / f"{cls}.off"))
+        null_edge[cls] = tp.median_edge(V, F)
+    test_meshes = {}
+    for name in test:
+        kind, cls, _ = parse_name(name)
+        test_meshes[name] = (cls, read_mesh(root / kind / f"{name}.off",
+                                            check_topology=False)[0])
+    hits = tp.test_poses(troot, poses, test_meshes, null_edge)
+    tasks, used = [], []
+    for cls in classes:
+        zero = [troot / "off" / f"{cls}0.off", troot / "corres" / f"{cls}0.vts"]
+        null_bytes = (root / "null" / f"{cls}.off").read_bytes()
+        for pose in poses[cls]:
+            if pose in hits:
+                continue
+            used.append(pose)
+            files = [troot / "off" / f"{pose}.off", troot / "corres" / f"{pose}.vts",
+                     troot / "corres" / f"{pose}.sym.vts", *zero]
+            raw = [f.read_bytes() if f.is_file() else b"" for f in files]
+            for kind, count in per_pose.items():
+                for k in range(count):
+                    name = f"gen_{kind}_{pose}_{k}"
+                    key = input_key("tosca_partial", tp.GEN_VERSION, name, args.extra_seed,
+                                    args.sym_threshold, null_bytes, *raw)
+                    tasks.append(ShapeTask(
+                        name=name, split="train", key=key, cls=cls,
+                        build=partial(tp.build_generated, name, str(troot), pose, cls, kind,
+                                      args.extra_seed, str(root / "null" / f"{cls}.off"),
+                                      args.sym_threshold)))
+    record = {"tosca_root": str(troot), "per_pose": per_pose, "seed": args.extra_seed,
+              "version": tp.GEN_VERSION, "poses_used": used,
+              "poses_left_out": {p: names for p, names in sorted(hits.items())},
+              "rule": "a pose is left out when a test shape's median vertex distance to it "
+                      "is below one median edge of its class's null shape",
+              "shapes": len(tasks)}
+    return tasks, record
