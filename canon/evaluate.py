@@ -5,7 +5,13 @@ embedding at full resolution), or re-score maps saved earlier::
 
     python -m canon.evaluate --checkpoint CKPT --data DIR --out REPORT [--split test]
         [--max-pairs N] [--save-maps FILE.npz] [--render] [--html N]
+        [--rotate up|so3] [--scale LO:HI] [--points N | --remesh N]
     python -m canon.evaluate --maps FILE.npz --data DIR --out REPORT
+
+``--points`` / ``--remesh`` show the matcher another view of every test shape (a cloud of N
+of its vertices, :class:`Resampling`; its own isotropic remeshing at N vertices,
+:class:`Remeshing`); the map is brought back to the original shapes and scored there, with
+the floor a perfect map in that view would score (``Report.floor``).
 
 A dataset with pairing ``"target"`` and exact ground-truth side arrays (``prepare shrec16``)
 is scored with the SHREC'16 partial measure instead (:mod:`canon.partial_eval`;
@@ -32,7 +38,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, NamedTuple
 
 import numpy as np
 
@@ -128,7 +134,8 @@ class Report:
     maps: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     evaluation_points: str = ""
-    floor: list = field(default_factory=list)   # per pair, with a Resampling (else empty)
+    floor: list = field(default_factory=list)   # per pair, with a Resampling / Remeshing
+    floor_definition: str = ""                  # what ``floor`` measures (the view's words)
 
     @property
     def n_pairs(self) -> int:
@@ -201,8 +208,8 @@ class Report:
             "n_pairs_in_split": self.n_pairs_split,
             "error_unit": ERROR_UNIT,
             "evaluation_points": self.evaluation_points or EVAL_POINTS,
-            **({"sampling_floor_mean_of_pair_means": float(np.nanmean(self.floor))}
-               if self.floor else {}),
+            **({"sampling_floor_mean_of_pair_means": float(np.nanmean(self.floor)),
+                "floor_definition": self.floor_definition} if self.floor else {}),
             "geodesics_method": self.geodesics_method,
             "unreachable": UNREACHABLE,
             "n_unreachable_points": int(sum(r.n_unreachable for r in self.results)),
@@ -233,6 +240,9 @@ class Report:
             for cls, c in sorted(classes.items()):
                 row(cls, c["n_pairs"], c["mean"], c["median"], c["flip_rate"])
         row("all", self.n_pairs, self.mean, self.median, self.flip_rate)
+        if self.floor:
+            lines.append(f"floor (mean of pair means): {np.nanmean(self.floor):.2f}, "
+                         f"{self.floor_definition}")
         lines.append(f"errors: {ERROR_UNIT}, over {self.errors.size} points")
         return "\n".join(lines)
 
@@ -352,6 +362,25 @@ class Perturbation:
         return "each shape moved by " + " and ".join(parts) + f" (seed {self.seed})"
 
 
+class View(NamedTuple):
+    """How the matcher sees one test shape, and the way back to its vertices.
+
+    ``shape``: the :class:`Shape` the matcher is given (n_v points); ``near``: (n,) int64,
+    each original vertex's nearest seen point in R^3 (a source vertex takes that point's
+    map); ``back``: (n_v,) int64, the original vertex each seen point stands for (a matched
+    target point is read as that vertex). A map ``m_v`` (n_v_x,) between two views becomes
+    ``map_xy = back_y[m_v][near_x]``, (n_x,) on the original shapes.
+    """
+
+    shape: Shape
+    near: np.ndarray
+    back: np.ndarray
+
+
+FLOOR_SAMPLING = ("sampling floor: the least error of a map onto the target cloud, each true "
+                  "image's geodesic distance to its nearest target sample")
+
+
 @dataclass(frozen=True)
 class Resampling:
     """Every test shape seen as a cloud of ``points`` of its vertices: the test resolution.
@@ -394,9 +423,101 @@ class Resampling:
         return dataclasses.replace(shape, points=shape.points[idx], faces=None, corr=corr,
                                    ref_map=shape.ref_map[idx], sym=None)
 
+    def view(self, shape: Shape) -> View:
+        """The cloud, each vertex's nearest cloud point, and the cloud's vertex indices."""
+        from scipy.spatial import cKDTree
+
+        idx = self.indices(shape)
+        _, near = cKDTree(shape.points[idx]).query(shape.points)
+        return View(self.cloud(shape, idx), near.astype(np.int64), idx)
+
+    floor_definition = FLOOR_SAMPLING
+
     def describe(self) -> str:
         return (f"each shape seen as {self.points} of its vertices (farthest-point sampling, "
                 f"seed {self.seed}); every other source vertex takes its nearest sample's map")
+
+
+@dataclass(frozen=True)
+class Remeshing:
+    """Every test shape seen as its own isotropic remeshing at about ``vertices`` vertices.
+
+    Each shape (a mesh) is remeshed by :func:`data_tools.remesh.isotropic_remesh` (pymeshlab:
+    new vertices, new connectivity, on the original surface; the count is aimed within 8 %
+    of ``vertices``, and the counts met are the report's ``view_vertices``), and its
+    vertices are put in an order drawn from ``(seed, crc32(name))``, so no index of the
+    view carries over from the original. The matcher sees only the remeshed shapes (points
+    and faces; reference samples moved to their nearest remeshed vertex and each remeshed
+    vertex given the reference sample of the vertex it goes back to, so a ground-truth
+    matcher still works; symmetry dropped). The map
+    on the original shapes is composed (:class:`View`): original source vertex i -> its
+    nearest remeshed source vertex in R^3 -> the matched remeshed target vertex -> the
+    original target vertex it stands for, the corner of largest barycentric weight of its
+    closest point on the original target surface (:func:`data_tools.remesh.closest_points`).
+    That corner, rather than the nearest original vertex in R^3, is a vertex of the triangle
+    the remeshed vertex lies on (the remesher reprojects onto the surface), so it is within
+    one edge of it along the surface and never a vertex across a gap narrower than an edge
+    (two sheets nearly touching: a hand on a hip). Where the remesher has put a vertex on the
+    other sheet neither rule helps; on FAUST_r tr_reg_080 / 081 at 8k and 15k vertices the
+    two rules' floors were within 8 % of each other.
+
+    Pairs are scored as without a view, at the dataset's reference samples on the original
+    target's geodesics. A perfect map in the remeshed view still scores the *floor*
+    (:func:`remesh_floor`): the round trip of each true image to its nearest remeshed target
+    vertex and back. Remeshings are cached per shape name within one :func:`evaluate`.
+    """
+
+    vertices: int
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.vertices < 4:
+            raise ValueError(f"remeshing needs >= 4 vertices per shape, got {self.vertices}")
+
+    def view(self, shape: Shape) -> View:
+        """The remeshed shape, each original vertex's nearest remeshed vertex, and each
+        remeshed vertex's original vertex (see the class docstring). ValueError for a shape
+        without faces."""
+        import dataclasses
+        import zlib
+
+        from scipy.spatial import cKDTree
+
+        from data_tools import remesh
+        from data_tools.shape import mesh_area
+
+        if shape.faces is None or len(shape.faces) == 0:
+            raise ValueError(f"{shape.name} is a point cloud (no faces): it cannot be remeshed")
+        V = np.asarray(shape.points, dtype=np.float64)
+        F = np.asarray(shape.faces, dtype=np.int64)
+        V2, F2 = remesh.isotropic_remesh(V, F, target_vertices=self.vertices)
+        order = np.random.default_rng([self.seed, zlib.crc32(shape.name.encode())]
+                                      ).permutation(len(V2))
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        V2, F2 = V2[order], rank[F2]                # remeshed vertex k was order[k]
+        _, near = cKDTree(V2).query(V)
+        near = near.astype(np.int64)
+        face, bary, _ = remesh.closest_points(V, F, V2)
+        back = F[face, bary.argmax(axis=1)]
+        corr = np.where(shape.corr >= 0, near[np.maximum(shape.corr, 0)], -1)
+        seen = dataclasses.replace(
+            shape, points=V2.astype(np.float32), faces=F2, corr=corr,
+            ref_map=shape.ref_map[back], sym=None, area=float(mesh_area(V2, F2)),
+            meta={**shape.meta, "remeshed_from_vertices": shape.n})
+        return View(seen, near, back)
+
+    floor_definition = ("remeshing floor: the error of a perfect map in the remeshed view, "
+                        "each true image taken to its nearest remeshed target vertex and "
+                        "back to the original target")
+
+    def describe(self) -> str:
+        return (f"each shape seen as its own isotropic remeshing at about {self.vertices} "
+                "vertices (data_tools.remesh.isotropic_remesh, pymeshlab; vertex order "
+                f"shuffled, seed {self.seed}); each original source vertex takes the map of "
+                "its nearest remeshed vertex, each matched remeshed target vertex stands for "
+                "the corner of largest barycentric weight of its closest point on the original "
+                "target")
 
 
 def sampling_floor(D: np.ndarray, cloud_y: np.ndarray, dst: np.ndarray, area: float
@@ -406,6 +527,17 @@ def sampling_floor(D: np.ndarray, cloud_y: np.ndarray, dst: np.ndarray, area: fl
     sub = np.asarray(D[np.asarray(cloud_y)][:, np.asarray(dst)], dtype=np.float64)
     sub[~np.isfinite(sub)] = np.inf
     return sub.min(axis=0) / np.sqrt(area) * 100.0
+
+
+def remesh_floor(D: np.ndarray, view_y: View, dst: np.ndarray, area: float,
+                 inf_value=None) -> np.ndarray:
+    """(s,) the error at true images ``dst`` (s,) of a perfect map in the view ``view_y`` of
+    the target: ``D_Y[back[near[dst_i]], dst_i] / sqrt(area) * 100``, each true image sent
+    to its nearest seen point and back (scored as :func:`~canon.metrics.geodesic_errors`
+    scores a map, ``inf_value`` included)."""
+    dst = np.asarray(dst, dtype=np.int64)
+    round_trip = view_y.back[view_y.near]           # (n_y,) Y -> Y
+    return geodesic_errors(D, round_trip, dst, dst, area, inf_value)
 
 
 def _embedder(embed_fn: Callable, perturb: Perturbation | None = None
@@ -439,7 +571,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
              pairs: list | None = None, keep_maps: bool | int = False, progress: bool = True,
              map_method: str | None = None, refine: Callable | None = None,
              perturb: Perturbation | None = None,
-             resample: Resampling | None = None) -> Report:
+             resample: Resampling | None = None,
+             remesh: Remeshing | None = None) -> Report:
     """Score maps on the evaluated pairs of a split.
 
     dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
@@ -459,12 +592,19 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     shape before ``embed_fn`` sees it (robustness to frame and units; ``embed_fn`` only).
     resample: a :class:`Resampling`: the matcher sees each shape as a cloud of that many
     vertices, and pairs are scored at the source samples (``Report.floor`` holds each
-    pair's sampling floor).
+    pair's sampling floor). remesh: a :class:`Remeshing`: the matcher sees each shape as its
+    own isotropic remeshing, pairs are scored at the reference samples as without it
+    (``Report.floor``: each pair's :func:`remesh_floor`). One view at a time: ``resample``
+    and ``remesh`` together are a ValueError; ``perturb`` moves the points the matcher sees.
     """
     from tqdm.auto import tqdm
 
     if (embed_fn is None) == (map_fn is None):
         raise ValueError("give exactly one of embed_fn and map_fn")
+    if resample is not None and remesh is not None:
+        raise ValueError("resample and remesh are two views of the test shapes; give one "
+                         "at a time")
+    view = resample if resample is not None else remesh
     ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
     split_pairs = ds.pairs(split)
     all_pairs = split_pairs if pairs is None else [tuple(p) for p in pairs]
@@ -501,26 +641,24 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
         map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
                                    else "refined by the caller")
 
-    clouds: dict[str, tuple[np.ndarray, np.ndarray, Shape]] = {}
-    if resample is not None:
-        from scipy.spatial import cKDTree
+    views: dict[str, View] = {}
+    view_time = [0.0]
+    if view is not None:
+        def view_of(shape: Shape) -> View:
+            if shape.name not in views:
+                t = time.perf_counter()
+                views[shape.name] = view.view(shape)
+                view_time[0] += time.perf_counter() - t
+            return views[shape.name]
 
-        def cloud_of(shape: Shape):
-            """(cloud indices (m,), each vertex's nearest cloud point (n,), cloud Shape)."""
-            if shape.name not in clouds:
-                idx = resample.indices(shape)
-                _, near = cKDTree(shape.points[idx]).query(shape.points)
-                clouds[shape.name] = (idx, near.astype(np.int64), resample.cloud(shape, idx))
-            return clouds[shape.name]
-
-        match_clouds = map_fn
+        match_views = map_fn
 
         def map_fn(x, y):
-            (ix, near_x, cx), (iy, _, cy) = cloud_of(x), cloud_of(y)
-            m = _check_map(match_clouds(cx, cy), cx, cy)
-            return iy[m][near_x]
+            vx, vy = view_of(x), view_of(y)
+            m = _check_map(match_views(vx.shape, vy.shape), vx.shape, vy.shape)
+            return vy.back[m][vx.near]
 
-        map_method = resample.describe() + "; " + map_method
+        map_method = view.describe() + "; " + map_method
 
     inf_cache: dict[str, float] = {}
     results, pair_errors, maps, floors = [], [], {}, []
@@ -536,19 +674,23 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
         if refine is not None:
             map_xy = _check_map(refine(x, y, map_xy), x, y)
         D = ds.geodesics(yn)
-        if resample is not None:          # scored at the source samples, not the reference ones
-            from data_tools.shape import ground_truth_map
-
-            ix = clouds[xn][0]
-            gt = ground_truth_map(x, y)[ix]
-            src, dst = ix[gt >= 0], gt[gt >= 0]
-            floors.append(float(sampling_floor(D, clouds[yn][0], dst, y.area).mean())
-                          if dst.size else float("nan"))
 
         def inf_value(name=yn, D=D):
             if name not in inf_cache:
                 inf_cache[name] = largest_finite(D)
             return inf_cache[name]
+
+        if resample is not None:          # scored at the source samples, not the reference ones
+            from data_tools.shape import ground_truth_map
+
+            ix = views[xn].back
+            gt = ground_truth_map(x, y)[ix]
+            src, dst = ix[gt >= 0], gt[gt >= 0]
+            floors.append(float(sampling_floor(D, views[yn].back, dst, y.area).mean())
+                          if dst.size else float("nan"))
+        elif remesh is not None:          # the reference samples, as without a view
+            floors.append(float(remesh_floor(D, views[yn], dst, y.area, inf_value).mean())
+                          if dst.size else float("nan"))
 
         err, n_bad = geodesic_errors(D, map_xy, src, dst, y.area, inf_value,
                                      return_unreachable=True)
@@ -566,13 +708,19 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
 
     pairing = ds.manifest.get("pairing", "all")
     pairing_text = PAIRING.get(pairing, pairing) if pairs is None else "pairs given by the caller"
+    meta = {}
+    if views:                             # what the matcher saw, and the time it took to make
+        n_seen = np.array([v.shape.n for v in views.values()])
+        meta = {"view_vertices": {"min": int(n_seen.min()), "mean": float(n_seen.mean()),
+                                  "max": int(n_seen.max()), "n_shapes": int(n_seen.size)},
+                "view_time_s": view_time[0]}
     return Report(split=split, pairing=pairing_text, selection=selection,
                   n_pairs_split=len(split_pairs), results=results, pair_errors=pair_errors,
                   geodesics_method=ds.geodesics_method, data=str(ds.root),
-                  map_method=map_method, wall_time_s=wall, maps=maps,
+                  map_method=map_method, wall_time_s=wall, maps=maps, meta=meta,
                   evaluation_points=EVAL_POINTS if resample is None else
                   f"the source shape's {resample.points} cloud vertices with a true image",
-                  floor=floors)
+                  floor=floors, floor_definition=view.floor_definition if view else "")
 
 
 # ----------------------------------------------------------------------------- saved maps
@@ -794,11 +942,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="see each shape as a cloud of N of its vertices (farthest-point "
                         "sampling, seeded by --perturb-seed) and score at the source "
                         "samples: the test sampling resolution (default: every vertex)")
+    p.add_argument("--remesh", type=int, default=None, metavar="N",
+                   help="see each shape as its own isotropic remeshing at about N >= 4 "
+                        "vertices (new connectivity, vertex order shuffled by --perturb-seed), "
+                        "the map composed back onto the original shapes and scored there, "
+                        "with the floor a perfect map in that view scores; not with --points")
     p.add_argument("--allow-frame-mismatch", action="store_true",
                    help="score a dataset whose recorded up axis differs from the model's "
                         "(refused by default)")
     p.add_argument("--perturb-seed", type=int, default=0,
-                   help="seed of --rotate / --scale (each shape's draw also depends on its name)")
+                   help="seed of --rotate / --scale, of the --points start vertex and of the "
+                        "--remesh vertex order (each shape's draw also depends on its name)")
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--protocol", choices=("auto", "samples", "partial"), default="auto",
@@ -819,6 +973,10 @@ def _partial_argv(args) -> list[str]:
     if args.refine != "none" or args.rotate != "none" or args.scale != "1:1":
         raise ValueError("the partial protocol has no --refine / --rotate / --scale; "
                          "use --protocol samples (needs geodesic matrices) or drop them")
+    if args.points is not None or args.remesh is not None:
+        raise ValueError("the partial protocol scores every vertex of the partial shape "
+                         "against its exact barycentric ground truth, so it has no --points / "
+                         "--remesh views; use --protocol samples or drop them")
     argv = (["--checkpoint", str(args.checkpoint)] if args.checkpoint is not None
             else ["--maps", str(args.maps)])
     argv += ["--data", str(args.data), "--out", str(args.out), "--split", args.split,
@@ -901,6 +1059,12 @@ def main(argv=None) -> int:
     errors: tuple = (CacheError, ValueError, FileNotFoundError, KeyError)
     up = "y" if args.up == "auto" else args.up
     try:
+        if args.points is not None and args.remesh is not None:
+            raise ValueError("--points and --remesh are two views of the test shapes (a "
+                             "cloud of its vertices, a remeshing); give one at a time")
+        view = (None if args.points is None and args.remesh is None else
+                Resampling(args.points, args.perturb_seed) if args.points is not None else
+                Remeshing(args.remesh, args.perturb_seed))
         ds = PreparedDataset(args.data)
         if _use_partial(args, ds):
             from .partial_eval import main as partial_main
@@ -909,9 +1073,10 @@ def main(argv=None) -> int:
                 sys.argv[1:] if argv is None else map(str, argv)))
         refine = (ZoomOutRefiner(parse_schedule(args.zoomout))
                   if args.refine == "zoomout" else None)
-        if args.maps is not None and args.points is not None:
-            raise ValueError("--points chooses what a model sees; --maps re-scores maps "
-                             "already made (score them at the reference samples)")
+        if args.maps is not None and view is not None:
+            raise ValueError(f"--{'points' if args.points is not None else 'remesh'} chooses "
+                             "what a model sees; --maps re-scores maps already made (score "
+                             "them at the reference samples)")
         if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):
             raise ValueError("--rotate / --scale move shapes before a model embeds them; "
                              "--maps re-scores maps already made")
@@ -935,8 +1100,8 @@ def main(argv=None) -> int:
             report = evaluate(ds, args.split, **matcher_args(model),
                               max_pairs=args.max_pairs, keep_maps=keep,
                               progress=not args.no_progress, refine=refine, perturb=perturb,
-                              resample=None if args.points is None
-                              else Resampling(args.points, args.perturb_seed))
+                              resample=view if isinstance(view, Resampling) else None,
+                              remesh=view if isinstance(view, Remeshing) else None)
             meta = {"checkpoint": str(args.checkpoint.resolve()),
                     "checkpoint_sha256": file_sha256(args.checkpoint),
                     "device": args.device}

@@ -480,3 +480,166 @@ def test_resampled_embedding_sees_the_cloud_and_extends_by_nearest_sample(ds):
         on_cloud = iy[np.linalg.norm(a[:, None] - b[None], axis=-1).argmin(axis=1)]
         nearest = cKDTree(x.points[ix]).query(x.points)[1]
         np.testing.assert_array_equal(m, on_cloud[nearest])
+
+
+# ----------------------------------------------------------------------------- --remesh
+
+@pytest.fixture(scope="module")
+def remeshed(ds):
+    """A Remeshing of the test shapes (642 -> ~1000 vertices) and each shape's view."""
+    from canon.evaluate import Remeshing
+
+    rm = Remeshing(1000, seed=1)
+    return rm, {n: rm.view(ds.shape(n)) for n in ds.names("test")}
+
+
+def test_remeshed_views_are_new_meshes_and_their_maps_are_composed_back(ds, remeshed):
+    """Each view is a new mesh on the shape's surface in a shuffled order; ``near`` is each
+    vertex's nearest view vertex (checked on a full distance matrix), ``back`` a corner of
+    the original triangle holding each view vertex's closest point."""
+    from scipy.spatial.distance import cdist
+
+    from data_tools.remesh import closest_points
+
+    rm, views = remeshed
+    for name, v in views.items():
+        s = ds.shape(name)
+        assert 920 <= v.shape.n <= 1080 and v.shape.faces.max() == v.shape.n - 1
+        assert v.shape.sym is None and v.shape.meta["remeshed_from_vertices"] == s.n
+        np.testing.assert_array_equal(v.near, cdist(s.points, v.shape.points).argmin(axis=1))
+        face, _, dist = closest_points(s.points, s.faces, v.shape.points)
+        assert dist.max() < 1e-3 * np.ptp(s.points, axis=0).max()     # on the surface
+        assert (s.faces[face] == v.back[:, None]).any(axis=1).all()
+        np.testing.assert_array_equal(v.shape.corr, v.near[s.corr])
+    assert rm.view(ds.shape(name)).shape.points.tobytes() == v.shape.points.tobytes()
+
+
+def test_remeshed_truth_scores_the_floor_at_every_sample_its_source_keeps(ds, remeshed):
+    """The ground truth on the remeshed views, composed back, scores the pair's floor exactly
+    at each reference sample whose source round trip (sample -> nearest view vertex -> back)
+    returns to it, most of them; the floor is the round trip of the true image, computed
+    here from a dense nearest-vertex search; a deliberately wrong map (view indices read as
+    if they matched) scores far higher. Errors stay at the reference samples."""
+    from scipy.spatial.distance import cdist
+
+    from canon.evaluate import EVAL_POINTS, Remeshing
+
+    rm, views = remeshed
+    r = evaluate(ds, "test", map_fn=ground_truth_map, remesh=rm, keep_maps=True,
+                 progress=False)
+    assert len(r.floor) == r.n_pairs == 6 and r.evaluation_points == EVAL_POINTS
+    assert r.summary()["floor_definition"].startswith("remeshing floor")
+    assert r.meta["view_vertices"]["n_shapes"] == 3
+    kept = []
+    for res, floor, err in zip(r.results, r.floor, r.pair_errors):
+        x, y = ds.shape(res.source), ds.shape(res.target)
+        vx, vy = views[x.name], views[y.name]
+        np.testing.assert_array_equal(
+            r.maps[(x.name, y.name)], vy.back[ground_truth_map(vx.shape, vy.shape)][vx.near])
+        src, dst = sample_ground_truth(x, y)
+        assert err.size == src.size
+        D = np.asarray(ds.geodesics(y.name), dtype=np.float64)
+        nearest = cdist(y.points[dst], vy.shape.points).argmin(axis=1)
+        floor_i = D[vy.back[nearest], dst] * 100 / np.sqrt(y.area)
+        assert floor == pytest.approx(floor_i.mean(), rel=1e-12) and floor > 0
+        fixed = vx.back[vx.near[src]] == src
+        np.testing.assert_allclose(err[fixed], floor_i[fixed], rtol=1e-12, atol=0)
+        kept.append(fixed.mean())
+        assert res.mean < 3 * floor + 0.5
+    assert min(kept) > 0.6
+    wrong = evaluate(ds, "test", map_fn=lambda a, b: np.arange(a.n) % b.n, remesh=rm,
+                     progress=False)
+    assert wrong.mean > 10 * max(r.floor) and wrong.mean > 5 * r.mean
+
+
+def test_a_remeshing_that_keeps_the_vertices_has_floor_zero(ds, monkeypatch):
+    """A 'remesher' that gives the mesh back unchanged: the view is the shape in another
+    vertex order, its floor is 0 and the composed truth scores exactly 0; each shape is
+    remeshed once however many pairs it is in."""
+    from data_tools import remesh
+
+    from canon.evaluate import Remeshing
+
+    calls = []
+
+    def same(V, F, target_vertices):
+        calls.append(target_vertices)
+        return V.copy(), F.copy()
+
+    monkeypatch.setattr(remesh, "isotropic_remesh", same)
+    r = evaluate(ds, "test", map_fn=ground_truth_map, remesh=Remeshing(50), progress=False)
+    assert calls == [50] * 3
+    assert r.mean == 0.0 and max(r.floor) == 0.0 and r.flip_rate == 0.0
+    v = Remeshing(50).view(ds.shape("toy_015"))
+    s = ds.shape("toy_015")
+    np.testing.assert_array_equal(v.shape.points[v.near], s.points)
+    np.testing.assert_array_equal(v.back[v.near], np.arange(s.n))
+    assert not np.array_equal(v.near, np.arange(s.n))
+
+
+def test_remeshed_embedding_sees_the_moved_remeshing_only(ds, remeshed):
+    """embed_fn gets each remeshed shape once, after the shape's perturbation (the draw of
+    its name), and the map is nearest neighbours there, composed back."""
+    from canon.evaluate import Perturbation
+
+    rm, views = remeshed
+    perturb = Perturbation("up", (1.6, 1.8), seed=4)
+    seen = []
+
+    def embed_fn(points):
+        seen.append(np.array(points))
+        return points * [1.0, 2.0, 0.5]
+
+    r = evaluate(ds, "test", embed_fn, keep_maps=True, progress=False, remesh=rm,
+                 perturb=perturb)
+    names = ds.names("test")
+    assert [len(p) for p in seen] == [views[n].shape.n for n in names]
+    for n, p in zip(names, seen):
+        np.testing.assert_array_equal(p, perturb.apply(n, views[n].shape.points))
+    assert "random scale in [1.6, 1.8]" in r.map_method
+    assert "remeshing at about 1000" in r.map_method
+    for (xn, yn), m in r.maps.items():
+        vx, vy = views[xn], views[yn]
+        a = perturb.apply(xn, vx.shape.points) * [1.0, 2.0, 0.5]
+        b = perturb.apply(yn, vy.shape.points) * [1.0, 2.0, 0.5]
+        on_view = np.linalg.norm(a[:, None] - b[None], axis=-1).argmin(axis=1)
+        np.testing.assert_array_equal(m, vy.back[on_view][vx.near])
+
+
+def test_cli_remesh_writes_the_floor_and_refuses_a_second_view(ds, tmp_path, capsys):
+    from canon.evaluate import Remeshing, Resampling, _partial_argv, build_parser
+    from data_tools.shape import Shape
+
+    ckpt = _tiny_checkpoint(tmp_path / "m.pt")
+    out = tmp_path / "remesh"
+    argv = ["--checkpoint", str(ckpt), "--data", str(ds.root), "--no-progress"]
+    assert main(argv + ["--out", str(out), "--remesh", "1000", "--scale", "1.6:1.8",
+                        "--max-pairs", "2"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["n_pairs"] == 2 and s["sampling_floor_mean_of_pair_means"] > 0
+    assert s["floor_definition"].startswith("remeshing floor")
+    assert "isotropic remeshing at about 1000 vertices" in s["map"]
+    assert "random scale in [1.6, 1.8]" in s["map"] and "--remesh 1000" in s["command"]
+    assert 920 <= s["view_vertices"]["min"] <= s["view_vertices"]["max"] <= 1080
+    assert "floor (mean of pair means)" in capsys.readouterr().out
+    for extra, match in [(["--remesh", "1000", "--points", "15"], "one at a time"),
+                         (["--remesh", "3"], ">= 4 vertices")]:
+        with pytest.raises(SystemExit, match=match):
+            main(argv + ["--out", str(tmp_path / "no")] + extra)
+    assert not (tmp_path / "no").exists()
+    maps = tmp_path / "maps.npz"
+    save_maps({p: ground_truth_map(ds.shape(p[0]), ds.shape(p[1])) for p in ds.pairs("test")},
+              maps)
+    with pytest.raises(SystemExit, match="--remesh chooses what a model sees"):
+        main(["--maps", str(maps), "--data", str(ds.root), "--out", str(tmp_path / "no"),
+              "--remesh", "1000"])
+    args = build_parser().parse_args(argv + ["--remesh", "1000"])
+    with pytest.raises(ValueError, match="no --points / --remesh views"):
+        _partial_argv(args)
+    with pytest.raises(ValueError, match="one at a time"):
+        evaluate(ds, "test", map_fn=ground_truth_map, resample=Resampling(10),
+                 remesh=Remeshing(100), progress=False)
+    cloud = Shape("c", ds.shape("toy_015").points, None, np.zeros(1, np.int64),
+                  np.zeros(642, np.int64))
+    with pytest.raises(ValueError, match="point cloud"):
+        Remeshing(100).view(cloud)
