@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["KINDS", "face_areas", "largest_piece", "restrict", "partial_symmetry_of",
+__all__ = ["KINDS", "face_areas", "median_edge", "largest_piece", "restrict", "partial_symmetry_of",
            "plane_cut", "geodesic_holes", "single_view", "make_partial"]
 
 KINDS = ("cuts", "holes", "view")
@@ -35,6 +35,12 @@ def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     V = np.asarray(V, np.float64)
     return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
                                 axis=1)
+
+
+def median_edge(V: np.ndarray, F: np.ndarray) -> float:
+    """The median length of each face's first edge (a mesh's resolution)."""
+    V = np.asarray(V, np.float64)
+    return float(np.median(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)))
 
 
 def largest_piece(V: np.ndarray, F: np.ndarray, keep: np.ndarray,
@@ -145,14 +151,12 @@ def geodesic_holes(V, F, rng, fraction=(0.1, 0.4), holes=(2, 8)) -> np.ndarray:
 
 
 def _face_samples(V, F, per_edge: int = 3):
-    """Points on every face: barycentric grid with ``per_edge`` steps. Returns
-    ``(P (m*s, 3), face (m*s,))``."""
+    """(m*s, 3) points on every face: a barycentric grid with ``per_edge`` steps."""
     ab = [(i / per_edge, j / per_edge) for i in range(per_edge + 1)
           for j in range(per_edge + 1 - i)]
     W = np.array([(a, b, 1 - a - b) for a, b in ab])           # (s, 3)
     T = np.asarray(V, np.float64)[F]                           # (m, 3, 3)
-    P = np.einsum("sk,mkd->msd", W, T).reshape(-1, 3)
-    return P, np.repeat(np.arange(len(F)), len(W))
+    return np.einsum("sk,mkd->msd", W, T).reshape(-1, 3)
 
 
 def single_view(V, F, direction, pixel: float | None = None, tol: float = 3.0,
@@ -174,8 +178,8 @@ def single_view(V, F, direction, pixel: float | None = None, tol: float = 3.0,
     u /= np.linalg.norm(u)
     w = np.cross(d, u)
     if pixel is None:
-        pixel = float(np.median(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)))
-    P, _ = _face_samples(V, F)
+        pixel = median_edge(V, F)
+    P = _face_samples(V, F)
     lo = np.floor(np.array([(P @ u).min(), (P @ w).min()]) / pixel).astype(np.int64)
 
     def pixel_of(X):

@@ -256,14 +256,20 @@ def vertex_ground_truth(tri_vertices: np.ndarray, weights: np.ndarray, n_null: i
     n = len(weights)
     k = np.argmax(weights, axis=1)
     gt = tri_vertices[np.arange(n), k].astype(np.int64)
-    wmax = weights[np.arange(n), k]
-    order = np.lexsort((np.arange(n), -wmax, gt))  # by gt, then weight down, then row up
+    return gt, representatives(gt, weights[np.arange(n), k], n_null)
+
+
+def representatives(gt: np.ndarray, priority: np.ndarray, n_null: int) -> np.ndarray:
+    """corr (n_null,): for each null vertex j, the row i with ``gt[i] == j`` of highest
+    ``priority[i]`` (ties: the lowest row), -1 where no row has ``gt == j``."""
+    n = len(gt)
+    order = np.lexsort((np.arange(n), -priority, gt))  # by gt, then priority down, row up
     g = gt[order]
     first = np.ones(n, bool)
     first[1:] = g[1:] != g[:-1]
     corr = np.full(n_null, -1, np.int64)
     corr[g[first]] = order[first]
-    return gt, corr
+    return corr
 
 
 def partial_symmetry(G: np.ndarray, S: np.ndarray, faces: np.ndarray, threshold: float):
@@ -542,6 +548,7 @@ def _extra_tasks(args, root: Path, classes: list[str], test: list[str]):
     """The generated partial shapes of ``--extra-tosca`` (:mod:`.tosca_partial`): tasks for
     split ``train`` and the manifest's record of what was made and which poses were left
     out."""
+    from ..partial import median_edge
     from . import tosca_partial as tp
 
     troot = Path(args.extra_tosca).resolve()
@@ -550,7 +557,7 @@ def _extra_tasks(args, root: Path, classes: list[str], test: list[str]):
     null_edge = {}
     for cls in classes:
         V, _, F = _null_cached(str(root / "null" / f"{cls}.off"))
-        null_edge[cls] = tp.median_edge(V, F)
+        null_edge[cls] = median_edge(V, F)
     test_meshes = {}
     for name in test:
         kind, cls, _ = parse_name(name)

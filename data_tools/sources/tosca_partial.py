@@ -82,10 +82,6 @@ def tosca_poses(tosca_root: Path, classes) -> dict[str, list[str]]:
     return by
 
 
-def median_edge(V: np.ndarray, F: np.ndarray) -> float:
-    return float(np.median(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1)))
-
-
 def test_poses(tosca_root: Path, poses: dict, test_meshes: dict, null_edge: dict) -> dict:
     """``{pose: [test shapes]}`` for every pose some test shape was cut from: the median
     distance from the test shape's vertices (``test_meshes[name] = (cls, V)``) to the pose's
@@ -111,24 +107,37 @@ def _pose_shape(tosca_root: str, pose: str, cls: str) -> Shape:
     return build_shape(pose, tosca_root, cls, "none")
 
 
-def null_vertex_map(tosca_root: str, pose: str, cls: str, null_points: np.ndarray,
-                    null_edge: float) -> np.ndarray:
-    """(n_pose,) int64: the null vertex each vertex of TOSCA_r ``pose`` corresponds to
-    (through the class's pose 0, see the module docstring)."""
+@lru_cache(maxsize=8)
+def _zero_to_null(tosca_root: str, cls: str, null_path: str) -> np.ndarray:
+    """(n_zero,) int64: the nearest null vertex of each vertex of the class's pose 0 (once
+    per class and process); ShapeFileError when pose 0 is not the null shape's pose."""
     from scipy.spatial import cKDTree
 
+    from .shrec16 import _null_cached
+
+    Vn, _, Fn = _null_cached(null_path)
+    from ..partial import median_edge
+
+    edge = median_edge(Vn, Fn)
     zero = _pose_shape(tosca_root, f"{cls}0", cls)
-    d, near = cKDTree(null_points).query(zero.points)
-    if np.median(d) > null_edge:
+    d, near = cKDTree(Vn).query(zero.points)
+    if np.median(d) > edge:
         raise ShapeFileError(Path(tosca_root, "off", f"{cls}0.off"),
                              f"not the null shape's pose: median distance {np.median(d):.3g} "
-                             f"to null/{cls}.off, above one null edge ({null_edge:.3g})")
+                             f"to null/{cls}.off, above one null edge ({edge:.3g})")
+    return near.astype(np.int64)
+
+
+def null_vertex_map(tosca_root: str, pose: str, cls: str, null_path: str) -> np.ndarray:
+    """(n_pose,) int64: the null vertex each vertex of TOSCA_r ``pose`` corresponds to
+    (through the class's pose 0, see the module docstring)."""
+    zero = _pose_shape(tosca_root, f"{cls}0", cls)
     shape = _pose_shape(tosca_root, pose, cls)
     sample_vertex = zero.corr[shape.ref_map]
     if (sample_vertex < 0).any():
         raise ShapeFileError(Path(tosca_root, "corres", f"{cls}0.vts"),
                              "a sample is missing on pose 0")
-    return near[sample_vertex].astype(np.int64)
+    return _zero_to_null(tosca_root, cls, null_path)[sample_vertex]
 
 
 def build_generated(name: str, tosca_root: str, pose: str, cls: str, kind: str, seed: int,
@@ -137,23 +146,18 @@ def build_generated(name: str, tosca_root: str, pose: str, cls: str, kind: str, 
     symmetry's pairing radius in median edge lengths, as for the real partial shapes."""
     from ..io import read_vts
     from ..partial import make_partial, restrict
-    from .shrec16 import _null_cached, partial_symmetry
+    from .shrec16 import _null_cached, partial_symmetry, representatives
 
-    Vn, _, Fn = _null_cached(null_path)
+    Vn = _null_cached(null_path)[0]
     full = _pose_shape(tosca_root, pose, cls)
-    to_null = null_vertex_map(tosca_root, pose, cls, Vn, median_edge(Vn, Fn))
+    to_null = null_vertex_map(tosca_root, pose, cls, null_path)
     rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
     V = full.points.astype(np.float64)
     keep = make_partial(V, full.faces, kind, rng, up_axis=UP_AXIS)
     P, PF, kept = restrict(V, full.faces, keep)
     gt = to_null[kept]
     is_sample = full.corr[full.ref_map[kept]] == kept      # the vertex is its sample's vertex
-    order = np.lexsort((np.arange(kept.size), ~is_sample, gt))
-    g = gt[order]
-    first = np.ones(g.size, bool)
-    first[1:] = g[1:] != g[:-1]
-    corr = np.full(len(Vn), -1, np.int64)
-    corr[g[first]] = order[first]
+    corr = representatives(gt, is_sample.astype(np.float64), len(Vn))
     sym_path = Path(tosca_root, "corres", f"{pose}.sym.vts")
     sym = None
     if sym_path.is_file():
