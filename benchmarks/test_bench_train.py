@@ -3,10 +3,15 @@ before and after the speed options, side by side in the same run.
 
     PYTHONPATH=. pytest benchmarks/test_bench_train.py --benchmark-only
 
-``baseline``: the network in float32, the batch built inside the step, glibc's default
-allocator. ``tuned``: what ``canon.train`` does now: ``precision: auto`` (bfloat16 autocast
-only on CPUs with native bfloat16 units), the batch built ahead by
+``baseline``: the step as it was before the speed work: the network in float32 with torch's
+``amax`` max-pool, the loss as the three separate term functions (``loss_euc``,
+``loss_lin`` x 2, ``loss_comm``: six soft-map passes), the batch built inside the step,
+glibc's default allocator. ``tuned``: what ``canon.train`` does now: ``precision: auto``
+(bfloat16 autocast only on CPUs with native bfloat16 units), :func:`canon.model.max_pool`
+(arg-max kernel, scatter backward), :func:`canon.losses.pair_losses` (each of the three
+soft maps applied once to every function the terms need), the batch built ahead by
 :class:`canon.train.BatchPrefetcher`, and :func:`canon.train.keep_freed_memory`. The
+baseline's two reference pieces are swapped in with ``monkeypatch`` for its cases only. The
 allocator setting is process-wide and cannot be undone, so every baseline runs before the
 first tuned case (the parametrisation's order). ``extra_info`` holds pairs per second
 (``batch_size / mean step time``) and, on the tuned case, the ratio to the baseline of the
@@ -17,14 +22,28 @@ the paper configuration (80 clouds of 3000 points per step) runs one round.
 import pytest
 import torch
 
+import canon.model
+import canon.train
 from canon.config import load_config
 from canon.data import PairSampler
+from canon.losses import loss_comm, loss_euc, loss_lin, symmetry_fmap, transform_embedding
 from canon.model import PointNetSeg
 from canon.softmap import softmap_apply
 from canon.train import BatchPrefetcher, keep_freed_memory, resolve_precision, train_step
 from data_tools.cache import PreparedDataset
 
 _BASELINE_PPS: dict = {}
+
+
+def _separate_terms(phi_x, phi_xf, phi_y, phi_yf, batch, lam, gam, ridge=1e-6):
+    """The total loss as the term functions compute it one by one (6 soft-map passes)."""
+    euc = loss_euc(phi_x, phi_y, batch["p_y"], batch["euc_target"], batch["euc_mask"])
+    hat_x = transform_embedding(phi_x, symmetry_fmap(phi_x, phi_xf, batch["sym_x"], ridge))
+    hat_y = transform_embedding(phi_y, symmetry_fmap(phi_y, phi_yf, batch["sym_y"], ridge))
+    lin = (loss_lin(hat_x, phi_xf, batch["p_xf"], batch["lin_target_x"], batch["lin_mask_x"])
+           + loss_lin(hat_y, phi_yf, batch["p_yf"], batch["lin_target_y"], batch["lin_mask_y"]))
+    comm = loss_comm(phi_x, hat_x, phi_xf, phi_y, hat_y, phi_yf, batch["p_y"])
+    return {"loss": euc + lam * lin + gam * comm, "euc": euc, "lin": lin, "comm": comm}
 
 
 def _stepper(cfg, data, tuned: bool, rounds: int, device="cpu"):
@@ -54,8 +73,12 @@ def _stepper(cfg, data, tuned: bool, rounds: int, device="cpu"):
 @pytest.mark.parametrize("preset,rounds,variant", [
     ("cpu_small", 8, "baseline"), ("paper_full", 1, "baseline"),
     ("cpu_small", 8, "tuned"), ("paper_full", 1, "tuned")])
-def test_train_step(benchmark, tiny_dataset, preset, rounds, variant):
+def test_train_step(benchmark, tiny_dataset, monkeypatch, preset, rounds, variant):
     cfg = load_config(preset)
+    assert cfg.lam > 0 and cfg.gam > 0, "the baseline's loss assumes the full loss"
+    if variant == "baseline":
+        monkeypatch.setattr(canon.model, "max_pool", lambda h: h.amax(dim=1, keepdim=True))
+        monkeypatch.setattr(canon.train, "pair_losses", _separate_terms)
     step, pre, dtype = _stepper(cfg, tiny_dataset, variant == "tuned", rounds)
     try:
         benchmark.pedantic(step, rounds=rounds, iterations=1)

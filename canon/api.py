@@ -23,7 +23,7 @@ from data_tools.cache import atomic_write_bytes
 
 from .config import Config
 from .data import model_input
-from .model import PointNetSeg
+from .model import PointNetSeg, max_pool
 from .neighbors import nearest_neighbors
 # CheckpointError (missing, truncated, not canon's, other architecture) lives in the torch-free
 # canon.numpy_forward, so that both inference paths raise the same class.
@@ -233,7 +233,7 @@ def embed_chunked(model, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
         glob = None
         for s in range(0, p.shape[0], chunk):
             x = torch.from_numpy(p[s:s + chunk]).to(param.device, param.dtype)[None]
-            g = net.glob(net.local(x)).amax(dim=1, keepdim=True)
+            g = max_pool(net.glob(net.local(x)))
             glob = g if glob is None else torch.maximum(glob, g)
         hg = net.head_global(glob)
         out = np.empty((p.shape[0], net.k), np.float32)

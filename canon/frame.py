@@ -47,6 +47,7 @@ from torch import nn
 from data_tools.cache import PreparedDataset, atomic_write_bytes
 
 from .data import symmetric_subsample, vertex_areas
+from .model import max_pool
 from .geometry import (FRAME_POINTS, face_forward, mean_facing,  # noqa: F401  (re-exported)
                        normalize_points, turn)
 from .geometry import plane_axes as _plane_axes
@@ -81,7 +82,7 @@ class FrameNet(nn.Module):
         return {"up_axis": self.up_axis, "width": self.width}
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
-        return self.head(self.point(points).amax(dim=1))
+        return self.head(max_pool(self.point(points))[:, 0])
 
 
 # ----------------------------------------------------------------------------- inference

@@ -139,16 +139,31 @@ def loss_comm(phi_x: torch.Tensor, phi_x_hat: torch.Tensor, phi_xf: torch.Tensor
     s_p = softmap_apply(phi_x, phi_y, p_y)                              # S_XY P_Y (b, n_x, 3)
     lhs = softmap_apply(phi_x, phi_y, softmap_apply(phi_y_hat, phi_yf, p_y))
     rhs = softmap_apply(phi_x_hat, phi_xf, s_p)
+    return _comm_norm(lhs, rhs)
+
+
+def _comm_norm(lhs: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """(1/n) ‖lhs − rhs‖_F per pair, averaged over the batch. lhs, rhs (b, n, 3)."""
     sq = (lhs - rhs).square().sum(dim=(1, 2))
     # sqrt'(0) = inf: the floor keeps the gradient finite when both maps commute exactly.
-    return (torch.sqrt(sq + 1e-20) / phi_x.shape[1]).mean()
+    return (torch.sqrt(sq + 1e-20) / lhs.shape[1]).mean()
 
 
 # ----------------------------------------------------------------------------- the total
 
+def _softmap_many(A: torch.Tensor, B: torch.Tensor, *fs: torch.Tensor) -> list[torch.Tensor]:
+    """[S(A, B) F for F in fs] from one soft-map pass: the functions are stacked as columns.
+
+    A (b, n, k), B (b, m, k), each F (b, m, d_i) -> a list of (b, n, d_i). The cost of a pass
+    is the n × m distances in k dimensions; the extra columns are almost free.
+    """
+    out = softmap_apply(A, B, torch.cat(fs, dim=-1))
+    return list(out.split([f.shape[-1] for f in fs], dim=-1))
+
+
 def pair_losses(phi_x, phi_xf, phi_y, phi_yf, batch: dict, lam: float, gam: float,
                 ridge: float = 1e-6) -> dict:
-    """All terms for a batch of pairs, sharing the soft maps' inputs.
+    """All terms for a batch of pairs, each soft map computed once.
 
     phi_x, phi_y (b, n, k): embeddings of X and Y; phi_xf, phi_yf (b, n, k) of X_f, Y_f
     (may be None when lam = gam = 0). ``batch`` holds (see :class:`canon.data.PairBatch`):
@@ -156,18 +171,40 @@ def pair_losses(phi_x, phi_xf, phi_y, phi_yf, batch: dict, lam: float, gam: floa
     x, y: ``p_{s}f`` (b, n, 3), ``sym_{s}`` (b, n) int64 (within the subsample, −1 = none),
     ``lin_target_{s}`` (b, n, 3), ``lin_mask_{s}`` (b, n).
     Returns {"loss", "euc", "lin", "comm"} scalars; lin / comm are 0 when their weight is 0.
+
+    The value (and gradient) is that of :func:`loss_euc`, :func:`loss_lin` and
+    :func:`loss_comm` added with their weights, but the three distinct soft maps
+    S_XY = S(Φ_X, Φ_Y), Σ_Y = S(Φ̂_Y, Φ_Yf) and Σ_X = S(Φ̂_X, Φ_Xf) are each applied once,
+    to every function the terms need (the separate calls would make 6 passes):
+
+        Σ_Y [P_Yf | P_Y]        -> L_lin(Y)'s prediction, Σ_Y P_Y
+        S_XY [P_Y | Σ_Y P_Y]    -> L_euc's prediction S_XY P_Y, comm's S_XY Σ_Y P_Y
+        Σ_X [P_Xf | S_XY P_Y]   -> L_lin(X)'s prediction, comm's Σ_X S_XY P_Y
     """
     zero = phi_x.new_zeros(())
-    euc = loss_euc(phi_x, phi_y, batch["p_y"], batch["euc_target"], batch["euc_mask"])
+    p_y = batch["p_y"]
+    if not (lam > 0 or gam > 0):
+        euc = loss_euc(phi_x, phi_y, p_y, batch["euc_target"], batch["euc_mask"])
+        return {"loss": euc, "euc": euc, "lin": zero, "comm": zero}
+    phi_x_hat = transform_embedding(phi_x, symmetry_fmap(phi_x, phi_xf, batch["sym_x"], ridge))
+    phi_y_hat = transform_embedding(phi_y, symmetry_fmap(phi_y, phi_yf, batch["sym_y"], ridge))
     lin = comm = zero
-    if lam > 0 or gam > 0:
-        phi_x_hat = transform_embedding(phi_x, symmetry_fmap(phi_x, phi_xf, batch["sym_x"], ridge))
-        phi_y_hat = transform_embedding(phi_y, symmetry_fmap(phi_y, phi_yf, batch["sym_y"], ridge))
-        if lam > 0:
-            lin = (loss_lin(phi_x_hat, phi_xf, batch["p_xf"], batch["lin_target_x"],
-                            batch["lin_mask_x"])
-                   + loss_lin(phi_y_hat, phi_yf, batch["p_yf"], batch["lin_target_y"],
-                              batch["lin_mask_y"]))
-        if gam > 0:
-            comm = loss_comm(phi_x, phi_x_hat, phi_xf, phi_y, phi_y_hat, phi_yf, batch["p_y"])
+    if lam > 0 and gam > 0:
+        lin_y, sig_y_p = _softmap_many(phi_y_hat, phi_yf, batch["p_yf"], p_y)
+        s_p, lhs = _softmap_many(phi_x, phi_y, p_y, sig_y_p)
+        lin_x, rhs = _softmap_many(phi_x_hat, phi_xf, batch["p_xf"], s_p)
+    elif lam > 0:
+        (lin_y,) = _softmap_many(phi_y_hat, phi_yf, batch["p_yf"])
+        (s_p,) = _softmap_many(phi_x, phi_y, p_y)
+        (lin_x,) = _softmap_many(phi_x_hat, phi_xf, batch["p_xf"])
+    else:
+        (sig_y_p,) = _softmap_many(phi_y_hat, phi_yf, p_y)
+        s_p, lhs = _softmap_many(phi_x, phi_y, p_y, sig_y_p)
+        (rhs,) = _softmap_many(phi_x_hat, phi_xf, s_p)
+    euc = _masked_sq_error(s_p, batch["euc_target"], batch["euc_mask"])
+    if lam > 0:
+        lin = (_masked_sq_error(lin_x, batch["lin_target_x"], batch["lin_mask_x"])
+               + _masked_sq_error(lin_y, batch["lin_target_y"], batch["lin_mask_y"]))
+    if gam > 0:
+        comm = _comm_norm(lhs, rhs)
     return {"loss": euc + lam * lin + gam * comm, "euc": euc, "lin": lin, "comm": comm}

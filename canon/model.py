@@ -31,12 +31,68 @@ Choices, and why:
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
 LOCAL = (64, 64)
 GLOBAL = (64, 128, 1024)
 HEAD = (512, 256, 128)
+
+
+def max_pool(h: torch.Tensor) -> torch.Tensor:
+    """The max over the points of per-point features: h (b, n, c) -> (b, 1, c).
+
+    The values are those of ``h.amax(dim=1, keepdim=True)``. When a gradient is needed (CPU
+    tensors), the backward pass routes each channel's gradient to its first arg-max point:
+    the arg-max comes from a numba kernel (:mod:`canon._kernels.maxpool`) and the gradient
+    is one scatter of b × c values. Torch's own backward of ``amax`` splits the gradient
+    over ties with an equality mask, its count and a product over the whole (b, n, c)
+    input, and ``max(dim)``'s forward is a slow strided reduction; at the paper's 1024
+    channels either was a quarter of the network's time (measured, docs/results.md,
+    "Training throughput"). Ties change only the gradient of the points themselves: tied
+    points have equal features, so every weight gets the same gradient either way.
+    """
+    if not (h.requires_grad and torch.is_grad_enabled()) or h.is_cuda:
+        return h.amax(dim=1, keepdim=True)
+    return _MaxPool.apply(h)
+
+
+def _argmax_points(h: torch.Tensor) -> torch.Tensor:
+    """h (b, n, c) CPU tensor -> (b, c) int64, the first index over n of each maximum."""
+    from ._kernels import maxpool as K
+
+    h = h.detach().contiguous()
+    arg = np.empty((h.shape[0], h.shape[2]), np.int64)
+    if h.dtype in (torch.bfloat16, torch.float16):
+        K.argmax_points_bits16(h.view(torch.int16).numpy(), arg)
+    elif h.dtype in (torch.float32, torch.float64):
+        K.argmax_points_float(h.numpy(), arg)
+    else:
+        raise TypeError(f"max_pool: unsupported dtype {h.dtype}")
+    return torch.from_numpy(arg)
+
+
+class _MaxPool(torch.autograd.Function):
+    """amax over dim 1 whose backward scatters the gradient to the saved arg-max points."""
+
+    @staticmethod
+    def forward(ctx, h):
+        arg = _argmax_points(h).unsqueeze(1)                   # (b, 1, c)
+        ctx.save_for_backward(arg)
+        ctx.shape, ctx.dtype = h.shape, h.dtype
+        return h.detach().gather(1, arg)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, g):
+        (arg,) = ctx.saved_tensors
+        if ctx.dtype in (torch.bfloat16, torch.float16):
+            # the 16-bit scatter is ~10x faster on the bits (int16) than on the floats
+            grad = torch.zeros(ctx.shape, dtype=torch.int16)
+            grad.scatter_(1, arg, g.contiguous().view(torch.int16))
+            return grad.view(ctx.dtype)
+        return torch.zeros(ctx.shape, dtype=g.dtype).scatter_(1, arg, g)
 
 
 def _width(c: int, width: float) -> int:
@@ -114,7 +170,7 @@ class PointNetSeg(nn.Module):
         if points.dim() != 3 or points.shape[-1] != 3:
             raise ValueError(f"points must be (b, n, 3) or (n, 3), got {tuple(points.shape)}")
         local = self.local(points)                              # (b, n, 64w)
-        glob = self.glob(local).amax(dim=1, keepdim=True)       # (b, 1, 1024w)
+        glob = max_pool(self.glob(local))                       # (b, 1, 1024w)
         h = self.head_local(local) + self.head_global(glob)     # == Linear([local | global])
         h = self.head(torch.relu(self.head_norm(h)))
         phi = self.out(h)                                       # (b, n, k)

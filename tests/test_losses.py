@@ -253,3 +253,47 @@ def test_pair_losses_weights_and_ablation():
     assert euc["lin"] == 0 and euc["comm"] == 0 and torch.allclose(euc["loss"], full["euc"])
     ec = pair_losses(*phi, batch, lam=0.0, gam=2.0)
     assert ec["lin"] == 0 and torch.allclose(ec["comm"], full["comm"])
+
+
+@pytest.mark.parametrize("lam,gam", [(5.0, 2.0), (1.0, 0.0), (0.0, 3.0)])
+def test_pair_losses_shares_soft_maps_exactly(lam, gam):
+    """The one-pass-per-soft-map total equals the separate term functions, value and gradient.
+
+    The reference makes 6 soft-map passes (one per product in the three terms); pair_losses
+    makes 3. Float64, with a partial symmetry and masks, so every code path is exercised.
+    """
+    rng = np.random.default_rng(11)
+    b, n, k = 2, 40, 6
+    t = lambda *s: torch.from_numpy(rng.normal(size=s))  # noqa: E731
+    sym = np.stack([random_involution(n, rng) for _ in range(b)])
+    sym[:, :5] = -1                                           # a counterpart cut away
+    mask = torch.from_numpy(rng.random((b, n)) > 0.2)
+    batch = {"p_y": t(b, n, 3), "euc_target": t(b, n, 3), "euc_mask": mask,
+             "p_xf": t(b, n, 3), "p_yf": t(b, n, 3), "sym_x": torch.from_numpy(sym),
+             "sym_y": torch.from_numpy(sym[::-1].copy()),
+             "lin_target_x": t(b, n, 3), "lin_target_y": t(b, n, 3),
+             "lin_mask_x": torch.from_numpy(sym >= 0), "lin_mask_y": ~mask}
+
+    def leaves():
+        return [t(b, n, k).requires_grad_() for _ in range(4)]
+
+    phi = leaves()
+    torch.manual_seed(0)
+    got = pair_losses(*phi, batch, lam=lam, gam=gam)
+    got["loss"].backward()
+    phi_ref = [p.detach().clone().requires_grad_() for p in phi]
+    px, pxf, py, pyf = phi_ref
+    hx = transform_embedding(px, symmetry_fmap(px, pxf, batch["sym_x"]))
+    hy = transform_embedding(py, symmetry_fmap(py, pyf, batch["sym_y"]))
+    ref = loss_euc(px, py, batch["p_y"], batch["euc_target"], mask)
+    if lam:
+        ref = ref + lam * (loss_lin(hx, pxf, batch["p_xf"], batch["lin_target_x"],
+                                    batch["lin_mask_x"])
+                           + loss_lin(hy, pyf, batch["p_yf"], batch["lin_target_y"],
+                                      batch["lin_mask_y"]))
+    if gam:
+        ref = ref + gam * loss_comm(px, hx, pxf, py, hy, pyf, batch["p_y"])
+    ref.backward()
+    assert torch.allclose(got["loss"], ref, rtol=1e-12)
+    for p, q in zip(phi, phi_ref):
+        assert torch.allclose(p.grad, q.grad, rtol=1e-9, atol=1e-12)

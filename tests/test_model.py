@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from canon.model import PointNetSeg, build_model
+from canon.model import PointNetSeg, build_model, max_pool
 
 
 @pytest.fixture(scope="module")
@@ -61,3 +61,43 @@ def test_gradients_reach_every_parameter(small):
     small.zero_grad()
     small(P).square().sum().backward()
     assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in small.parameters())
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32, torch.bfloat16, torch.float16])
+def test_max_pool_matches_amax_values_and_gradient(dtype):
+    """Values equal torch's amax; without ties the gradient is amax's (each channel's upstream
+    gradient at its arg-max point, zero elsewhere), negative values and -0 included."""
+    g = torch.Generator().manual_seed(3)
+    shift = torch.where(torch.arange(70) % 2 == 0, -5.0, 0.0)   # even channels all < 0
+    h = (torch.randn(3, 257, 70, generator=g) + shift).to(dtype)
+    h[0, 5, 0] = -0.0
+    h = h.requires_grad_()
+    w = torch.randn(3, 1, 70, generator=g).to(dtype)
+    (max_pool(h) * w).sum().backward()
+    ref = h.detach().clone().requires_grad_()
+    (ref.amax(dim=1, keepdim=True) * w).sum().backward()
+    assert torch.equal(max_pool(h.detach()), ref.detach().amax(dim=1, keepdim=True))
+    ties = (ref.detach() == ref.detach().amax(dim=1, keepdim=True)).sum(1, keepdim=True) > 1
+    assert torch.equal(h.grad * ~ties, ref.grad * ~ties)
+    assert h.grad.dtype == dtype and ((h.grad != 0).sum(1) == 1).all()   # one point each
+
+
+def test_max_pool_ties_give_the_weights_amax_gradient():
+    """Duplicated points tie in every channel: the gradient goes to the first of them, and
+    every parameter's gradient equals the one through torch's amax (float64, exact)."""
+    torch.manual_seed(4)
+    net = build_model(k=5, width=0.25).double()
+    P = torch.randn(2, 40, 3, dtype=torch.float64)
+    P[:, 20:] = P[:, :20]                                      # every point twice
+    net(P).square().sum().backward()
+    got = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad()
+    h = net.glob(net.local(P))
+    assert (h.detach() == h.detach().amax(1, keepdim=True)).sum(1).min() >= 2   # all tie
+    local = net.local(P)
+    glob = net.glob(local).amax(dim=1, keepdim=True)
+    out = net.out(net.head(torch.relu(net.head_norm(net.head_local(local)
+                                                    + net.head_global(glob)))))
+    out.square().sum().backward()
+    for a, p in zip(got, net.parameters()):
+        assert torch.allclose(a, p.grad, rtol=1e-12, atol=1e-14)
