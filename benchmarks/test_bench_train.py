@@ -17,7 +17,7 @@ first tuned case (the parametrisation's order). ``extra_info`` holds pairs per s
 (``batch_size / mean step time``) and, on the tuned case, the ratio to the baseline of the
 same preset in this run. Runs on the tiny prepared dataset (642-vertex shapes; the
 3000-point paper subsample then repeats points, which costs the same as distinct ones);
-the paper configuration (80 clouds of 3000 points per step) runs one round.
+the paper configuration (80 clouds of 3000 points per step) runs two rounds.
 """
 import pytest
 import torch
@@ -71,8 +71,8 @@ def _stepper(cfg, data, tuned: bool, rounds: int, device="cpu"):
 
 
 @pytest.mark.parametrize("preset,rounds,variant", [
-    ("cpu_small", 8, "baseline"), ("paper_full", 1, "baseline"),
-    ("cpu_small", 8, "tuned"), ("paper_full", 1, "tuned")])
+    ("cpu_small", 8, "baseline"), ("paper_full", 2, "baseline"),
+    ("cpu_small", 8, "tuned"), ("paper_full", 2, "tuned")])
 def test_train_step(benchmark, tiny_dataset, monkeypatch, preset, rounds, variant):
     cfg = load_config(preset)
     assert cfg.lam > 0 and cfg.gam > 0, "the baseline's loss assumes the full loss"

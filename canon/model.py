@@ -50,8 +50,10 @@ def max_pool(h: torch.Tensor) -> torch.Tensor:
     over ties with an equality mask, its count and a product over the whole (b, n, c)
     input, and ``max(dim)``'s forward is a slow strided reduction; at the paper's 1024
     channels either was a quarter of the network's time (measured, docs/results.md,
-    "Training throughput"). Ties change only the gradient of the points themselves: tied
-    points have equal features, so every weight gets the same gradient either way.
+    "Training throughput"). On a tie, the whole gradient goes to the first tied point
+    instead of being split: another subgradient of the max. For duplicated points (equal
+    features) every weight gets the same gradient either way; ties by rounding, frequent in
+    bfloat16, send the channel's gradient down one point's path instead of several.
     """
     if not (h.requires_grad and torch.is_grad_enabled()) or h.is_cuda:
         return h.amax(dim=1, keepdim=True)
