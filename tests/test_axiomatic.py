@@ -219,7 +219,10 @@ def test_orientation_term_breaks_the_mirror_symmetry():
         m = fmap_to_map(solve_fmap(fx, fy, p), fx.basis, fy.basis)
         got[wo] = (m == truth).mean(), (zoomout(m, fx.basis, fy.basis, p.zoomout) == truth).mean()
     assert got[1e-3] == (1.0, 1.0)
-    assert got[0.0][0] < 0.5 and got[0.0][1] < 0.5, got     # blind to the flip
+    # Blind to the flip: the solver's first map is not the direct one. Where ZoomOut then
+    # lands is rounding's choice between two maps of equal energy (it depends on the BLAS
+    # thread count), so only the first map is asserted; the energies below say why.
+    assert got[0.0][0] < 0.5, got
     # the energies of the two isometries' functional maps
     p = AxiomaticParams(w_orient=1.0, **SMALL)
     fx, fy = shape_features(V, F, p), shape_features(VY, FY, p)
