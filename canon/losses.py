@@ -172,8 +172,8 @@ def pair_losses(phi_x, phi_xf, phi_y, phi_yf, batch: dict, lam: float, gam: floa
     ``lin_target_{s}`` (b, n, 3), ``lin_mask_{s}`` (b, n).
     Returns {"loss", "euc", "lin", "comm"} scalars; lin / comm are 0 when their weight is 0.
 
-    The value (and gradient) is that of :func:`loss_euc`, :func:`loss_lin` and
-    :func:`loss_comm` added with their weights, but the three distinct soft maps
+    The value (and, up to rounding, the gradient) is that of :func:`loss_euc`, :func:`loss_lin`
+    and :func:`loss_comm` added with their weights, but the three distinct soft maps
     S_XY = S(Φ_X, Φ_Y), Σ_Y = S(Φ̂_Y, Φ_Yf) and Σ_X = S(Φ̂_X, Φ_Xf) are each applied once,
     to every function the terms need (the separate calls would make 6 passes):
 

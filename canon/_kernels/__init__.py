@@ -4,6 +4,8 @@
   (wrapper: :func:`canon.softmap.softmap_apply`).
 - :mod:`canon._kernels.neighbors` — exact nearest neighbours by blocked brute force
   (wrapper: :func:`canon.neighbors.nearest_neighbors`).
+- :mod:`canon._kernels.maxpool` — the arg-max over the points of per-point features, for
+  the max-pool's backward (wrapper: :func:`canon.model.max_pool`).
 
 Kernels take contiguous arrays of one float dtype and write into preallocated outputs; they
 do not validate. Flags live in :mod:`canon._kernels._config`; :mod:`._intrinsics` holds the
