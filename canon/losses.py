@@ -189,18 +189,10 @@ def pair_losses(phi_x, phi_xf, phi_y, phi_yf, batch: dict, lam: float, gam: floa
     phi_x_hat = transform_embedding(phi_x, symmetry_fmap(phi_x, phi_xf, batch["sym_x"], ridge))
     phi_y_hat = transform_embedding(phi_y, symmetry_fmap(phi_y, phi_yf, batch["sym_y"], ridge))
     lin = comm = zero
-    if lam > 0 and gam > 0:
-        lin_y, sig_y_p = _softmap_many(phi_y_hat, phi_yf, batch["p_yf"], p_y)
-        s_p, lhs = _softmap_many(phi_x, phi_y, p_y, sig_y_p)
-        lin_x, rhs = _softmap_many(phi_x_hat, phi_xf, batch["p_xf"], s_p)
-    elif lam > 0:
-        (lin_y,) = _softmap_many(phi_y_hat, phi_yf, batch["p_yf"])
-        (s_p,) = _softmap_many(phi_x, phi_y, p_y)
-        (lin_x,) = _softmap_many(phi_x_hat, phi_xf, batch["p_xf"])
-    else:
-        (sig_y_p,) = _softmap_many(phi_y_hat, phi_yf, p_y)
-        s_p, lhs = _softmap_many(phi_x, phi_y, p_y, sig_y_p)
-        (rhs,) = _softmap_many(phi_x_hat, phi_xf, s_p)
+    # One path for every (λ, γ): a term with weight 0 only leaves its extra columns unused.
+    lin_y, sig_y_p = _softmap_many(phi_y_hat, phi_yf, batch["p_yf"], p_y)
+    s_p, lhs = _softmap_many(phi_x, phi_y, p_y, sig_y_p)
+    lin_x, rhs = _softmap_many(phi_x_hat, phi_xf, batch["p_xf"], s_p)
     euc = _masked_sq_error(s_p, batch["euc_target"], batch["euc_mask"])
     if lam > 0:
         lin = (_masked_sq_error(lin_x, batch["lin_target_x"], batch["lin_mask_x"])
