@@ -179,6 +179,55 @@ class PointNetSeg(nn.Module):
         return phi.squeeze(0) if squeeze else phi
 
 
+def _split_weights(w: torch.Tensor, f_in: int, gen: torch.Generator, jitter: float
+                   ) -> torch.Tensor:
+    """w (out, in) -> (out, in * f_in): each input column tiled f_in times, its copies
+    weighted by random shares that sum to 1 (so a tiled input gives the same output)."""
+    if f_in == 1:
+        return w.clone()
+    share = 1.0 + jitter * (2.0 * torch.rand((f_in,) + tuple(w.shape), generator=gen,
+                                               dtype=w.dtype) - 1.0)
+    share = share / share.sum(dim=0, keepdim=True)             # (f_in, out, in), sums to 1
+    return torch.cat([w * share[r] for r in range(f_in)], dim=1)
+
+
+@torch.no_grad()
+def widen(model: PointNetSeg, factor: int, seed: int = 0, jitter: float = 0.5) -> PointNetSeg:
+    """A :class:`PointNetSeg` ``factor`` times as wide that computes the same function.
+
+    Every hidden channel is copied ``factor`` times (channel j of the wide layer is channel
+    j mod c of the narrow one). A per-point LayerNorm of a tiled vector is the tiled
+    LayerNorm (same mean, same variance), the max-pool and ReLU act per channel, and each
+    linear layer reads its tiled input with weights split between the copies by random
+    shares in [1 − jitter, 1 + jitter] / Σ, which sum to 1: Φ is unchanged up to rounding
+    (Net2WiderNet's function-preserving growth, Chen et al. 2016, with LayerNorm). The
+    unequal shares give the copies different gradients, so training separates them; equal
+    shares (``jitter`` = 0) would keep them identical for ever. ``seed`` fixes the shares.
+    Only ``norm`` "layer" or "none" (BatchNorm's batch statistics are not tiled here).
+    """
+    if int(factor) != factor or factor < 1:
+        raise ValueError(f"widen: factor must be a positive integer, got {factor!r}")
+    if model.norm_kind not in ("layer", "none"):
+        raise ValueError(f"widen: norm {model.norm_kind!r} is not supported (layer, none)")
+    factor = int(factor)
+    param = next(model.parameters())
+    wide = PointNetSeg(k=model.k, width=model.width * factor, norm=model.norm_kind).to(
+        device=param.device, dtype=param.dtype)
+    gen = torch.Generator().manual_seed(int(seed))
+    src, dst = dict(model.named_parameters()), dict(wide.named_parameters())
+    for name, w in src.items():
+        target = dst[name]
+        if w.dim() == 1:                                      # biases, LayerNorm affine
+            target.copy_(w.repeat(target.shape[0] // w.shape[0]))
+            continue
+        f_out, f_in = target.shape[0] // w.shape[0], target.shape[1] // w.shape[1]
+        if (f_out * w.shape[0], f_in * w.shape[1]) != tuple(target.shape):
+            raise ValueError(f"widen: {name} {tuple(w.shape)} does not tile to "
+                             f"{tuple(target.shape)} (a width not divisible by the factor)")
+        target.copy_(_split_weights(w, f_in, gen, jitter).repeat(f_out, 1))
+    return wide
+
+
 def build_model(k: int = 50, width: float = 1.0, norm: str = "layer") -> PointNetSeg:
     """A fresh :class:`PointNetSeg` (seed torch beforehand for reproducible weights)."""
     return PointNetSeg(k=k, width=width, norm=norm)

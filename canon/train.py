@@ -12,7 +12,10 @@ replaces the config's seed (not on resume). A resumed run takes its config from
 ``last.pt``; a ``--config`` given with ``--resume`` must agree with it. ``--init CKPT``
 starts a new run (step 0, fresh optimizer, the new config's learning-rate schedule) from the
 weights of another run's checkpoint, e.g. to decay the rate of a run trained at a constant
-one; the architecture must match, and the checkpoints record where they started from.
+one; the architecture must match, and the checkpoints record where they started from. A
+checkpoint an integer number of times narrower than the config's ``width`` is widened to it
+first, computing the same function (:func:`canon.model.widen`): a small model trained long
+is the start of a wider one.
 
 The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
 ``best.pt`` (lowest validation error), ``stepN.pt`` every ``snapshot_every`` steps when that
@@ -62,7 +65,7 @@ from .data import PairSampler
 from .losses import pair_losses
 from .marin import MarinNet, forward_losses as marin_losses
 from .metrics import geodesic_errors
-from .model import PointNetSeg
+from .model import PointNetSeg, widen
 from .neighbors import nearest_neighbors
 
 LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr")
@@ -159,15 +162,40 @@ def _init_weights(model: PointNetSeg, path) -> dict:
     """Load the weights of checkpoint ``path`` into ``model`` (architectures must match);
     returns {"path", "step", "config_name"} of that checkpoint, kept in the new run's ones."""
     src = read_checkpoint(path)
-    if src["arch"] != model.arch():
-        raise CheckpointError(f"{path}: --init needs the same architecture; the checkpoint "
-                              f"has {src['arch']}, this config builds {model.arch()}")
+    factor = _widening_factor(src["arch"], model.arch())
+    if factor is None:
+        raise CheckpointError(f"{path}: --init needs the same architecture, or the same one "
+                              f"an integer number of times narrower (it is widened); the "
+                              f"checkpoint has {src['arch']}, this config builds {model.arch()}")
     try:
-        model.load_state_dict(src["model"])
+        if factor == 1:
+            model.load_state_dict(src["model"])
+        else:
+            narrow = PointNetSeg(**src["arch"])
+            narrow.load_state_dict(src["model"])
+            model.load_state_dict(widen(narrow, factor).state_dict())
+            log.info("--init %s: widened %g -> %g (the same function; canon.model.widen)",
+                     path, src["arch"]["width"], model.width)
     except (RuntimeError, KeyError) as e:
         raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
-    return {"path": str(path), "step": int(src.get("step", -1)),
-            "config_name": str(src["config_obj"].name)}
+    origin = {"path": str(path), "step": int(src.get("step", -1)),
+              "config_name": str(src["config_obj"].name)}
+    if factor != 1:
+        origin["widened_from"] = float(src["arch"]["width"])
+    return origin
+
+
+def _widening_factor(src_arch: dict, arch: dict) -> int | None:
+    """1 for equal architectures, f when ``arch`` is ``src_arch`` f (integer) times as wide
+    (same k and norm; see :func:`canon.model.widen`), else None."""
+    if src_arch == arch:
+        return 1
+    keys = set(src_arch) | set(arch)
+    if keys != {"k", "width", "norm"} or any(src_arch[k] != arch[k] for k in ("k", "norm")):
+        return None
+    ratio = float(arch["width"]) / float(src_arch["width"])
+    f = round(ratio)
+    return f if f >= 2 and abs(ratio - f) < 1e-9 and arch["norm"] in ("layer", "none") else None
 
 
 @torch.no_grad()

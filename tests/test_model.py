@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from canon.model import PointNetSeg, build_model, max_pool
+from canon.model import PointNetSeg, build_model, max_pool, widen
 
 
 @pytest.fixture(scope="module")
@@ -101,3 +101,40 @@ def test_max_pool_ties_give_the_weights_amax_gradient():
     out.square().sum().backward()
     for a, p in zip(got, net.parameters()):
         assert torch.allclose(a, p.grad, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("norm", ["layer", "none"])
+@pytest.mark.parametrize("factor", [2, 3])
+def test_widen_computes_the_same_function(norm, factor):
+    torch.manual_seed(1)
+    net = build_model(k=9, width=0.25, norm=norm).double()
+    with torch.no_grad():                     # LayerNorm's affine away from (1, 0)
+        for p in net.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    wide = widen(net, factor, seed=4)
+    assert wide.arch() == {"k": 9, "width": 0.25 * factor, "norm": norm}
+    assert wide.local[0].linear.weight.shape == (16 * factor, 3)
+    P = torch.randn(2, 300, 3, dtype=torch.float64)
+    torch.testing.assert_close(wide(P), net(P), rtol=1e-12, atol=1e-12)
+
+
+def test_widen_copies_separate_under_training():
+    """Equal shares keep a channel's copies equal for ever; the random shares do not."""
+    torch.manual_seed(2)
+    net = build_model(k=5, width=0.25).double()
+    P = torch.randn(2, 100, 3, dtype=torch.float64)
+    gaps = {}
+    for jitter in (0.0, 0.5):
+        wide = widen(net, 2, jitter=jitter)
+        wide(P).square().sum().backward()
+        g = wide.local[0].linear.weight.grad            # (32, 3): rows j and j + 16 copy j
+        gaps[jitter] = (g[:16] - g[16:]).abs().max().item()
+    assert gaps[0.0] < 1e-12 and gaps[0.5] > 1e-6
+
+
+def test_widen_refuses_what_it_cannot_tile():
+    net = build_model(k=5, width=0.25, norm="batch")
+    with pytest.raises(ValueError, match="norm"):
+        widen(net, 2)
+    with pytest.raises(ValueError, match="integer"):
+        widen(build_model(k=5, width=0.25), 1.5)

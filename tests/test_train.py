@@ -225,11 +225,33 @@ def test_init_starts_a_new_run_from_weights(tiny_dataset, tmp_path):
     assert main(["--data", data, "--out", str(ft), "--resume", "--steps", "3",
                  "--no-progress"]) == 0
     assert read_checkpoint(ft / "last.pt")["init"]["step"] == 2
-    wide = write_config(tmp_path, name="wide", steps=1, width=0.5)
-    assert main(["--config", wide, "--data", data, "--out", str(tmp_path / "w"), "--init",
+    odd = write_config(tmp_path, name="odd", steps=1, width=0.6)  # 2.4x: not a widening
+    assert main(["--config", odd, "--data", data, "--out", str(tmp_path / "w"), "--init",
                  str(src / "last.pt"), "--no-progress"]) == 2
     with pytest.raises(CheckpointError, match="same architecture"):
-        train(wide, data, tmp_path / "w2", init=src / "last.pt", progress=False)
+        train(odd, data, tmp_path / "w2", init=src / "last.pt", progress=False)
+    other_k = write_config(tmp_path, name="other_k", steps=1, k=8)
+    with pytest.raises(CheckpointError, match="same architecture"):
+        train(other_k, data, tmp_path / "w3", init=src / "last.pt", progress=False)
+
+
+def test_init_widens_a_narrower_checkpoint(tiny_dataset, tmp_path):
+    """--init from a model half as wide: the new run starts from the same function."""
+    from canon.api import embed, load_model
+
+    data = str(tiny_dataset)
+    src = tmp_path / "src"
+    assert main(["--config", write_config(tmp_path, steps=2), "--data", data, "--out",
+                 str(src), "--no-progress"]) == 0
+    wide = write_config(tmp_path, name="wide", steps=1, width=0.5, lr=1e-12,
+                        precision="float32")
+    assert main(["--config", wide, "--data", data, "--out", str(tmp_path / "w"), "--init",
+                 str(src / "last.pt"), "--no-progress"]) == 0
+    ck = read_checkpoint(tmp_path / "w" / "last.pt")
+    assert ck["arch"]["width"] == 0.5 and ck["init"]["widened_from"] == 0.25
+    pts = np.random.default_rng(3).normal(size=(200, 3)).astype(np.float32)
+    narrow, widened = load_model(src / "last.pt"), load_model(tmp_path / "w" / "last.pt")
+    np.testing.assert_allclose(embed(widened, pts), embed(narrow, pts), atol=1e-4, rtol=1e-4)
 
 
 def test_run_folder_guards(tiny_dataset, tmp_path):
