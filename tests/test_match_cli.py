@@ -440,13 +440,13 @@ def test_shipped_files_are_weights_only_and_cards_hash_the_file(capsys):
         assert meta["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
         ck = torch.load(path, weights_only=True)
         assert "optimizer" not in ck and "rng" not in ck
-        assert path.stat().st_size < 1.2e6
+        assert path.stat().st_size < 4e6       # weights only (width 1.0: 3.5 MB)
         text = shipped.card(name)
         assert meta["sha256"] in text and "test scores" in text
         assert meta["scores"], name                       # the card's Scores table was read
     assert shipped.main([]) == 0
     out = capsys.readouterr().out
-    assert "faust_r" in out and "synthetic" in out and "4.03" in out
+    assert "faust_r" in out and "synthetic" in out and "3.72" in out
 
 
 def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
