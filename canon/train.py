@@ -159,8 +159,9 @@ def build_network(cfg: Config):
 
 
 def _init_weights(model: PointNetSeg, path) -> dict:
-    """Load the weights of checkpoint ``path`` into ``model`` (architectures must match);
-    returns {"path", "step", "config_name"} of that checkpoint, kept in the new run's ones."""
+    """Load the weights of checkpoint ``path`` into ``model`` (the same architecture, or one
+    an integer factor narrower, widened by :func:`canon.model.widen`); returns {"path",
+    "step", "config_name"} of that checkpoint (and "widened_from"), kept in the new run's."""
     src = read_checkpoint(path)
     factor = _widening_factor(src["arch"], model.arch())
     if factor is None:
@@ -176,7 +177,7 @@ def _init_weights(model: PointNetSeg, path) -> dict:
             model.load_state_dict(widen(narrow, factor).state_dict())
             log.info("--init %s: widened %g -> %g (the same function; canon.model.widen)",
                      path, src["arch"]["width"], model.width)
-    except (RuntimeError, KeyError) as e:
+    except (RuntimeError, KeyError, ValueError) as e:   # ValueError: widths that do not tile
         raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
     origin = {"path": str(path), "step": int(src.get("step", -1)),
               "config_name": str(src["config_obj"].name)}

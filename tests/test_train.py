@@ -230,6 +230,12 @@ def test_init_starts_a_new_run_from_weights(tiny_dataset, tmp_path):
                  str(src / "last.pt"), "--no-progress"]) == 2
     with pytest.raises(CheckpointError, match="same architecture"):
         train(odd, data, tmp_path / "w2", init=src / "last.pt", progress=False)
+    untiled = write_config(tmp_path, name="untiled", steps=1, width=0.3)
+    src3 = tmp_path / "src3"          # 0.15 -> 0.3 is x2, but 64 channels round to 10 and 19
+    assert main(["--config", write_config(tmp_path, name="narrow", steps=1, width=0.15),
+                 "--data", data, "--out", str(src3), "--no-progress"]) == 0
+    with pytest.raises(CheckpointError, match="src3.*does not tile"):
+        train(untiled, data, tmp_path / "w4", init=src3 / "last.pt", progress=False)
     other_k = write_config(tmp_path, name="other_k", steps=1, k=8)
     with pytest.raises(CheckpointError, match="same architecture"):
         train(other_k, data, tmp_path / "w3", init=src / "last.pt", progress=False)
