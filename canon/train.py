@@ -59,7 +59,8 @@ from tqdm import tqdm
 from data_tools.cache import PreparedDataset
 from data_tools.shape import sample_ground_truth
 
-from .api import CheckpointError, embed, read_checkpoint, save_checkpoint
+from .api import (CheckpointError, embed, model_from_checkpoint, read_checkpoint,
+                  save_checkpoint)
 from .config import Config, ConfigError, apply_overrides, load_config
 from .data import PairSampler
 from .losses import pair_losses
@@ -168,17 +169,20 @@ def _init_weights(model: PointNetSeg, path) -> dict:
         raise CheckpointError(f"{path}: --init needs the same architecture, or the same one "
                               f"an integer number of times narrower (it is widened); the "
                               f"checkpoint has {src['arch']}, this config builds {model.arch()}")
-    try:
-        if factor == 1:
+    if factor == 1:
+        try:
             model.load_state_dict(src["model"])
-        else:
-            narrow = PointNetSeg(**src["arch"])
-            narrow.load_state_dict(src["model"])
-            model.load_state_dict(widen(narrow, factor).state_dict())
-            log.info("--init %s: widened %g -> %g (the same function; canon.model.widen)",
-                     path, src["arch"]["width"], model.width)
-    except (RuntimeError, KeyError, ValueError) as e:   # ValueError: widths that do not tile
-        raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
+        except (RuntimeError, KeyError) as e:
+            raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
+    else:
+        narrow = model_from_checkpoint(src, path)          # its errors name the file
+        try:
+            wide = widen(narrow, factor)
+        except ValueError as e:                            # a norm or widths it cannot tile
+            raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
+        model.load_state_dict(wide.state_dict())
+        log.info("--init %s: widened %g -> %g (the same function; canon.model.widen)",
+                 path, src["arch"]["width"], model.width)
     origin = {"path": str(path), "step": int(src.get("step", -1)),
               "config_name": str(src["config_obj"].name)}
     if factor != 1:
@@ -196,7 +200,7 @@ def _widening_factor(src_arch: dict, arch: dict) -> int | None:
         return None
     ratio = float(arch["width"]) / float(src_arch["width"])
     f = round(ratio)
-    return f if f >= 2 and abs(ratio - f) < 1e-9 and arch["norm"] in ("layer", "none") else None
+    return f if f >= 2 and abs(ratio - f) < 1e-9 else None
 
 
 @torch.no_grad()
