@@ -4,6 +4,7 @@ Public API (imported lazily, so ``import canon`` is cheap)::
 
     model = canon.load_model("faust_r")                # a shipped model (canon.models), or a path
     phi_x = canon.embed(model, points_x)              # (n_x, k) float32
+    phi_x, phi_y = canon.embed_pair(model, points_x, points_y)   # X matched to Y (partial X)
     map_xy = canon.match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
     map_xy = canon.match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
@@ -26,6 +27,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "load_model": "canon.api",
     "embed": "canon.api",
+    "embed_pair": "canon.api",
     "match": "canon.api",
     "CheckpointError": "canon.api",
     "softmap_apply": "canon.softmap",

@@ -93,16 +93,17 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
     return model.to(device).eval()
 
 
-def model_points(model, points: np.ndarray) -> np.ndarray:
+def model_points(model, points: np.ndarray, scale: float | None = None) -> np.ndarray:
     """What the network is fed for ``points`` (n, 3): turned into the canonical frame first
     when the model carries a frame network (``model.frame``, :mod:`canon.frame`), then
-    normalised as the model's config says (:func:`canon.data.model_input`). (n, 3) float32."""
+    normalised as the model's config says (:func:`canon.data.model_input`; ``scale``, in the
+    points' units, replaces their own RMS radius). (n, 3) float32."""
     frame = getattr(model, "frame", None) or getattr(getattr(model, "module", None), "frame", None)
     if frame is not None:
         from .frame import canonicalize
 
         points = canonicalize(frame, points)
-    return model_input(points, _config_of(model))
+    return model_input(points, _config_of(model), scale)
 
 
 # ----------------------------------------------------------------------------- public API
@@ -159,17 +160,20 @@ def _as_points(points, name: str) -> np.ndarray:
 
 
 @torch.no_grad()
-def embed(model, points) -> np.ndarray:
+def embed(model, points, scale: float | None = None) -> np.ndarray:
     """Φ = f_θ(points): (n, 3) numpy or torch -> (n, k) np.float32, at full resolution.
 
-    Applies the model's input normalisation (``model.config.normalize``: centring by the mean
-    of ``points``) exactly as in training. Runs in ``eval()`` mode without gradients, on the
-    model's device; the model's train/eval mode is restored afterwards.
+    Applies the model's input normalisation (``model.config.normalize``) exactly as in
+    training. ``scale`` (``normalize: unit``; in the points' units) is the RMS radius to
+    divide by instead of the points' own: for a model with ``scale_from: target``, the
+    full shape's (:func:`target_scale`; :func:`embed_pair` does this). Runs in ``eval()``
+    mode without gradients, on the model's device; the model's train/eval mode is restored
+    afterwards.
     """
     if getattr(model, "pairwise", False):
         raise TypeError("this model's maps need both shapes (the Marin baseline): use "
                         "canon.marin.match(points_x, points_y, model)")
-    p = model_points(model, _as_points(points, "points"))
+    p = model_points(model, _as_points(points, "points"), scale)
     param = next(model.parameters())
     was_training = model.training
     model.eval()
@@ -178,6 +182,23 @@ def embed(model, points) -> np.ndarray:
     finally:
         model.train(was_training)
     return phi.float().cpu().numpy()
+
+
+def target_scale(model, points_y) -> float | None:
+    """The ``scale`` to embed a shape X with when it is matched to ``points_y`` (n_y, 3):
+    Y's RMS radius (:func:`canon.data.rms_radius`) for a model with ``scale_from: target``
+    (X a part of Y, in Y's units), None (X's own) otherwise."""
+    if getattr(_config_of(model), "scale_from", "self") != "target":
+        return None
+    from .data import rms_radius
+
+    return rms_radius(_as_points(points_y, "points_y"))
+
+
+def embed_pair(model, points_x, points_y) -> tuple[np.ndarray, np.ndarray]:
+    """(Φ_X (n_x, k), Φ_Y (n_y, k)) for matching X -> Y: :func:`embed` of each, X with
+    :func:`target_scale` (Y's RMS radius where the model says ``scale_from: target``)."""
+    return (embed(model, points_x, target_scale(model, points_y)), embed(model, points_y))
 
 
 def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, faces_y=None,
@@ -192,7 +213,7 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     ``faces_y`` (m_y, 3); ``schedule`` (k0, k1, step) defaults to
     :data:`canon.refine.DEFAULT_SCHEDULE`.
     """
-    map_xy = nearest_neighbors(embed(model, points_x), embed(model, points_y))
+    map_xy = nearest_neighbors(*embed_pair(model, points_x, points_y))
     if refine == "none":
         return map_xy
     if refine != "zoomout":
@@ -212,7 +233,8 @@ EMBED_CHUNK = 65536
 
 
 @torch.no_grad()
-def embed_chunked(model, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
+def embed_chunked(model, points, chunk: int = EMBED_CHUNK,
+                  scale: float | None = None) -> np.ndarray:
     """:func:`embed` in bounded memory: the same Φ (n, k), computed ``chunk`` points at a time.
 
     The PointNet's max-pool sees the whole cloud, which stays exact in chunks: pass 1 runs
@@ -223,9 +245,9 @@ def embed_chunked(model, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
     """
     p = _as_points(points, "points")
     if p.shape[0] <= chunk:
-        return embed(model, p)
+        return embed(model, p, scale)
     net = getattr(model, "module", model)
-    p = model_points(model, p)
+    p = model_points(model, p, scale)
     param = next(net.parameters())
     was_training = net.training
     net.eval()

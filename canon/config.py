@@ -27,6 +27,14 @@ Choices the paper leaves open:
   ``unit_radius`` (1 by default). A model trained with ``"center"`` on shapes of one size
   (FAUST_r's are normalised per shape) can be given ``"unit"`` with ``unit_radius`` = the
   training shapes' mean RMS radius: it then sees its training scale whatever the units.
+- ``scale_from`` (``normalize: unit`` only): whose RMS radius a shape X is divided by.
+  ``"self"``: X's own. ``"target"``: that of the full shape Y it is matched to, while X keeps
+  its own centroid. For partial shapes, whose visible part is smaller than the whole (on
+  SHREC'16 a partial shape's RMS radius is 0.35-1.1 of its null shape's, median 0.71),
+  ``"self"`` enlarges every part to the size of a body; ``"target"`` keeps a partial shape
+  and its full shape at one scale, assuming both are in the same units (the contest's
+  shapes are). Training needs pairing ``"target"``; at test time
+  :func:`canon.api.embed_pair` applies it.
 - ``sampling``: which points a training step sees. ``"vertex"`` draws vertices uniformly;
   ``"area"`` draws them with probability proportional to their area (a third of the
   adjacent faces'), i.e. uniformly over the surface, whatever the mesh's density (the anny
@@ -53,6 +61,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 NORMS = ("none", "layer", "batch")
 NORMALIZE = ("none", "center", "unit")
+SCALE_FROM = ("self", "target")
 SAMPLINGS = ("vertex", "area")
 PRECISIONS = ("auto", "float32", "bfloat16")
 ROTATIONS = ("none", "up", "so3")
@@ -87,6 +96,7 @@ class Config:
     n_points: int = 3000         # points per shape per step (symmetric-closed subsample)
     normalize: str = "center"    # input normalisation, applied in training and in embed()
     unit_radius: float = 1.0     # normalize "unit": the RMS radius the network sees
+    scale_from: str = "self"     # normalize "unit": SCALE_FROM, whose RMS radius divides X
     sampling: str = "vertex"     # training subsample: SAMPLINGS (vertex: uniform; area: by area)
     scale_aug: float = 0.0       # > 0: each training shape scaled by exp(U(-a, a)) after
                                  # normalisation (for "center"; "unit" is scale-free already)
@@ -125,6 +135,9 @@ class Config:
         checks = [
             (self.norm in NORMS, f"norm must be one of {NORMS}, got {self.norm!r}"),
             (self.normalize in NORMALIZE, f"normalize must be one of {NORMALIZE}"),
+            (self.scale_from in SCALE_FROM, f"scale_from must be one of {SCALE_FROM}"),
+            (self.scale_from == "self" or self.normalize == "unit",
+             "scale_from 'target' needs normalize 'unit'"),
             (self.sampling in SAMPLINGS, f"sampling must be one of {SAMPLINGS}"),
             (self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}"),
             (self.prefetch >= 0 and self.scale_aug >= 0, "prefetch >= 0, scale_aug >= 0"),

@@ -5,7 +5,8 @@ for :func:`canon.losses.pair_losses`. Prepared data are read only through
 :class:`data_tools.cache.PreparedDataset`.
 
 Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
-test time (:func:`normalize_points`, on the full-resolution points), then rotated and, with
+test time (:func:`normalize_points`, on the full-resolution points; with ``scale_from:
+target``, X by its target Y's RMS radius), then rotated and, with
 ``scale_aug``, scaled (augmentation), then subsampled (uniformly over the vertices or, with
 ``sampling: area``, over the surface). X_f is the mirror of the network's input cloud
 through its centroid (:func:`canon.losses.flip`); full-resolution coordinates go through the
@@ -28,10 +29,17 @@ from data_tools.shape import Shape, ground_truth_map
 from .geometry import VOXEL_CELLS, normalization, normalize_points, voxel_thinning  # noqa: F401
 
 
-def model_input(points: np.ndarray, cfg) -> np.ndarray:
+def model_input(points: np.ndarray, cfg, scale: float | None = None) -> np.ndarray:
     """What a model of config ``cfg`` is fed for these points: (n, 3) -> (n, 3) float32,
-    :func:`normalize_points` with the config's ``normalize`` and ``unit_radius``."""
-    return normalize_points(points, cfg.normalize, getattr(cfg, "unit_radius", 1.0))
+    :func:`normalize_points` with the config's ``normalize`` and ``unit_radius``; ``scale``
+    (in the points' units) replaces their own RMS radius (``scale_from: target``)."""
+    return normalize_points(points, cfg.normalize, getattr(cfg, "unit_radius", 1.0), scale)
+
+
+def rms_radius(points: np.ndarray) -> float:
+    """The RMS radius ``normalize: unit`` divides a shape by (of a voxel thinning of its
+    points, in their units): what ``scale_from: target`` passes from Y to X."""
+    return normalization(points, "unit")[1]
 
 
 def vertex_areas(points: np.ndarray, faces: np.ndarray | None) -> np.ndarray | None:
@@ -175,6 +183,11 @@ class PairSampler:
             groups.setdefault(dataset.shape_class(name) if by_class else "", []).append(i)
         self._group_of = [groups[dataset.shape_class(nm) if by_class else ""] for nm in self.names]
         self._areas: dict[str, np.ndarray | None] = {}
+        self._scale_from_target = getattr(cfg, "scale_from", "self") == "target"
+        if self._scale_from_target and pairing != "target":
+            raise ValueError(f"{dataset.root}: scale_from 'target' needs pairing 'target' "
+                             f"(partial -> full shape), the dataset's is {pairing!r}")
+        self._radii: dict[str, float] = {}
 
     def _weights(self, s: Shape) -> np.ndarray | None:
         """Sampling weights of a shape's points: None (uniform) or its vertex areas."""
@@ -204,11 +217,18 @@ class PairSampler:
             pairs.append((self.names[i], self.names[j]))
         return pairs
 
-    def _shape_input(self, s: Shape, rng: np.random.Generator, need_sym: bool):
+    def _radius(self, s: Shape) -> float:
+        """:func:`rms_radius` of a shape, computed once."""
+        if s.name not in self._radii:
+            self._radii[s.name] = rms_radius(s.points)
+        return self._radii[s.name]
+
+    def _shape_input(self, s: Shape, rng: np.random.Generator, need_sym: bool,
+                     scale: float | None = None):
         cfg = self.cfg
         if need_sym and s.sym is None:
             raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
-        full = model_input(s.points, cfg) @ random_rotation(
+        full = model_input(s.points, cfg, scale) @ random_rotation(
             rng, cfg.rotation, cfg.up_axis, getattr(cfg, "rotation_deg", 180.0)).T
         if cfg.scale_aug > 0:
             full = full * np.float32(np.exp(rng.uniform(-cfg.scale_aug, cfg.scale_aug)))
@@ -218,7 +238,8 @@ class PairSampler:
     def pair(self, x: Shape, y: Shape, rng: np.random.Generator) -> dict:
         """One pair's arrays (numpy, unbatched); see :meth:`batch` for the keys."""
         need_sym = self.cfg.uses_symmetry
-        qx, idx_x = self._shape_input(x, rng, need_sym)
+        scale_x = self._radius(y) if self._scale_from_target else None
+        qx, idx_x = self._shape_input(x, rng, need_sym, scale_x)
         qy, idx_y = self._shape_input(y, rng, need_sym)
         map_xy = ground_truth_map(x, y)[idx_x]
         pos_y = qy[idx_y]

@@ -73,7 +73,8 @@ def normalization(points: np.ndarray, mode: str) -> tuple[np.ndarray, float]:
     raise ValueError(f"unknown normalisation {mode!r} (none, center, unit)")
 
 
-def normalize_points(points: np.ndarray, mode: str, radius: float = 1.0) -> np.ndarray:
+def normalize_points(points: np.ndarray, mode: str, radius: float = 1.0,
+                     scale: float | None = None) -> np.ndarray:
     """The model's input normalisation. points (n, 3) -> (n, 3) float32.
 
     ``"center"``: subtract the mean of the points, keep the units (a scale computed from
@@ -81,11 +82,19 @@ def normalize_points(points: np.ndarray, mode: str, radius: float = 1.0) -> np.n
     subtract the mean of a voxel thinning of the points (:func:`voxel_thinning`) and divide
     by its RMS radius, then multiply by ``radius``, so the result is the same in any units
     and nearly the same at any sampling density (the body has RMS radius ``radius``).
-    ``"none"``: as is. ``radius`` is ignored by the other modes.
+    ``scale`` (``"unit"`` only, in the points' units) replaces that RMS radius: a partial
+    shape divided by its full shape's (``scale_from: target``) keeps the full shape's size.
+    ``"none"``: as is. ``radius`` and ``scale`` are ignored by the other modes.
     """
-    c, scale = normalization(points, mode)
+    c, own = normalization(points, mode)
     if mode == "unit":
-        scale = scale / float(radius)
+        if scale is not None:
+            if not (np.isfinite(scale) and scale > 0):
+                raise ValueError(f"scale must be a positive finite RMS radius, got {scale!r}")
+            own = float(scale)
+        scale = own / float(radius)
+    else:
+        scale = own
     p = np.asarray(points, dtype=np.float64)
     return ((p - c) / scale).astype(np.float32)
 

@@ -60,7 +60,7 @@ from data_tools.cache import PreparedDataset
 from data_tools.shape import sample_ground_truth
 
 from .api import (CheckpointError, embed, model_from_checkpoint, read_checkpoint,
-                  save_checkpoint)
+                  save_checkpoint, target_scale)
 from .config import Config, ConfigError, apply_overrides, load_config
 from .data import PairSampler
 from .losses import pair_losses
@@ -122,17 +122,20 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
     warned = set() if warned is None else warned
     pair_map = (model.matcher(oracle=model.stage == "basis") if isinstance(model, MarinNet)
                 else None)
-    cache: dict[str, np.ndarray] = {}
+    cache: dict[tuple, np.ndarray] = {}
 
-    def phi(name):
-        if name not in cache:
-            cache[name] = embed(model, ds.shape(name).points)
-        return cache[name]
+    def phi(name, target=None):
+        """Φ of shape ``name``, matched to ``target`` (its scale for ``scale_from: target``)."""
+        scale = None if target is None else target_scale(model, ds.shape(target).points)
+        key = (name, scale)
+        if key not in cache:
+            cache[key] = embed(model, ds.shape(name).points, scale)
+        return cache[key]
 
     errs, euclidean = [], []
     for xn, yn in pairs:
         x, y = ds.shape(xn), ds.shape(yn)
-        map_xy = pair_map(x, y) if pair_map else nearest_neighbors(phi(xn), phi(yn))
+        map_xy = pair_map(x, y) if pair_map else nearest_neighbors(phi(xn, yn), phi(yn))
         src, dst = sample_ground_truth(x, y)
         if ds.has_geodesics(yn):
             e = geodesic_errors(ds.geodesics(yn), map_xy, src, dst, y.area)

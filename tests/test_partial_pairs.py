@@ -108,3 +108,71 @@ def test_the_check_fails_on_pairs_across_classes(prepared, tmp_path):
     with pytest.raises(AssertionError, match="across classes"):
         check_partial_to_null(PreparedDataset(prepared),
                               [("cuts_cat_shape_2", "null_dog")])
+
+
+def test_scale_from_target_keeps_a_partial_shape_at_its_targets_size(prepared):
+    """scale_from "target": X is divided by Y's RMS radius, not its own. The same draw under
+    "self" and "target" (rotation none, so the same subsample) must differ by exactly the
+    ratio of the two shapes' radii, and Y's input must not change."""
+    from canon.data import rms_radius
+
+    ds = PreparedDataset(prepared)
+    x, y = ds.shape("cuts_cat_shape_2"), ds.shape("null_cat")
+    ratio = rms_radius(x.points) / rms_radius(y.points)
+    assert ratio < 0.95, "the stand-in's cut must be visibly smaller than its null shape"
+    out = {}
+    for mode in ("self", "target"):
+        cfg = config_from_dict({**QUICK, "normalize": "unit", "scale_from": mode})
+        out[mode] = PairSampler(ds, cfg).pair(x, y, np.random.default_rng(3))
+    a, b = out["self"], out["target"]
+    np.testing.assert_allclose(b["p_x"], a["p_x"] * ratio, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b["p_xf"], a["p_xf"] * ratio, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(b["lin_target_x"], a["lin_target_x"] * ratio, rtol=1e-5,
+                               atol=1e-6)
+    for key in ("p_y", "euc_target", "p_yf"):
+        np.testing.assert_array_equal(b[key], a[key])
+
+
+def test_scale_from_target_is_refused_where_it_has_no_meaning(prepared, tmp_path):
+    import shutil
+
+    from canon.config import ConfigError
+
+    with pytest.raises(ConfigError, match="scale_from 'target' needs normalize 'unit'"):
+        config_from_dict({**QUICK, "normalize": "center", "scale_from": "target"})
+    with pytest.raises(ConfigError, match="scale_from must be one of"):
+        config_from_dict({**QUICK, "normalize": "unit", "scale_from": "null"})
+    copy = tmp_path / "all"
+    shutil.copytree(prepared, copy)
+    m = json.loads((copy / "manifest.json").read_text())
+    m["pairing"] = "all"
+    (copy / "manifest.json").write_text(json.dumps(m))
+    cfg = config_from_dict({**QUICK, "normalize": "unit", "scale_from": "target"})
+    with pytest.raises(ValueError, match="needs pairing 'target'.*'all'"):
+        PairSampler(PreparedDataset(copy), cfg)
+
+
+def test_embed_pair_divides_x_by_ys_radius_in_any_units(prepared):
+    """canon.embed_pair for a scale_from "target" model: X's embedding is that of X in Y's
+    scale, the same whatever the units of the pair, and not X's embedding at its own size."""
+    from canon.api import embed, embed_pair, target_scale
+    from canon.config import Config
+    from canon.data import rms_radius
+    from canon.model import PointNetSeg
+
+    ds = PreparedDataset(prepared)
+    x, y = ds.shape("cuts_cat_shape_2").points, ds.shape("null_cat").points
+    torch.manual_seed(0)
+    model = PointNetSeg(k=8, width=0.25)
+    model.config = Config(k=8, width=0.25, normalize="unit", scale_from="target")
+    assert target_scale(model, y) == pytest.approx(rms_radius(y))
+    px, py = embed_pair(model, x, y)
+    qx, qy = embed_pair(model, 37.0 * x, 37.0 * y)          # other units
+    np.testing.assert_allclose(qx, px, atol=2e-2)
+    np.testing.assert_allclose(qy, py, atol=2e-2)
+    own = embed(model, x)
+    assert np.abs(own - px).max() > 10 * np.abs(qx - px).max()
+    np.testing.assert_array_equal(embed(model, x, scale=rms_radius(y)), px)
+    model.config = Config(k=8, width=0.25, normalize="unit")          # scale_from "self"
+    assert target_scale(model, y) is None
+    np.testing.assert_array_equal(embed_pair(model, x, y)[0], embed(model, x))
