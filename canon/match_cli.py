@@ -785,6 +785,7 @@ class Matcher:
         self.shapes: dict[Path, Input] = {}
         self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0}
         self._nn_work = 0
+        self._towards: dict[tuple, np.ndarray] = {}     # scale_from "target": X's Φ per Y
 
     def _reference_radius(self):
         from . import models
@@ -803,15 +804,30 @@ class Matcher:
         return (f"{self.model_spec} ({self.model_path}; k = {cfg.k}, normalize = {cfg.normalize},"
                 f" up axis {AXES[self.model_up]}; forward: {forward})")
 
-    def embed(self, points: np.ndarray) -> np.ndarray:
+    def embed(self, points: np.ndarray, scale: float | None = None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
         chunks of :data:`canon.numpy_forward.EMBED_CHUNK` / :data:`canon.api.EMBED_CHUNK`
-        points, the max-pool exact)."""
+        points, the max-pool exact); ``scale`` as in :func:`canon.api.embed`."""
         if self.backend == "numpy":
-            return self.model.embed(points)
+            return self.model.embed(points, scale=scale)
         from .api import embed_chunked
 
-        return embed_chunked(self.model, points)
+        return embed_chunked(self.model, points, scale=scale)
+
+    def _phi_towards(self, x: Input, y: Input) -> np.ndarray:
+        """X's embedding for matching X -> Y: ``x.phi``, or for a model with ``scale_from:
+        target`` X divided by Y's RMS radius (:func:`canon.api.embed_pair`), computed per
+        target."""
+        if getattr(self.model.config, "scale_from", "self") != "target":
+            return x.phi
+        from .numpy_forward import normalization
+
+        key = (x.path, y.path)
+        if key not in self._towards:
+            t = time.perf_counter()
+            self._towards[key] = self.embed(x.P, scale=normalization(y.P, "unit")[1])
+            self.times["embed"] += time.perf_counter() - t
+        return self._towards[key]
 
     def shape(self, path, name=None) -> Input:
         key = Path(path).resolve()
@@ -862,7 +878,7 @@ class Matcher:
 
             m = marin_match(x.P, y.P, self.model)
         else:
-            m = self._nearest(x.phi, y.phi)
+            m = self._nearest(self._phi_towards(x, y), y.phi)
         self.times["match"] += time.perf_counter() - t
         if self.refine == "zoomout":
             t = time.perf_counter()

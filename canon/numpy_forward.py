@@ -512,22 +512,24 @@ class NumpyModel:
         if ckpt.get("frame") is not None:
             self.frame = NumpyFrameNet(ckpt["frame"], f"{path} (frame)")
 
-    def model_points(self, points: np.ndarray) -> np.ndarray:
-        """:func:`canon.api.model_points`: what the network is fed. (n, 3) -> (n, 3) float32."""
+    def model_points(self, points: np.ndarray, scale: float | None = None) -> np.ndarray:
+        """:func:`canon.api.model_points`: what the network is fed (``scale``: the RMS radius
+        to divide by instead of the points' own). (n, 3) -> (n, 3) float32."""
         if self.frame is not None:
             points = canonicalize(self.frame, points)
         return normalize_points(points, self.config.normalize,
-                                getattr(self.config, "unit_radius", 1.0))
+                                getattr(self.config, "unit_radius", 1.0), scale)
 
-    def embed(self, points, chunk: int = EMBED_CHUNK) -> np.ndarray:
+    def embed(self, points, chunk: int = EMBED_CHUNK, scale: float | None = None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) (any float dtype; cast to float32 first, as
-        :func:`canon.api.embed` does), computed ``chunk`` points at a time."""
+        :func:`canon.api.embed` does), computed ``chunk`` points at a time; ``scale`` as in
+        :func:`canon.api.embed`."""
         p = np.asarray(points)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
             raise ValueError(f"points must be (n, 3) with n >= 1, got shape {p.shape}")
         if not np.isfinite(p).all():
             raise ValueError("points contains non-finite coordinates")
-        return self.net.forward(self.model_points(p.astype(np.float32)), chunk)
+        return self.net.forward(self.model_points(p.astype(np.float32), scale), chunk)
 
 
 def resolve_model(name_or_path):

@@ -544,3 +544,31 @@ def test_html_view_draws_both_shapes_in_headless_chromium(pair, tmp_path, capsys
 def test_models_build_without_checkpoints_is_a_clear_error(tmp_path, capsys):
     assert shipped.main(["--build", "faust_r", "--root", str(tmp_path)]) == 2
     assert "no such checkpoint file" in capsys.readouterr().err
+
+
+def test_a_scale_from_target_model_embeds_the_source_at_the_targets_size(pair, tmp_path,
+                                                                        capsys):
+    """A checkpoint with ``scale_from: target`` (a part matched to its whole): both backends
+    give canon.match's map, which divides X by Y's RMS radius, and that map is not the one
+    of the same weights with X at its own size."""
+    import torch
+
+    from canon.api import load_model, save_checkpoint
+
+    _, b, (Vx, Fx), (Vy, Fy) = pair
+    upper = Vx[:, 1] > 0.5                                   # the top half of X, as a cloud
+    part = tmp_path / "part.xyz"
+    write_points(part, Vx[upper])
+    ckpt = torch.load(shipped.model_path("faust_r"), map_location="cpu", weights_only=False)
+    ckpt["config"] = {**ckpt["config"], "scale_from": "target"}
+    path = tmp_path / "target_scale.pt"
+    save_checkpoint(path, ckpt)
+    model = load_model(path)
+    ref = canon.match(Vx[upper], Vy, model)
+    own = canon.match(Vx[upper], Vy, canon.load_model("faust_r"))
+    assert (ref != own).mean() > 0.2
+    for backend in ("torch", "numpy"):
+        rc, _, err = run([part, b, "--out", tmp_path / backend, "--no-picture", "--model", path,
+                          "--backend", backend], capsys)
+        assert rc == 0, err
+        assert (np.load(tmp_path / backend / "map.npy") == ref).mean() >= 0.999
