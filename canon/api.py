@@ -206,7 +206,8 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
 
     points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
-    ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}.
+    ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}, with Φ_X, Φ_Y from
+    :func:`embed_pair` (X at Y's scale for a ``scale_from: target`` model).
 
     ``refine="zoomout"`` then refines the map by spectral upsampling
     (:func:`canon.refine.zoomout`, full meshes only): it needs ``faces_x`` (m_x, 3) and
