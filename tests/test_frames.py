@@ -31,6 +31,12 @@ def test_unit_normalisation_removes_units_and_position():
     # "center" keeps units: scaled input, scaled output
     np.testing.assert_allclose(normalize_points(3 * p, "center"),
                                3 * normalize_points(p, "center"), rtol=1e-5, atol=1e-5)
+    # a given scale (scale_from "target") replaces the RMS radius, not the centroid
+    np.testing.assert_allclose(normalize_points(p, "unit", radius=2.0, scale=4.0),
+                               (p - c) / 4.0 * 2.0, rtol=1e-5, atol=1e-5)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="scale must be a positive finite RMS radius"):
+            normalize_points(p, "unit", scale=bad)
 
 
 def test_unit_normalisation_barely_sees_sampling_density():
