@@ -201,6 +201,27 @@ def embed_pair(model, points_x, points_y) -> tuple[np.ndarray, np.ndarray]:
     return (embed(model, points_x, target_scale(model, points_y)), embed(model, points_y))
 
 
+def shape_matcher(model):
+    """map_fn(x, y) -> map_xy (n_x,) int64 for named shapes (objects with ``.name`` and
+    ``.points``, e.g. :class:`data_tools.shape.Shape`): nearest neighbours of
+    :func:`embed_pair`, each shape embedded once per scale it is needed at and each target's
+    :func:`target_scale` computed once (caches keyed by name)."""
+    phis: dict[tuple, np.ndarray] = {}
+    scales: dict[str, float | None] = {}
+
+    def phi(shape, scale):
+        if (shape.name, scale) not in phis:
+            phis[shape.name, scale] = embed(model, shape.points, scale)
+        return phis[shape.name, scale]
+
+    def map_fn(x, y) -> np.ndarray:
+        if y.name not in scales:
+            scales[y.name] = target_scale(model, y.points)
+        return nearest_neighbors(phi(x, scales[y.name]), phi(y, None))
+
+    return map_fn
+
+
 def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, faces_y=None,
           schedule=None) -> np.ndarray:
     """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.

@@ -1047,22 +1047,11 @@ def matcher_args(model) -> dict:
     the Marin baseline, whose maps need both shapes (C from the pair's descriptors)."""
     if getattr(model, "pairwise", False):
         return {"map_fn": model.matcher(), "map_method": model.describe()}
-    from .api import embed, target_scale
+    from .api import embed, shape_matcher
 
     if getattr(getattr(model, "config", None), "scale_from", "self") == "target":
-        from .neighbors import nearest_neighbors
-
-        cache: dict[tuple, np.ndarray] = {}
-
-        def phi(shape: Shape, scale: float | None) -> np.ndarray:
-            if (shape.name, scale) not in cache:
-                cache[shape.name, scale] = embed(model, shape.points, scale)
-            return cache[shape.name, scale]
-
-        def map_fn(x: Shape, y: Shape) -> np.ndarray:
-            return nearest_neighbors(phi(x, target_scale(model, y.points)), phi(y, None))
-
-        return {"map_fn": map_fn, "map_method": (
+        # X's embedding depends on its target: maps need both shapes
+        return {"map_fn": shape_matcher(model), "map_method": (
             "nearest neighbours in the learned embedding, full resolution: map_xy[i] = "
             "argmin_j |Phi_X[i] - Phi_Y[j]|, X divided by Y's RMS radius (scale_from: target)")}
     return {"embed_fn": lambda pts: embed(model, pts)}

@@ -59,15 +59,14 @@ from tqdm import tqdm
 from data_tools.cache import PreparedDataset
 from data_tools.shape import sample_ground_truth
 
-from .api import (CheckpointError, embed, model_from_checkpoint, read_checkpoint,
-                  save_checkpoint, target_scale)
+from .api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_checkpoint,
+                  shape_matcher)
 from .config import Config, ConfigError, apply_overrides, load_config
 from .data import PairSampler
 from .losses import pair_losses
 from .marin import MarinNet, forward_losses as marin_losses
 from .metrics import geodesic_errors
 from .model import PointNetSeg, widen
-from .neighbors import nearest_neighbors
 
 LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr")
 log = logging.getLogger("canon.train")
@@ -121,21 +120,11 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
     """
     warned = set() if warned is None else warned
     pair_map = (model.matcher(oracle=model.stage == "basis") if isinstance(model, MarinNet)
-                else None)
-    cache: dict[tuple, np.ndarray] = {}
-
-    def phi(name, target=None):
-        """Φ of shape ``name``, matched to ``target`` (its scale for ``scale_from: target``)."""
-        scale = None if target is None else target_scale(model, ds.shape(target).points)
-        key = (name, scale)
-        if key not in cache:
-            cache[key] = embed(model, ds.shape(name).points, scale)
-        return cache[key]
-
+                else shape_matcher(model))
     errs, euclidean = [], []
     for xn, yn in pairs:
         x, y = ds.shape(xn), ds.shape(yn)
-        map_xy = pair_map(x, y) if pair_map else nearest_neighbors(phi(xn, yn), phi(yn))
+        map_xy = pair_map(x, y)
         src, dst = sample_ground_truth(x, y)
         if ds.has_geodesics(yn):
             e = geodesic_errors(ds.geodesics(yn), map_xy, src, dst, y.area)
