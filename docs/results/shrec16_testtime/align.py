@@ -50,18 +50,20 @@ def main(ck, data, split, method, iters, trim):
     targets = {}
 
     def map_fn(x, y):
-        if y.name not in targets:
-            targets[y.name] = embed(model, y.points).astype(np.float64)
-        py, s = targets[y.name], target_scale(model, y.points)
+        if y.name not in targets:   # Phi_N and the scale X is embedded at, once per target
+            targets[y.name] = (embed(model, y.points).astype(np.float64),
+                               target_scale(model, y.points))
+        py, s = targets[y.name]
         P = x.points.astype(np.float64)
         px = embed(model, P, s).astype(np.float64)
         m = nearest_neighbors(px, py)
         for _ in range(iters):
             if method == "rigid":
-                r = np.linalg.norm((P - P.mean(0)) - (y.points[m] - y.points[m].mean(0)), axis=1)
+                Q, c = y.points[m].astype(np.float64), P.mean(0)
+                r = np.linalg.norm((P - c) - (Q - Q.mean(0)), axis=1)
                 keep = r <= np.quantile(r, trim)
-                R = turn_fit(P[keep], y.points[m[keep]].astype(np.float64), up)
-                P = (P - P.mean(0)) @ R.T + P.mean(0)
+                R = turn_fit(P[keep], Q[keep], up)
+                P = (P - c) @ R.T + c
                 px = embed(model, P, s).astype(np.float64)
                 m = nearest_neighbors(px, py)
             else:
