@@ -100,6 +100,9 @@ class Config:
     sampling: str = "vertex"     # training subsample: SAMPLINGS (vertex: uniform; area: by area)
     scale_aug: float = 0.0       # > 0: each training shape scaled by exp(U(-a, a)) after
                                  # normalisation (for "center"; "unit" is scale-free already)
+    stretch_aug: float = 0.0     # > 0: each training shape stretched along each of its own
+                                 # axes by an independent exp(U(-a, a)) after normalisation,
+                                 # before the turn (body proportions; keeps the x-mirror)
     rotation: str = "up"         # augmentation: none | up (about the up axis) | so3
     rotation_deg: float = 180.0  # "up": angles uniform in [-deg, deg] (180: any turn)
     up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
@@ -141,6 +144,7 @@ class Config:
             (self.sampling in SAMPLINGS, f"sampling must be one of {SAMPLINGS}"),
             (self.precision in PRECISIONS, f"precision must be one of {PRECISIONS}"),
             (self.prefetch >= 0 and self.scale_aug >= 0, "prefetch >= 0, scale_aug >= 0"),
+            (self.stretch_aug >= 0, f"stretch_aug >= 0, got {self.stretch_aug!r}"),
             (self.unit_radius > 0, "unit_radius > 0"),
             (0 <= self.rotation_deg <= 180, "0 <= rotation_deg <= 180"),
             (self.rotation in ROTATIONS, f"rotation must be one of {ROTATIONS}"),

@@ -6,7 +6,8 @@ for :func:`canon.losses.pair_losses`. Prepared data are read only through
 
 Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
 test time (:func:`normalize_points`, on the full-resolution points; with ``scale_from:
-target``, X by its target Y's RMS radius), then rotated and, with
+target``, X by its target Y's RMS radius), then, with ``stretch_aug``,
+stretched along each of its own axes (body proportions), rotated and, with
 ``scale_aug``, scaled (augmentation), then subsampled (uniformly over the vertices or, with
 ``sampling: area``, over the surface). X_f is the mirror of the network's input cloud
 through its centroid (:func:`canon.losses.flip`); full-resolution coordinates go through the
@@ -228,7 +229,11 @@ class PairSampler:
         cfg = self.cfg
         if need_sym and s.sym is None:
             raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
-        full = model_input(s.points, cfg, scale) @ random_rotation(
+        full = model_input(s.points, cfg, scale)
+        stretch = getattr(cfg, "stretch_aug", 0.0)
+        if stretch > 0:                 # drawn only when on: older runs keep their batches
+            full = full * np.exp(rng.uniform(-stretch, stretch, 3)).astype(np.float32)
+        full = full @ random_rotation(
             rng, cfg.rotation, cfg.up_axis, getattr(cfg, "rotation_deg", 180.0)).T
         if cfg.scale_aug > 0:
             full = full * np.float32(np.exp(rng.uniform(-cfg.scale_aug, cfg.scale_aug)))

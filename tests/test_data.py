@@ -137,3 +137,34 @@ def test_train_shapes_keeps_the_first_shapes_of_the_split(ds):
     assert seen == set(names[:2])
     with pytest.raises(ValueError, match=f"train_shapes {len(names) + 1} > the {len(names)}"):
         PairSampler(ds, config_from_dict({**QUICK, "train_shapes": len(names) + 1}))
+
+
+def test_stretch_aug_scales_each_axis_of_a_shape_by_its_own_bounded_factor(ds):
+    """``stretch_aug: a``: the network's cloud is the centred shape times diag(s), each
+    s_j in [e^-a, e^a], drawn per shape and per axis (not one scale for all three), and the
+    Euclidean targets are Y's stretched points at the true images."""
+    a = 0.3
+    n = ds.shape("toy_000").n
+    cfg = config_from_dict({**QUICK, "n_points": n, "stretch_aug": a})
+    b = PairSampler(ds, cfg).batch(5)
+    factors = []
+    for i, (xn, yn) in enumerate(b["names"]):
+        for key, name in (("x", xn), ("y", yn)):
+            q = ds.shape(name).points.astype(np.float64)
+            q = q - q.mean(0)
+            p = b[f"p_{key}"][i].numpy().astype(np.float64)     # every vertex once
+            s = p.std(0) / q.std(0)                              # permutation-invariant
+            idx = rows_of(p / s, q)                              # the rows are q's, stretched
+            assert len(set(idx.tolist())) == n
+            factors.append(s)
+            if key == "x":
+                gt = dense_correspondence(ds.shape(xn), ds.shape(yn))[idx]
+        qy = ds.shape(yn).points.astype(np.float64)
+        qy = (qy - qy.mean(0)) * factors[-1]
+        np.testing.assert_allclose(b["euc_target"][i].numpy(), gt @ qy, atol=1e-4)
+    f = np.array(factors)
+    assert (f >= np.exp(-a) - 1e-6).all() and (f <= np.exp(a) + 1e-6).all()
+    assert np.ptp(f, axis=1).min() > 1e-3                       # anisotropic, every shape
+    assert np.ptp(f) > 0.2                                       # and not one draw for all
+    with pytest.raises(Exception, match="stretch_aug"):
+        config_from_dict({**QUICK, "stretch_aug": -0.1})
