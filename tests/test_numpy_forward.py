@@ -117,7 +117,12 @@ def test_frame_angle_and_canonical_points_agree_with_torch(shapes):
 def test_chunked_forward_is_the_whole_forward(shapes):
     npm = nf.load_model("faust_r")
     X = shapes[0].astype(np.float32)
-    np.testing.assert_allclose(npm.embed(X, chunk=700), npm.embed(X), rtol=0, atol=1e-6)
+    whole = npm.embed(X)
+    # the same sums in other matrix-product blocks: float32 rounding, a few ulps of |Φ| ~ 12
+    # (measured: max 6.7e-6 on an EPYC without AVX512-BF16, under 1e-6 on one with it); the
+    # first chunk's max-pool alone instead of the whole cloud's moves Φ by 1.4 on average
+    np.testing.assert_allclose(npm.embed(X, chunk=700), whole, rtol=0,
+                               atol=2e-6 * max(1.0, np.abs(whole).max()))
 
 
 def test_inputs_are_canon_geometrys_and_constants_are_canons():

@@ -563,9 +563,11 @@ def test_exact_given_involution_reaches_the_dense_optimum(blob):
     exact = symmetry_from_samples(n, corr, given, ref_map, points=V, faces=F, method="exact")
     assert np.array_equal(exact[exact], np.arange(n))
     e_dense, e_exact = (_mean_error(V, F, s[corr], given) for s in (dense, exact))
-    # equal-cost permutations (a cycle and its reverse) cut into pairs differently: measured
-    # exact 0.00307, dense 0.00313
-    assert abs(e_exact - e_dense) <= 0.05 * e_dense
+    # equal-cost permutations (a cycle and its reverse) cut into pairs differently, and which
+    # of the tied optima the dense step returns depends on the CPU's floating-point paths:
+    # measured exact 0.00307, dense 0.00313 (AVX512-BF16 EPYC); exact 0.00317, dense 0.00346
+    # (an EPYC without it). So exact must score no worse than the dense step, not the same.
+    assert e_exact <= 1.05 * e_dense
     missing = given.copy()
     missing[:20] = -1
     part = symmetry_from_samples(n, corr, missing, ref_map, points=V, faces=F, method="exact")
