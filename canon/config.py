@@ -99,7 +99,7 @@ class Config:
     scale_from: str = "self"     # normalize "unit": SCALE_FROM, whose RMS radius divides X
     sampling: str = "vertex"     # training subsample: SAMPLINGS (vertex: uniform; area: by area)
     scale_aug: float = 0.0       # > 0: each training shape scaled by exp(U(-a, a)) after
-                                 # normalisation (for "center"; "unit" is scale-free already)
+                                 # normalisation (with "unit": the radius the network sees varies)
     stretch_aug: float = 0.0     # > 0: each training shape stretched along each of its own
                                  # axes by an independent exp(U(-a, a)) after normalisation,
                                  # before the turn (body proportions; keeps the x-mirror)
