@@ -230,9 +230,9 @@ class PairSampler:
         if need_sym and s.sym is None:
             raise ValueError(f"{self.ds.root}: shape {s.name!r} has no symmetry map")
         full = model_input(s.points, cfg, scale)
-        stretch = getattr(cfg, "stretch_aug", 0.0)
-        if stretch > 0:                 # drawn only when on: older runs keep their batches
-            full = full * np.exp(rng.uniform(-stretch, stretch, 3)).astype(np.float32)
+        if cfg.stretch_aug > 0:         # drawn only when on: older runs keep their batches
+            full = full * np.exp(rng.uniform(-cfg.stretch_aug, cfg.stretch_aug, 3)).astype(
+                np.float32)
         full = full @ random_rotation(
             rng, cfg.rotation, cfg.up_axis, getattr(cfg, "rotation_deg", 180.0)).T
         if cfg.scale_aug > 0:

@@ -15,15 +15,7 @@ import torch
 
 from canon.api import load_model, model_points
 from canon.evaluate import evaluate
-
-
-def turn(deg: float, up: int) -> np.ndarray:
-    """(3, 3) float32 rotation by ``deg`` degrees about axis ``up``."""
-    t = np.deg2rad(deg)
-    a, b = [i for i in range(3) if i != up]
-    R = np.eye(3, dtype=np.float32)
-    R[a, a], R[a, b], R[b, a], R[b, b] = np.cos(t), -np.sin(t), np.sin(t), np.cos(t)
-    return R
+from canon.geometry import turn
 
 
 def turn_view_embedder(model, angles):
@@ -34,8 +26,7 @@ def turn_view_embedder(model, angles):
     @torch.no_grad()
     def embed_fn(points):
         p = model_points(model, points)
-        c = p.mean(0)
-        views = [((p - c) @ turn(a, up).T + c).astype(np.float32) for a in angles]
+        views = [turn(p, np.deg2rad(a), up, center=p.mean(0)) for a in angles]
         return np.mean([model(torch.from_numpy(v)[None])[0].float().numpy() for v in views], 0)
 
     return embed_fn
