@@ -252,6 +252,23 @@ def test_vts_source_without_split_file(tmp_path, icosphere):
     assert ds.manifest["symmetry"] == {"method": "none"}
 
 
+def test_preset_source_takes_a_split_file_in_place_of_its_preset(tmp_path, icosphere):
+    """``faust_r --split-file`` replaces the preset split (e.g. all 80 training shapes in
+    ``train``, no ``val``); a name the folder lacks is refused, naming the split file."""
+    _vts_folder(tmp_path / "raw", icosphere, n_shapes=4)
+    split = tmp_path / "split.json"
+    split.write_text(json.dumps({"train": ["shape3", "shape0", "shape2"], "test": ["shape1"]}))
+    prepare.main(["faust_r", "--root", str(tmp_path / "raw"), "--out", str(tmp_path / "d"),
+                  "--symmetry", "none", "--split-file", str(split), "--no-progress"])
+    ds = PreparedDataset(tmp_path / "d")
+    assert ds.splits == {"train": ["shape3", "shape0", "shape2"], "test": ["shape1"]}
+    assert ds.manifest["params"]["splits"] == str(split)
+    split.write_text(json.dumps({"train": ["shape0", "tr_reg_099"]}))
+    with pytest.raises(SystemExit, match=r"split\.json: names not in off/.*tr_reg_099"):
+        prepare.main(["faust_r", "--root", str(tmp_path / "raw"), "--out", str(tmp_path / "e"),
+                      "--symmetry", "none", "--split-file", str(split), "--no-progress"])
+
+
 def _pear(icosphere):
     """The icosphere bent into a mirror-symmetric pear (x -> -x its only symmetry)."""
     from data_tools.sources.toy import icosphere as make

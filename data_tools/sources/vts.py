@@ -10,7 +10,8 @@ Sources:
 - ``vts``: any such folder. With no ``--split-file`` every shape goes into one split ``test``.
   ``--classes prefix`` groups shapes by their name without trailing digits, and pairs are then
   evaluated within a class only.
-- ``faust_r``: 000-079 train (the last 8 of them carved out as ``val``), 080-099 test.
+- ``faust_r``: 000-079 train (the last 8 of them carved out as ``val``), 080-099 test;
+  ``--split-file`` replaces the preset (e.g. all 80 in ``train`` for a final fit).
 - ``tosca_r``: classes from the name prefix, correspondences only within a class; every shape
   in ``test`` (TOSCA_r has no learning split of its own).
 
@@ -69,7 +70,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--root", required=True, type=Path,
                         help="the raw folder holding off/ and corres/")
     parser.add_argument("--split-file", type=Path, default=None,
-                        help="JSON {split: [names]} (vts only; default: all shapes in 'test')")
+                        help="JSON {split: [names]} in place of the preset split (vts: all "
+                             "shapes in 'test'; faust_r: 000-071 train, 072-079 val, "
+                             "080-099 test)")
     parser.add_argument("--classes", choices=["none", "prefix"], default=None,
                         help="group shapes into classes by name prefix (default per preset)")
     parser.add_argument("--symmetry", choices=SYMMETRY_CHOICES, default="auto",
