@@ -11,19 +11,19 @@
 
 reports:
   faust_r_full:
-    path: docs/results/faust_r_aug
+    path: docs/results/faust_r_all80
     data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_full.pt
   faust_r_full_zoomout:
-    path: docs/results/faust_r_aug_zoomout
+    path: docs/results/faust_r_all80_zoomout
     data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_full.pt --refine zoomout
   faust_r_full_scale:
-    path: docs/results/faust_r_aug_scale
+    path: docs/results/faust_r_all80_scale
     data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_full.pt --scale 0.2:5
   faust_r_full_up:
-    path: docs/results/faust_r_aug_up
+    path: docs/results/faust_r_all80_up
     data: faust_r_heat
     args: --checkpoint checkpoints/faust_r_full.pt --rotate up
   faust_r_euc:
@@ -154,7 +154,7 @@ tables:
     file: README.md
     header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), + ZoomOut\*, flip rate]
     rows:
-      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1, any units)", "the synthetic humans, then FAUST_r 000–071", "**{faust_r_full:mean}**\\*", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
+      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1, any units)", "the synthetic humans, then FAUST_r 000–079", "**{faust_r_full:mean}**\\*", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
       - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc:flip_rate}"]
       - ["[`checkpoints/synthetic_full.pt`](checkpoints/synthetic_full.md) (full loss, λ = γ = 1, learned frame, any units)", "17100 synthetic anny humans (13 pose families)", "**{synthetic:mean}**\\*", "**{synthetic_zoomout:mean}**", "{synthetic:flip_rate}"]
   partial_models:
@@ -180,10 +180,10 @@ tables:
     file: checkpoints/faust_r_full.md
     header: [map, mean, median, flip rate, geodesics, report]
     rows:
-      - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_full:median}", "{faust_r_full:flip_rate}", "{faust_r_full:geodesics_method}", "`docs/results/faust_r_aug/`"]
-      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_full_zoomout:mean}**", "{faust_r_full_zoomout:median}", "{faust_r_full_zoomout:flip_rate}", "{faust_r_full_zoomout:geodesics_method}", "`docs/results/faust_r_aug_zoomout/`"]
-      - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean}", "{faust_r_full_scale:median}", "{faust_r_full_scale:flip_rate}", "{faust_r_full_scale:geodesics_method}", "`docs/results/faust_r_aug_scale/`"]
-      - ["nearest neighbour, each shape turned about y (`--rotate up`)", "{faust_r_full_up:mean}", "{faust_r_full_up:median}", "{faust_r_full_up:flip_rate}", "{faust_r_full_up:geodesics_method}", "`docs/results/faust_r_aug_up/`"]
+      - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_full:median}", "{faust_r_full:flip_rate}", "{faust_r_full:geodesics_method}", "`docs/results/faust_r_all80/`"]
+      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_full_zoomout:mean}**", "{faust_r_full_zoomout:median}", "{faust_r_full_zoomout:flip_rate}", "{faust_r_full_zoomout:geodesics_method}", "`docs/results/faust_r_all80_zoomout/`"]
+      - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean}", "{faust_r_full_scale:median}", "{faust_r_full_scale:flip_rate}", "{faust_r_full_scale:geodesics_method}", "`docs/results/faust_r_all80_scale/`"]
+      - ["nearest neighbour, each shape turned about y (`--rotate up`)", "{faust_r_full_up:mean}", "{faust_r_full_up:median}", "{faust_r_full_up:flip_rate}", "{faust_r_full_up:geodesics_method}", "`docs/results/faust_r_all80_up/`"]
   faust_r_euc_card:
     file: checkpoints/faust_r_euc.md
     header: [map, mean, median, flip rate, geodesics, report]

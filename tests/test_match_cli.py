@@ -446,7 +446,7 @@ def test_shipped_files_are_weights_only_and_cards_hash_the_file(capsys):
         assert meta["scores"], name                       # the card's Scores table was read
     assert shipped.main([]) == 0
     out = capsys.readouterr().out
-    assert "faust_r" in out and "synthetic" in out and "3.57" in out
+    assert "faust_r" in out and "synthetic" in out and "3.51" in out
 
 
 def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
