@@ -440,6 +440,7 @@ class _RunState:
         self.model.config = cfg
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.start, self.best, self.origin = 0, float("inf"), None
+        self.best_of = "val"      # what best_val measures: "val" error or "train_loss"
         self.data_frame: dict = {}  # the training data's manifest "frame" (up axis, units)
         self.ema = None  # the averaged copy validated and saved as "model" (ema_decay > 0)
         if ckpt is not None:
@@ -487,7 +488,7 @@ class _RunState:
         save_checkpoint(path, {
             "config": self.cfg.to_dict(), "arch": self.model.arch(),
             "model": self.infer.state_dict(), "optimizer": self.opt.state_dict(),
-            "step": step, "best_val": self.best, "rng": _rng_state(),
+            "step": step, "best_val": self.best, "best_of": self.best_of, "rng": _rng_state(),
             "data_frame": dict(self.data_frame), **extra})
 
 
@@ -611,6 +612,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         if ddp else state.model)
     sampler = PairSampler(ds, cfg, rank=rank, world=world)
     vpairs = val_pairs(ds, cfg.val_pairs)
+    state.best_of = "val" if vpairs else "train_loss"
     warned: set = set()
     if rank == 0:
         log.info("config %s: %s", cfg.name, cfg.to_dict())
@@ -660,8 +662,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                         if val < state.best:
                             state.best = val
                             state.save(out / "best.pt", step)
-                        log.info("step %d: val error %.3f (best %.3f), lr %.3g", step, val,
-                                 state.best, lr)
+                        log.info("step %d: %s %.3f (best %.3f), lr %.3g", step,
+                                 "val error" if vpairs else "training loss", val, state.best, lr)
                     runlog.write(row)
                     bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
                                     comm=row["comm"], pairs_s=f"{pps:.2f}")

@@ -472,6 +472,33 @@ def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
     assert shipped.build_one("syn3", src / "new.pt", out_dir=tmp_path / "out")["card_sha256_mismatch"]
 
 
+def test_build_keeps_what_best_val_measures(tmp_path, monkeypatch):
+    """A run without a val split records best_of "train_loss": the shipped file keeps it and
+    the card labels the number a training loss; an older checkpoint (no best_of) says best_val."""
+    import torch
+
+    from canon.api import save_checkpoint
+
+    src = tmp_path / "checkpoints"
+    src.mkdir()
+    ck = torch.load(REPO / "checkpoints" / "synthetic_full.pt", weights_only=True)
+    assert "best_of" not in ck
+    shutil.copy(REPO / "checkpoints" / "synthetic_full.md", src / "old.md")
+    shutil.copy(REPO / "checkpoints" / "synthetic_full.md", src / "fit.md")
+    save_checkpoint(src / "old.pt", ck)
+    save_checkpoint(src / "fit.pt", {**ck, "best_of": "train_loss"})
+    out = tmp_path / "out"
+    texts = {}
+    for name in ("old", "fit"):
+        meta = shipped.build_one(name, src / f"{name}.pt", out_dir=out)
+        monkeypatch.setattr(shipped, "info", lambda n, meta=meta: {
+            **meta, "name": n, "path": out / f"{n}.pt", "size": 1, "sha256": "x"})
+        texts[name] = shipped.card(name)
+    assert torch.load(out / "fit.pt", weights_only=True)["best_of"] == "train_loss"
+    assert "best training loss (the run had no val split)" in texts["fit"]
+    assert "best_val:" in texts["old"] and "training loss" not in texts["old"].split("step:")[1]
+
+
 def test_setup_ships_the_models():
     text = (REPO / "setup.py").read_text()
     assert '"models/*.pt"' in text and '"models/*.json"' in text

@@ -152,6 +152,22 @@ def test_checkpoints_record_the_training_data_frame(tiny_dataset, tmp_path):
         assert load_model(tmp_path / "r" / name).data_frame == {"up": "y", "units": "metres"}
 
 
+def test_best_of_says_what_best_val_measures(tiny_dataset, tmp_path):
+    """With val pairs, best_val is the lowest logged validation error ("val"); without any
+    (a final fit on every shape), it is the lowest logged training loss ("train_loss")."""
+    for n_val, kind, column in ((3, "val", "val_err"), (0, "train_loss", "loss")):
+        cfg = write_config(tmp_path, **{**TINY_RUN, "steps": 4, "val_every": 1,
+                                        "val_pairs": n_val})
+        out = tmp_path / f"r{n_val}"
+        assert main(["--config", cfg, "--data", str(tiny_dataset), "--out", str(out),
+                     "--no-progress"]) == 0
+        rows = list(csv.DictReader(open(out / "log.csv")))
+        ck = read_checkpoint(out / "last.pt")
+        assert ck["best_of"] == kind
+        assert ck["best_val"] == pytest.approx(min(float(r[column]) for r in rows), rel=1e-4)
+        assert read_checkpoint(out / "best.pt")["best_of"] == kind
+
+
 def straight_and_resumed(cfg, data, tmp_path):
     """Run ``cfg`` (4 steps) once straight through into a/, once as 2 steps + a resume to 4
     into b/; returns (a, b)."""

@@ -9,7 +9,8 @@ Every shipped model is three files in this folder, all written by :func:`build` 
 training checkpoint and its card (``checkpoints/NAME.pt`` + ``checkpoints/NAME.md``):
 
 - ``NAME.pt``: a canon checkpoint with ``config``, ``arch``, ``model`` (the state_dict),
-  ``step`` and ``best_val`` only: no optimizer state, no RNG state (loads with
+  ``step``, ``best_val`` and ``best_of`` (``"val"``, or ``"train_loss"`` for a run without a
+  val split; absent in checkpoints older than it) only: no optimizer state, no RNG state (loads with
   :func:`canon.api.load_model`, ``weights_only=True``);
 - ``NAME.md``: the checkpoint's card, copied verbatim;
 - ``NAME.json``: what the build read from the checkpoint and the card: the source
@@ -44,7 +45,7 @@ BUILD_SOURCES = {
 }
 
 #: checkpoint keys a shipped model keeps (the rest, optimizer and rng, is training state)
-KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "frame")  # frame: canon.frame
+KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "best_of", "frame")  # frame: canon.frame
 
 
 class UnknownModel(KeyError):
@@ -128,14 +129,16 @@ def card(name: str) -> str:
              f"  file: {m['path']}  ({m['size'] / 1e6:.2f} MB, weights only)",
              f"  sha256: {m['sha256']}",
              f"  from: {m['source']} (sha256 {m['source_sha256']}, "
-             f"{m['source_size'] / 1e6:.2f} MB with optimizer and RNG state)"]
+             f"{m['source_size'] / 1e6:.2f} MB)"]
     if m.get("card_sha256_mismatch"):
         lines.append(f"  WARNING: the card states sha256 {m['card_sha256']}, the checkpoint "
                      "built from differs: the card may describe an older checkpoint")
     for key in ("training data", "losses", "steps", "validation", "architecture"):
         if key in m.get("facts", {}):
             lines.append(f"  {key}: {m['facts'][key]}")
-    lines.append(f"  step: {m.get('step')}, best_val: {_fmt(m.get('best_val'))}")
+    best = ("best training loss (the run had no val split)" if m.get("best_of") == "train_loss"
+            else "best_val")
+    lines.append(f"  step: {m.get('step')}, {best}: {_fmt(m.get('best_val'))}")
     lines.append("  config: " + ", ".join(f"{k}={cfg[k]}" for k in
                                            ("name", "k", "width", "norm", "normalize", "up_axis",
                                             "n_points", "lam", "gam", "rotation") if k in cfg))
@@ -221,7 +224,8 @@ def build_one(name: str, checkpoint, *, aliases=(), reference_radius=None, out_d
         "card_sha256": stated, "card_sha256_mismatch": bool(stated) and stated != src_sha,
         "title": parsed["title"], "facts": parsed["facts"], "scores": parsed["scores"],
         "config": ckpt["config"], "arch": ckpt["arch"], "step": ckpt.get("step"),
-        "best_val": ckpt.get("best_val"), "reference_radius": reference_radius,
+        "best_val": ckpt.get("best_val"), "best_of": ckpt.get("best_of"),
+        "reference_radius": reference_radius,
     }
     (out_dir / f"{name}.json").write_text(json.dumps(meta, indent=1, default=str) + "\n")
     return meta
