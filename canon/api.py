@@ -9,7 +9,8 @@ Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``:
 
     {"format": "canon.checkpoint", "version": 1, "config": {...Config fields...},
      "arch": {"k", "width", "norm"}, "model": state_dict, "optimizer": state_dict or None,
-     "step": int, "best_val": float, "rng": {"torch": ByteTensor, "cuda": [ByteTensor]}}
+     "step": int, "best_val": float, "best_of": "val" | "train_loss",
+     "rng": {"torch": ByteTensor, "cuda": [ByteTensor]}}
 """
 from __future__ import annotations
 

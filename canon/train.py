@@ -470,7 +470,8 @@ class _RunState:
         _set_rng_state(ckpt["rng"])
         if rank == 0:
             _truncate_log(out / "log.csv", self.start)
-        log.info("resumed %s at step %d (best val %.3f)", out / "last.pt", self.start, self.best)
+        log.info("resumed %s at step %d (best %s %.3f)", out / "last.pt", self.start,
+                 ckpt.get("best_of", "val"), self.best)
 
     @property
     def infer(self) -> PointNetSeg:
@@ -613,6 +614,11 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     sampler = PairSampler(ds, cfg, rank=rank, world=world)
     vpairs = val_pairs(ds, cfg.val_pairs)
     state.best_of = "val" if vpairs else "train_loss"
+    if ckpt is not None and ckpt.get("best_of", "val") != state.best_of:
+        # a val error and a training loss are not comparable: best.pt starts over
+        log.warning("%s: its best_val is a %s, this data gives a %s; best.pt starts over",
+                    out / "last.pt", ckpt.get("best_of", "val"), state.best_of)
+        state.best = float("inf")
     warned: set = set()
     if rank == 0:
         log.info("config %s: %s", cfg.name, cfg.to_dict())

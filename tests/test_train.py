@@ -168,6 +168,36 @@ def test_best_of_says_what_best_val_measures(tiny_dataset, tmp_path):
         assert read_checkpoint(out / "best.pt")["best_of"] == kind
 
 
+def test_resume_onto_data_with_val_starts_best_over(tiny_dataset, tmp_path):
+    """A run begun without a val split (best_val: a training loss, ~1.3) and resumed on data
+    with one compares val errors only: without the restart no val error (~7) would ever
+    beat the loss, and best.pt would never be written again."""
+    import json
+    import shutil
+
+    from data_tools.cache import atomic_write_json
+
+    bare = tmp_path / "no_val"
+    shutil.copytree(tiny_dataset, bare)
+    man = json.loads((bare / "manifest.json").read_text())
+    del man["splits"]["val"]
+    atomic_write_json(bare / "manifest.json", man)
+    cfg = write_config(tmp_path, **{**TINY_RUN, "steps": 2, "val_every": 1, "ckpt_every": 1})
+    out = tmp_path / "r"
+    assert main(["--config", cfg, "--data", str(bare), "--out", str(out), "--no-progress"]) == 0
+    first = read_checkpoint(out / "last.pt")
+    assert first["best_of"] == "train_loss"
+    assert main(["--data", str(tiny_dataset), "--out", str(out), "--resume", "--steps", "4",
+                 "--no-progress"]) == 0
+    rows = {int(r["step"]): r for r in csv.DictReader(open(out / "log.csv"))}
+    val_errs = [float(rows[k]["val_err"]) for k in (3, 4)]
+    assert first["best_val"] < min(val_errs)       # the premise: the two scales differ
+    for name in ("last.pt", "best.pt"):
+        ck = read_checkpoint(out / name)
+        assert ck["best_of"] == "val"
+        assert ck["best_val"] == pytest.approx(min(val_errs), rel=1e-4)
+
+
 def straight_and_resumed(cfg, data, tmp_path):
     """Run ``cfg`` (4 steps) once straight through into a/, once as 2 steps + a resume to 4
     into b/; returns (a, b)."""
