@@ -429,18 +429,22 @@ def _distributed(device: str | None):
     return device, rank, world
 
 
+#: what a checkpoint's best_val measures (its "best_of"), as the log names it
+BEST_OF = {"val": "val error", "train_loss": "training loss"}
+
+
 class _RunState:
     """The model, its optimizer and averaged copy, and the counters a checkpoint holds."""
 
     def __init__(self, cfg: Config, device, ckpt: dict | None, init, out: Path, resume: bool,
-                 rank: int):
+                 rank: int, best_of: str = "val"):
         torch.manual_seed(cfg.seed)
         self.cfg = cfg
         self.model = build_network(cfg).to(device)
         self.model.config = cfg
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.start, self.best, self.origin = 0, float("inf"), None
-        self.best_of = "val"      # what best_val measures: "val" error or "train_loss"
+        self.best_of = best_of    # what best_val measures: "val" error or "train_loss"
         self.data_frame: dict = {}  # the training data's manifest "frame" (up axis, units)
         self.ema = None  # the averaged copy validated and saved as "model" (ema_decay > 0)
         if ckpt is not None:
@@ -467,6 +471,11 @@ class _RunState:
         except (RuntimeError, ValueError, KeyError, TypeError) as e:
             raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({e})") from e
         self.start, self.best = int(ckpt["step"]), float(ckpt["best_val"])
+        if ckpt.get("best_of", "val") != self.best_of:
+            # a val error and a training loss are not comparable: best.pt starts over
+            log.warning("%s: its best_val is a %s, this data gives a %s; best.pt starts over",
+                        out / "last.pt", ckpt.get("best_of", "val"), self.best_of)
+            self.best = float("inf")
         _set_rng_state(ckpt["rng"])
         if rank == 0:
             _truncate_log(out / "log.csv", self.start)
@@ -606,19 +615,14 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         keep_freed_memory()
     dtype = resolve_precision(cfg.precision, device)
 
-    state = _RunState(cfg, device, ckpt, init, out, resume, rank)
+    vpairs = val_pairs(ds, cfg.val_pairs)
+    state = _RunState(cfg, device, ckpt, init, out, resume, rank,
+                      best_of="val" if vpairs else "train_loss")
     state.data_frame = ds.manifest.get("frame") or {}
     net = (torch.nn.parallel.DistributedDataParallel(
         state.model, device_ids=[device.index] if device.type == "cuda" else None)
         if ddp else state.model)
     sampler = PairSampler(ds, cfg, rank=rank, world=world)
-    vpairs = val_pairs(ds, cfg.val_pairs)
-    state.best_of = "val" if vpairs else "train_loss"
-    if ckpt is not None and ckpt.get("best_of", "val") != state.best_of:
-        # a val error and a training loss are not comparable: best.pt starts over
-        log.warning("%s: its best_val is a %s, this data gives a %s; best.pt starts over",
-                    out / "last.pt", ckpt.get("best_of", "val"), state.best_of)
-        state.best = float("inf")
     warned: set = set()
     if rank == 0:
         log.info("config %s: %s", cfg.name, cfg.to_dict())
@@ -669,7 +673,7 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
                             state.best = val
                             state.save(out / "best.pt", step)
                         log.info("step %d: %s %.3f (best %.3f), lr %.3g", step,
-                                 "val error" if vpairs else "training loss", val, state.best, lr)
+                                 BEST_OF[state.best_of], val, state.best, lr)
                     runlog.write(row)
                     bar.set_postfix(loss=row["loss"], euc=row["euc"], lin=row["lin"],
                                     comm=row["comm"], pairs_s=f"{pps:.2f}")

@@ -133,18 +133,24 @@ def test_tiny_run_learns(tiny_dataset, tmp_path):
     assert best.data_frame == {}            # the toy data record no frame
 
 
-def test_checkpoints_record_the_training_data_frame(tiny_dataset, tmp_path):
-    """The manifest's "frame" (up axis, units) goes into every checkpoint of the run."""
+def _edited_copy(dataset, dst, edit):
+    """A copy of a prepared folder at ``dst`` whose manifest dict ``edit`` changes in place."""
     import json
     import shutil
 
     from data_tools.cache import atomic_write_json
 
-    data = tmp_path / "framed"
-    shutil.copytree(tiny_dataset, data)
-    man = json.loads((data / "manifest.json").read_text())
-    man["frame"] = {"up": "y", "units": "metres"}
-    atomic_write_json(data / "manifest.json", man)
+    shutil.copytree(dataset, dst)
+    man = json.loads((dst / "manifest.json").read_text())
+    edit(man)
+    atomic_write_json(dst / "manifest.json", man)
+    return dst
+
+
+def test_checkpoints_record_the_training_data_frame(tiny_dataset, tmp_path):
+    """The manifest's "frame" (up axis, units) goes into every checkpoint of the run."""
+    data = _edited_copy(tiny_dataset, tmp_path / "framed",
+                        lambda m: m.update(frame={"up": "y", "units": "metres"}))
     cfg_path = write_config(tmp_path, **{**TINY_RUN, "steps": 2, "val_every": 1})
     assert main(["--config", cfg_path, "--data", str(data), "--out", str(tmp_path / "r"),
                  "--no-progress"]) == 0
@@ -172,16 +178,7 @@ def test_resume_onto_data_with_val_starts_best_over(tiny_dataset, tmp_path):
     """A run begun without a val split (best_val: a training loss, ~1.3) and resumed on data
     with one compares val errors only: without the restart no val error (~7) would ever
     beat the loss, and best.pt would never be written again."""
-    import json
-    import shutil
-
-    from data_tools.cache import atomic_write_json
-
-    bare = tmp_path / "no_val"
-    shutil.copytree(tiny_dataset, bare)
-    man = json.loads((bare / "manifest.json").read_text())
-    del man["splits"]["val"]
-    atomic_write_json(bare / "manifest.json", man)
+    bare = _edited_copy(tiny_dataset, tmp_path / "no_val", lambda m: m["splits"].pop("val"))
     cfg = write_config(tmp_path, **{**TINY_RUN, "steps": 2, "val_every": 1, "ckpt_every": 1})
     out = tmp_path / "r"
     assert main(["--config", cfg, "--data", str(bare), "--out", str(out), "--no-progress"]) == 0
