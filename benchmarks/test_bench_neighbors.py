@@ -71,3 +71,58 @@ def test_scipy_ckdtree(benchmark, data):
     A, B, ref = data
     got = _record(benchmark, lambda: cKDTree(B).query(A)[1], rounds=1, warmup=0)
     np.testing.assert_array_equal(got, ref)
+
+
+# The hub-corrected search (canon.neighbors.csls_neighbors, ``--search csls``) beside the
+# plain one and a dense torch version of the same rule, on FAUST_r-sized embeddings.
+CN = 5000
+CSLS_GROUP = f"search {CN}x{CN} k={K}: nearest neighbours vs CSLS"
+
+
+@pytest.fixture(scope="module")
+def csls_data():
+    from canon.neighbors import csls_neighbors
+
+    torch.set_num_threads(THREADS)
+    numba.set_num_threads(THREADS)
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((CN, K)).astype(np.float32)
+    B = (0.9 * rng.standard_normal((CN, K)) + 0.1).astype(np.float32)
+    nearest_neighbors(A[:8], B[:8])
+    return A, B, csls_neighbors(A, B)
+
+
+def _record_csls(benchmark, fn, rounds):
+    benchmark.group = CSLS_GROUP
+    benchmark.extra_info.update(threads=THREADS, loadavg_1min=os.getloadavg()[0])
+    return benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=1)
+
+
+def test_search_nearest_neighbors(benchmark, csls_data):
+    A, B, _ = csls_data
+    got = _record_csls(benchmark, lambda: nearest_neighbors(A, B), rounds=5)
+    np.testing.assert_array_equal(got, cKDTree(B).query(A)[1])
+
+
+def test_search_csls(benchmark, csls_data):
+    from canon.neighbors import csls_neighbors
+
+    A, B, ref = csls_data
+    np.testing.assert_array_equal(_record_csls(benchmark, lambda: csls_neighbors(A, B),
+                                               rounds=5), ref)
+
+
+def test_search_csls_torch_dense(benchmark, csls_data):
+    """The same rule with torch: the full squared-distance matrix, topk, argmin (float32)."""
+    from canon.neighbors import CSLS_K
+
+    A, B, ref = csls_data
+    At, Bt = torch.from_numpy(A), torch.from_numpy(B)
+
+    def dense():
+        D = torch.cdist(At, Bt).square_()
+        r = D.topk(CSLS_K, dim=0, largest=False).values.mean(0)
+        return (2 * D - r).argmin(1).numpy()
+
+    got = _record_csls(benchmark, dense, rounds=3)
+    assert (got == ref).mean() > 0.999          # float32 rounding of near ties

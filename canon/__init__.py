@@ -9,6 +9,8 @@ Public API (imported lazily, so ``import canon`` is cheap)::
     map_xy = canon.match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
     canon.nearest_neighbors(A, B)                     # (n,) int64
+    canon.match(points_x, points_y, model, search="csls")   # hubs penalised (canon.neighbors)
+    canon.csls_neighbors(A, B)                        # (n,) int64
     canon.models.names()                              # shipped models: faust_r, faust_r_euc, synthetic
 
 From the shell: ``python -m canon match A.off B.off --out DIR`` (docs/matching.md) and
@@ -32,6 +34,7 @@ _EXPORTS = {
     "CheckpointError": "canon.api",
     "softmap_apply": "canon.softmap",
     "nearest_neighbors": "canon.neighbors",
+    "csls_neighbors": "canon.neighbors",
     "zoomout": "canon.refine",
     "spectral_basis": "canon.refine",
 }

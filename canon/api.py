@@ -25,7 +25,7 @@ from data_tools.cache import atomic_write_bytes
 from .config import Config
 from .data import model_input
 from .model import PointNetSeg, max_pool
-from .neighbors import nearest_neighbors
+from .neighbors import CSLS_K, search as search_map
 # CheckpointError (missing, truncated, not canon's, other architecture) lives in the torch-free
 # canon.numpy_forward, so that both inference paths raise the same class.
 from .numpy_forward import CheckpointError, check_checkpoint  # noqa: F401
@@ -202,11 +202,12 @@ def embed_pair(model, points_x, points_y) -> tuple[np.ndarray, np.ndarray]:
     return (embed(model, points_x, target_scale(model, points_y)), embed(model, points_y))
 
 
-def shape_matcher(model):
+def shape_matcher(model, search: str = "nn", k: int = CSLS_K):
     """map_fn(x, y) -> map_xy (n_x,) int64 for named shapes (objects with ``.name`` and
-    ``.points``, e.g. :class:`data_tools.shape.Shape`): nearest neighbours of
-    :func:`embed_pair`, each shape embedded once per scale it is needed at and each target's
-    :func:`target_scale` computed once (caches keyed by name)."""
+    ``.points``, e.g. :class:`data_tools.shape.Shape`): the ``search``
+    (:func:`canon.neighbors.search`: ``"nn"`` nearest neighbours, ``"csls"`` hub-corrected
+    with ``k``) on :func:`embed_pair`, each shape embedded once per scale it is needed at and
+    each target's :func:`target_scale` computed once (caches keyed by name)."""
     phis: dict[tuple, np.ndarray] = {}
     scales: dict[str, float | None] = {}
 
@@ -218,25 +219,28 @@ def shape_matcher(model):
     def map_fn(x, y) -> np.ndarray:
         if y.name not in scales:
             scales[y.name] = target_scale(model, y.points)
-        return nearest_neighbors(phi(x, scales[y.name]), phi(y, None))
+        return search_map(phi(x, scales[y.name]), phi(y, None), search, k)
 
     return map_fn
 
 
 def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, faces_y=None,
-          schedule=None) -> np.ndarray:
+          schedule=None, search: str = "nn") -> np.ndarray:
     """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
 
     points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
     ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}, with Φ_X, Φ_Y from
     :func:`embed_pair` (X at Y's scale for a ``scale_from: target`` model).
+    ``search="csls"`` reads the map with hubs penalised instead
+    (:func:`canon.neighbors.csls_neighbors`, k = :data:`canon.neighbors.CSLS_K`; full shapes;
+    docs/matching.md).
 
     ``refine="zoomout"`` then refines the map by spectral upsampling
     (:func:`canon.refine.zoomout`, full meshes only): it needs ``faces_x`` (m_x, 3) and
     ``faces_y`` (m_y, 3); ``schedule`` (k0, k1, step) defaults to
     :data:`canon.refine.DEFAULT_SCHEDULE`.
     """
-    map_xy = nearest_neighbors(*embed_pair(model, points_x, points_y))
+    map_xy = search_map(*embed_pair(model, points_x, points_y), search)
     if refine == "none":
         return map_xy
     if refine != "zoomout":

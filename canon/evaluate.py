@@ -46,6 +46,7 @@ from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, at
 from data_tools.shape import Shape, sample_ground_truth
 
 from .refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
+from .neighbors import CSLS_K, SEARCHES
 from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck_curve
 from .pair_matrix import group_matrix
 
@@ -572,13 +573,15 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
              map_method: str | None = None, refine: Callable | None = None,
              perturb: Perturbation | None = None,
              resample: Resampling | None = None,
-             remesh: Remeshing | None = None) -> Report:
+             remesh: Remeshing | None = None,
+             search: str = "nn", csls_k: int = CSLS_K) -> Report:
     """Score maps on the evaluated pairs of a split.
 
     dataset: a :class:`~data_tools.cache.PreparedDataset` or its folder. Give exactly one of
 
     - ``embed_fn(points (n, 3) float32) -> (n, k)``: each shape is embedded once and
-      ``map_xy = nearest_neighbors(Phi_X, Phi_Y)`` (exact, full resolution);
+      ``map_xy = nearest_neighbors(Phi_X, Phi_Y)`` (exact, full resolution), or with
+      ``search="csls"`` :func:`canon.neighbors.csls_neighbors` (hubs penalised, ``csls_k``);
     - ``map_fn(shape_x, shape_y) -> map_xy`` (n_x,) int X -> Y, for any other matcher.
 
     pairs: ordered ``(source, target)`` names (default ``dataset.pairs(split)``), of which
@@ -624,16 +627,19 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     if perturb is not None and perturb.active and embed_fn is None:
         raise ValueError("perturb needs embed_fn (a map_fn sees the shapes unmoved)")
     if embed_fn is not None:
-        from .neighbors import nearest_neighbors
+        from .neighbors import describe_search, search as search_map
 
         embedding = _embedder(embed_fn, perturb)
         default_method = ("nearest neighbours in the learned embedding, full resolution: "
-                          "map_xy[i] = argmin_j |Phi_X[i] - Phi_Y[j]|")
+                          + describe_search(search, csls_k))
         if perturb is not None and perturb.active:
             default_method = perturb.describe() + "; then " + default_method
 
         def map_fn(x, y):
-            return nearest_neighbors(embedding(x), embedding(y))
+            return search_map(embedding(x), embedding(y), search, csls_k)
+    elif search != "nn":
+        raise ValueError(f"search {search!r} reads maps from embeddings: it needs embed_fn "
+                         "(a map_fn makes its own maps)")
     else:
         default_method = "maps given by the caller"
     map_method = map_method or default_method
@@ -932,6 +938,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "full shapes, meshes or point clouds; see canon.refine)")
     p.add_argument("--zoomout", default="%d:%d:%d" % DEFAULT_SCHEDULE, metavar="K0:K1:STEP",
                    help="ZoomOut spectral sizes (default %(default)s)")
+    p.add_argument("--search", choices=SEARCHES, default="nn",
+                   help="how maps are read from the embeddings: nn, nearest neighbours (the "
+                        "paper's); csls, nearest neighbours with hubs penalised "
+                        "(canon.neighbors.csls_neighbors; full shapes)")
+    p.add_argument("--csls-k", type=int, default=CSLS_K, metavar="K",
+                   help="--search csls: neighbours of each target point in its hub score "
+                        "(default %(default)s)")
     p.add_argument("--rotate", choices=PERTURB_ROTATIONS, default="none",
                    help="move every shape by a seeded random rotation before embedding it: "
                         "about the model's up axis, or uniform on SO(3)")
@@ -970,6 +983,9 @@ def _partial_argv(args) -> list[str]:
     """The ``canon.partial_eval`` command line for these parsed ``canon.evaluate`` args."""
     if args.html:
         raise ValueError("the partial protocol has no --html views; use --protocol samples")
+    if args.search != "nn":
+        raise ValueError("--search csls is measured on full shapes only; the partial "
+                         "protocol reads maps by nearest neighbours")
     if args.refine != "none" or args.rotate != "none" or args.scale != "1:1":
         raise ValueError("the partial protocol has no --refine / --rotate / --scale; "
                          "use --protocol samples (needs geodesic matrices) or drop them")
@@ -1041,20 +1057,29 @@ def check_frame(model, ds, allow: bool = False) -> list[str]:
     return warnings
 
 
-def matcher_args(model) -> dict:
+def matcher_args(model, search: str = "nn", k: int = CSLS_K) -> dict:
     """How a loaded model makes maps, as :func:`evaluate` / ``evaluate_partial`` keywords:
-    ``{"embed_fn": ...}`` for an embedding model, ``{"map_fn": ..., "map_method": ...}`` for
-    the Marin baseline, whose maps need both shapes (C from the pair's descriptors)."""
+    ``{"embed_fn": ...}`` for an embedding model (plus ``search`` and ``csls_k`` where
+    ``search`` is not ``"nn"``), ``{"map_fn": ..., "map_method": ...}`` for a model whose
+    maps need both shapes: the Marin baseline (C from the pair's descriptors; ``"nn"``
+    only) and ``scale_from: target`` models."""
     if getattr(model, "pairwise", False):
+        if search != "nn":
+            raise ValueError(f"--search {search}: the Marin baseline makes its own maps "
+                             "(canon.marin.match)")
         return {"map_fn": model.matcher(), "map_method": model.describe()}
     from .api import embed, shape_matcher
+    from .neighbors import describe_search
 
     if getattr(getattr(model, "config", None), "scale_from", "self") == "target":
         # X's embedding depends on its target: maps need both shapes
-        return {"map_fn": shape_matcher(model), "map_method": (
-            "nearest neighbours in the learned embedding, full resolution: map_xy[i] = "
-            "argmin_j |Phi_X[i] - Phi_Y[j]|, X divided by Y's RMS radius (scale_from: target)")}
-    return {"embed_fn": lambda pts: embed(model, pts)}
+        return {"map_fn": shape_matcher(model, search, k), "map_method": (
+            "nearest neighbours in the learned embedding, full resolution: "
+            + describe_search(search, k) + ", X divided by Y's RMS radius (scale_from: target)")}
+    out = {"embed_fn": lambda pts: embed(model, pts)}
+    if search != "nn":
+        out.update(search=search, csls_k=k)
+    return out
 
 
 def main(argv=None) -> int:
@@ -1085,6 +1110,11 @@ def main(argv=None) -> int:
         if args.maps is not None and (args.rotate != "none" or args.scale != "1:1"):
             raise ValueError("--rotate / --scale move shapes before a model embeds them; "
                              "--maps re-scores maps already made")
+        if args.maps is not None and args.search != "nn":
+            raise ValueError("--search reads maps from a model's embeddings; --maps re-scores "
+                             "maps already made")
+        if args.csls_k < 1:
+            raise ValueError(f"--csls-k must be >= 1, got {args.csls_k}")
         if args.maps is not None:
             report = rescore_maps(ds, args.maps, args.split, max_pairs=args.max_pairs,
                                   progress=not args.no_progress, keep_maps=keep,
@@ -1102,7 +1132,7 @@ def main(argv=None) -> int:
                 up = "xyz"[model.config.up_axis]
             perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,
                                    "xyz".index(up) if up in ("x", "y", "z") else 1)
-            report = evaluate(ds, args.split, **matcher_args(model),
+            report = evaluate(ds, args.split, **matcher_args(model, args.search, args.csls_k),
                               max_pairs=args.max_pairs, keep_maps=keep,
                               progress=not args.no_progress, refine=refine, perturb=perturb,
                               resample=view if isinstance(view, Resampling) else None,

@@ -70,6 +70,8 @@ import numpy as np
 
 from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh, read_points
 
+from .neighbors import CSLS_K, SEARCHES
+
 #: fewest points (vertices used by a face, for a mesh) a shape may have
 MIN_POINTS = 16
 #: pictures (PNG and HTML) draw at most this many points / faces of a shape
@@ -725,7 +727,8 @@ class Matcher:
 
     def __init__(self, model_spec: str = "faust_r", *, up: str | None = None,
                  rescale: bool = False, refine: str = "none", schedule=None,
-                 backend: str | None = None, n_shapes: int | None = None):
+                 backend: str | None = None, n_shapes: int | None = None,
+                 search: str = "nn"):
         from . import numpy_forward
 
         self.model_spec = model_spec
@@ -777,6 +780,13 @@ class Matcher:
         if refine not in ("none", "zoomout"):
             raise MatchError(f"--refine must be none or zoomout, got {refine!r}")
         self.refine = refine
+        if search not in SEARCHES:
+            raise MatchError(f"--search must be one of {', '.join(SEARCHES)}, got {search!r}")
+        if search != "nn" and self.pairwise:
+            raise MatchError(f"--search {search}: {self.model_path} is a Marin et al. 2020 "
+                             "baseline, whose maps canon.marin.match makes")
+        #: how a map is read from the two embeddings (canon.neighbors.search)
+        self.search = search
         self.schedule = None            # (k0, k1, step) of ZoomOut; canon.refine only if used
         if refine == "zoomout" or schedule is not None:
             from .refine import DEFAULT_SCHEDULE, _check_schedule
@@ -867,6 +877,16 @@ class Matcher:
             return nearest_neighbors(A, B)
         return nearest_neighbors_numpy(A, B)
 
+    def _search(self, A, B) -> np.ndarray:
+        """map (n,) int64 from the rows of A to those of B by :attr:`search`: nearest
+        neighbours (:meth:`_nearest`), or CSLS (:func:`canon.neighbors.csls_neighbors`,
+        whose inner search is :meth:`_nearest`)."""
+        if self.search == "csls":
+            from .neighbors import csls_neighbors
+
+            return csls_neighbors(A, B, nearest=self._nearest)
+        return self._nearest(A, B)
+
     def match(self, x: Input, y: Input) -> np.ndarray:
         """map_xy (n_x,) int64 over X's original vertices, into Y's (kept) vertices."""
         t = time.perf_counter()
@@ -878,7 +898,7 @@ class Matcher:
 
             m = marin_match(x.P, y.P, self.model)
         else:
-            m = self._nearest(self._phi_towards(x, y), y.phi)
+            m = self._search(self._phi_towards(x, y), y.phi)
         self.times["match"] += time.perf_counter() - t
         if self.refine == "zoomout":
             t = time.perf_counter()
@@ -919,6 +939,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="zoomout: ZoomOut refinement (a mesh's cotangent Laplace-Beltrami "
                          "basis, a point cloud's robust_laplacian one)")
     ap.add_argument("--schedule", help="ZoomOut K0:K1:STEP (default 20:100:10)")
+    ap.add_argument("--search", choices=SEARCHES, default="nn",
+                    help="how the map is read from the embeddings: nn, nearest neighbours "
+                         "(default, the paper's); csls, nearest neighbours with hubs "
+                         "penalised (canon.neighbors.csls_neighbors; full shapes; "
+                         "docs/matching.md)")
     ap.add_argument("--up", choices=tuple(AXES), default=None,
                     help="the inputs' up axis (default: the model's, y); rotated onto the model's")
     ap.add_argument("--rescale", action="store_true",
@@ -957,7 +982,8 @@ def run(args) -> dict:
     n_shapes = len({p.resolve() for pair in pairs for p in pair})
     try:
         matcher = Matcher(args.model, up=args.up, rescale=args.rescale, refine=args.refine,
-                          schedule=schedule, backend=args.backend, n_shapes=n_shapes)
+                          schedule=schedule, backend=args.backend, n_shapes=n_shapes,
+                          search=args.search)
     except CheckpointError as e:
         raise MatchError(str(e)) from None
     t_model = time.perf_counter() - t
@@ -969,7 +995,9 @@ def run(args) -> dict:
     for note in matcher.notes:
         print(f"note: {note}", file=sys.stderr)
     print(f"model: {matcher.describe()}")
-    how = matcher.model.describe() if matcher.pairwise else "nearest neighbours in embedding space"
+    how = (matcher.model.describe() if matcher.pairwise else
+           "nearest neighbours in embedding space" + (
+               f", hubs penalised (CSLS, k = {CSLS_K})" if args.search == "csls" else ""))
     if args.refine == "zoomout":
         k0, k1, step = matcher.schedule
         print(f"map: {how} + ZoomOut k = {k0}..{k1} step {step}")

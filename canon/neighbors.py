@@ -7,6 +7,10 @@ original coordinates picks the winner (see :mod:`canon._kernels.neighbors`), so 
 is the float64 argmin — what ``scipy.spatial.cKDTree(B).query(A)[1]`` returns, except that
 exact ties (equal float64 distances, e.g. duplicate rows of B) go to the lowest index here,
 while cKDTree picks any of them.
+
+:func:`csls_neighbors` is the same search with hubs penalised (the test-time option
+``search="csls"``): a row of B that lies near many rows of A attracts fewer of them.
+:func:`search` picks one of the two by name (:data:`SEARCHES`).
 """
 from __future__ import annotations
 
@@ -14,6 +18,13 @@ import sys
 
 import numpy as np
 
+#: the map searches by name: ``"nn"`` :func:`nearest_neighbors`, ``"csls"`` :func:`csls_neighbors`
+SEARCHES = ("nn", "csls")
+#: neighbours in A whose mean squared distance is a row of B's hub score (chosen on FAUST_r
+#: val with three models that never saw it; docs/matching.md, "Hub-corrected search")
+CSLS_K = 30
+# float64 entries of one distance block in csls_neighbors (32 MiB)
+_CSLS_BLOCK = 1 << 22
 # Rows of A per block of each thread: about this many float32 elements of scratch (4 MiB).
 _BLOCK_ELEMENTS = 1 << 20
 _U32 = float(np.finfo(np.float32).eps) / 2
@@ -74,19 +85,108 @@ def _float32_ranking(A, B):
     return A32, B32, b2, tol
 
 
-def _as_points(X, name):
+def _as_points(X, name, fn: str = "nearest_neighbors"):
+    """X as a C-contiguous float32 / float64 (n, d) array, n, d >= 1, finite; ValueErrors
+    start with ``fn``, the public function that was called."""
     torch = sys.modules.get("torch")  # no torch import for numpy callers
     if torch is not None and isinstance(X, torch.Tensor):
         X = X.detach().cpu().numpy()
     X = np.asarray(X)
     if X.dtype.kind not in "fiub":
-        raise ValueError(f"nearest_neighbors: {name} must be real numbers, got dtype {X.dtype}")
+        raise ValueError(f"{fn}: {name} must be real numbers, got dtype {X.dtype}")
     if X.dtype not in (np.float32, np.float64):
         X = X.astype(np.float64)
     if X.ndim != 2:
-        raise ValueError(f"nearest_neighbors: {name} must be 2-D (points, dim), got shape {X.shape}")
+        raise ValueError(f"{fn}: {name} must be 2-D (points, dim), got shape {X.shape}")
     if X.shape[0] == 0 or X.shape[1] == 0:
-        raise ValueError(f"nearest_neighbors: {name} is empty, shape {X.shape}")
+        raise ValueError(f"{fn}: {name} is empty, shape {X.shape}")
     if not np.isfinite(X).all():
-        raise ValueError(f"nearest_neighbors: {name} has NaN or infinite entries")
+        raise ValueError(f"{fn}: {name} has NaN or infinite entries")
     return np.ascontiguousarray(X)
+
+
+def hub_scores(A, B, k: int = CSLS_K) -> np.ndarray:
+    """r (m,) float64: the mean squared Euclidean distance from each row of B (m, d) to its
+    min(k, n) nearest rows of A (n, d). A row of B with a small r lies near many rows of A
+    (a hub of the A -> B search). Computed in float32 on both sets centred on B's mean (a
+    relative error of about 1e-6, which only shifts the penalty of :func:`csls_neighbors`;
+    scaled by a power of two first, so no coordinate range over- or underflows), in blocks of
+    about 4M distances."""
+    A = _as_points(A, "A", "hub_scores")
+    B = _as_points(B, "B", "hub_scores")
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"hub_scores: A {A.shape} and B {B.shape} differ in dimension")
+    if k < 1:
+        raise ValueError(f"hub_scores: k must be >= 1, got {k}")
+    k = min(int(k), A.shape[0])
+    c = B.mean(axis=0, dtype=np.float64)
+    Ac, Bc = A - c, B - c
+    e = 1.0      # a power of two that brings the coordinates near 1: no float32 over/underflow
+    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
+    if scale > 0:
+        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
+    A32 = np.ascontiguousarray(Ac * e, dtype=np.float32)
+    B32 = np.ascontiguousarray(Bc * e, dtype=np.float32)
+    a2 = np.einsum("ij,ij->i", A32, A32)
+    b2 = np.einsum("ij,ij->i", B32, B32)
+    AT = np.ascontiguousarray(A32.T)
+    rows = max(1, _CSLS_BLOCK // A.shape[0])
+    r = np.empty(B.shape[0])
+    for s in range(0, B.shape[0], rows):
+        D = B32[s:s + rows] @ AT
+        D *= -2.0
+        D += a2[None]
+        D += b2[s:s + rows, None]
+        near = np.partition(D, k - 1, axis=1)[:, :k]
+        r[s:s + rows] = np.maximum(near, 0.0).mean(axis=1, dtype=np.float64)
+    return r / (e * e)
+
+
+def csls_neighbors(A, B, k: int = CSLS_K, nearest=None) -> np.ndarray:
+    """For every row a_i of A (n, d), the row of B (m, d) that minimises
+
+        2 |a_i - b_j|^2 - r_j,   r = :func:`hub_scores` (A, B, k),
+
+    i.e. nearest neighbours with hubs penalised: cross-domain similarity local scaling
+    (CSLS, Conneau et al. 2018, "Word translation without parallel data") on squared
+    Euclidean distances (the term of a_i's own neighbourhood is constant over j and left
+    out). Used as map_xy = csls_neighbors(Phi_X, Phi_Y): x_i -> y_{map_xy[i]}, like
+    :func:`nearest_neighbors`. -> (n,) int64.
+
+    The minimisation is an exact nearest-neighbour search, ``nearest`` (default
+    :func:`nearest_neighbors`; any function with its contract), in d + 1 dimensions:
+    |(a, 0) - (b_j, sqrt(P - r_j / 2))|^2 = |a - b_j|^2 - r_j / 2 + P with P = max r / 2,
+    so ties go to the lowest index of B. Cost: two dense searches. Raises ValueError for
+    wrong shapes, mismatched d, k < 1, empty or non-finite input.
+    """
+    A = _as_points(A, "A", "csls_neighbors")
+    B = _as_points(B, "B", "csls_neighbors")
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"csls_neighbors: A {A.shape} and B {B.shape} differ in dimension")
+    if k < 1:
+        raise ValueError(f"csls_neighbors: k must be >= 1, got {k}")
+    half = 0.5 * hub_scores(A, B, k)
+    lift = np.sqrt(half.max() - half)
+    A1 = np.hstack([A.astype(np.float64), np.zeros((A.shape[0], 1))])
+    B1 = np.hstack([B.astype(np.float64), lift[:, None]])
+    return (nearest or nearest_neighbors)(A1, B1)
+
+def search(A, B, method: str = "nn", k: int = CSLS_K) -> np.ndarray:
+    """map (n,) int64 from the rows of A (n, d) to those of B (m, d) by the search
+    ``method`` (:data:`SEARCHES`): ``"nn"`` :func:`nearest_neighbors`, ``"csls"``
+    :func:`csls_neighbors` with ``k``."""
+    if method == "nn":
+        return nearest_neighbors(A, B)
+    if method == "csls":
+        return csls_neighbors(A, B, k)
+    raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {method!r}")
+
+
+def describe_search(method: str = "nn", k: int = CSLS_K) -> str:
+    """One line for a report's map method: how the map is read from the two embeddings."""
+    if method == "nn":
+        return "map_xy[i] = argmin_j |Phi_X[i] - Phi_Y[j]|"
+    if method == "csls":
+        return (f"map_xy[i] = argmin_j 2|Phi_X[i] - Phi_Y[j]|^2 - r_j, r_j the mean squared "
+                f"distance of Phi_Y[j] to its {k} nearest Phi_X rows (CSLS, hub-corrected)")
+    raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {method!r}")

@@ -54,6 +54,42 @@ reports:
     path: docs/results/synthetic_stride_faust_zoomout
     data: faust_r_heat
     args: --checkpoint checkpoints/synthetic_full.pt --refine zoomout
+  faust_r_full_csls:
+    path: docs/results/faust_r_all80_csls
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_full.pt --search csls
+  faust_r_full_csls_remesh8k:
+    path: docs/results/remesh_faust_r_all80_8k_m_csls
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_full.pt --remesh 8000 --scale 1.6:1.8 --search csls
+  faust_r_full_remesh8k:
+    path: docs/results/remesh_faust_r_all80_8k_m
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_full.pt --remesh 8000 --scale 1.6:1.8
+  faust_r_full_csls_zoomout:
+    path: docs/results/faust_r_all80_csls_zoomout
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_full.pt --refine zoomout --search csls
+  faust_r_euc_heat:
+    path: docs/results/faust_r_euc_heat
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_euc.pt
+  faust_r_euc_csls:
+    path: docs/results/faust_r_euc_csls
+    data: faust_r_heat
+    args: --checkpoint checkpoints/faust_r_euc.pt --search csls
+  synthetic_csls:
+    path: docs/results/synthetic_stride_faust_csls
+    data: faust_r_heat
+    args: --checkpoint checkpoints/synthetic_full.pt --search csls
+  synthetic_csls_up:
+    path: docs/results/synthetic_stride_faust_csls_up
+    data: faust_r_heat
+    args: --checkpoint checkpoints/synthetic_full.pt --rotate up --search csls
+  synthetic_csls_zoomout:
+    path: docs/results/synthetic_stride_faust_csls_zoomout
+    data: faust_r_heat
+    args: --checkpoint checkpoints/synthetic_full.pt --refine zoomout --search csls
   partial_full:
     path: docs/results/shrec16_partial_long
     data: shrec16
@@ -152,11 +188,20 @@ reports:
 tables:
   shipped_models:
     file: README.md
-    header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), + ZoomOut\*, flip rate]
+    header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), "hub-corrected (`--search csls`)\\*", + ZoomOut\*, flip rate]
     rows:
-      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1, any units)", "the synthetic humans, then FAUST_r 000–079", "**{faust_r_full:mean}**\\*", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
-      - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc:flip_rate}"]
-      - ["[`checkpoints/synthetic_full.pt`](checkpoints/synthetic_full.md) (full loss, λ = γ = 1, learned frame, any units)", "17100 synthetic anny humans (13 pose families)", "**{synthetic:mean}**\\*", "**{synthetic_zoomout:mean}**", "{synthetic:flip_rate}"]
+      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1, any units)", "the synthetic humans, then FAUST_r 000–079", "**{faust_r_full:mean}**\\*", "{faust_r_full_csls:mean}", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
+      - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "{faust_r_euc_csls:mean}", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc:flip_rate}"]
+      - ["[`checkpoints/synthetic_full.pt`](checkpoints/synthetic_full.md) (full loss, λ = γ = 1, learned frame, any units)", "17100 synthetic anny humans (13 pose families)", "**{synthetic:mean}**\\*", "{synthetic_csls:mean}", "**{synthetic_zoomout:mean}**", "{synthetic:flip_rate}"]
+  csls_test:
+    file: docs/results.md
+    header: [model, test set, nearest neighbour, CSLS (k = 30), "+ ZoomOut: from NN / from CSLS", reports]
+    rows:
+      - ["`faust_r_full.pt`", FAUST_r test, "{faust_r_full:mean}", "**{faust_r_full_csls:mean}**", "{faust_r_full_zoomout:mean} / {faust_r_full_csls_zoomout:mean}", "`faust_r_all80{,_csls,_zoomout,_csls_zoomout}/`"]
+      - ["`faust_r_full.pt`", "8k vertices, metres (`--remesh 8000 --scale 1.6:1.8`)", "{faust_r_full_remesh8k:mean}", "**{faust_r_full_csls_remesh8k:mean}**", "", "`remesh_faust_r_all80_8k_m{,_csls}/`"]
+      - ["`faust_r_euc.pt`", FAUST_r test, "{faust_r_euc_heat:mean}", "**{faust_r_euc_csls:mean}**", "", "`faust_r_euc_heat/`, `faust_r_euc_csls/`"]
+      - ["`synthetic_full.pt`", FAUST_r test, "{synthetic:mean}", "**{synthetic_csls:mean}**", "{synthetic_zoomout:mean} / {synthetic_csls_zoomout:mean}", "`synthetic_stride_faust{,_csls,_zoomout,_csls_zoomout}/`"]
+      - ["`synthetic_full.pt`", "each shape turned about y (`--rotate up`)", "{synthetic_up:mean}", "**{synthetic_csls_up:mean}**", "", "`synthetic_stride_faust{_up,_csls_up}/`"]
   partial_models:
     file: README.md
     header: [model, cuts, holes, flip rate, reproduce]
@@ -173,6 +218,7 @@ tables:
     rows:
       - [FAUST_r test, nearest neighbour, "**{synthetic:mean}**", "{synthetic:median}", "{synthetic:flip_rate}", "`docs/results/synthetic_stride_faust/`"]
       - [FAUST_r test, "+ ZoomOut (`--refine zoomout`)", "**{synthetic_zoomout:mean}**", "{synthetic_zoomout:median}", "{synthetic_zoomout:flip_rate}", "`docs/results/synthetic_stride_faust_zoomout/`"]
+      - [FAUST_r test, "hub-corrected nearest neighbour (`--search csls`)", "{synthetic_csls:mean}", "{synthetic_csls:median}", "{synthetic_csls:flip_rate}", "`docs/results/synthetic_stride_faust_csls/`"]
       - ["FAUST_r test, each shape turned about y at random", nearest neighbour, "{synthetic_up:mean}", "{synthetic_up:median}", "{synthetic_up:flip_rate}", "`docs/results/synthetic_stride_faust_up/`"]
       - ["FAUST_r test, each shape scaled by 0.2–5", nearest neighbour, "{synthetic_scale:mean}", "{synthetic_scale:median}", "{synthetic_scale:flip_rate}", "`docs/results/synthetic_stride_faust_scale/`"]
       - ["FAUST_r test, each shape rotated on SO(3)", nearest neighbour, "{synthetic_so3:mean}", "{synthetic_so3:median}", "{synthetic_so3:flip_rate}", "`docs/results/synthetic_stride_faust_so3/`"]
@@ -182,6 +228,7 @@ tables:
     rows:
       - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_full:median}", "{faust_r_full:flip_rate}", "{faust_r_full:geodesics_method}", "`docs/results/faust_r_all80/`"]
       - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_full_zoomout:mean}**", "{faust_r_full_zoomout:median}", "{faust_r_full_zoomout:flip_rate}", "{faust_r_full_zoomout:geodesics_method}", "`docs/results/faust_r_all80_zoomout/`"]
+      - ["hub-corrected nearest neighbour (`--search csls`)", "{faust_r_full_csls:mean}", "{faust_r_full_csls:median}", "{faust_r_full_csls:flip_rate}", "{faust_r_full_csls:geodesics_method}", "`docs/results/faust_r_all80_csls/`"]
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean}", "{faust_r_full_scale:median}", "{faust_r_full_scale:flip_rate}", "{faust_r_full_scale:geodesics_method}", "`docs/results/faust_r_all80_scale/`"]
       - ["nearest neighbour, each shape turned about y (`--rotate up`)", "{faust_r_full_up:mean}", "{faust_r_full_up:median}", "{faust_r_full_up:flip_rate}", "{faust_r_full_up:geodesics_method}", "`docs/results/faust_r_all80_up/`"]
   faust_r_euc_card:
@@ -190,6 +237,8 @@ tables:
     rows:
       - [nearest neighbour, "**{faust_r_euc:mean}**", "{faust_r_euc:median}", "{faust_r_euc:flip_rate}", "{faust_r_euc:geodesics_method}", "`docs/results/faust_r_euc/`"]
       - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc_zoomout:median}", "{faust_r_euc_zoomout:flip_rate}", "{faust_r_euc_zoomout:geodesics_method}", "`docs/results/faust_r_euc_zoomout_heat/`"]
+      - ["nearest neighbour", "{faust_r_euc_heat:mean}", "{faust_r_euc_heat:median}", "{faust_r_euc_heat:flip_rate}", "{faust_r_euc_heat:geodesics_method}", "`docs/results/faust_r_euc_heat/`"]
+      - ["hub-corrected nearest neighbour (`--search csls`)", "{faust_r_euc_csls:mean}", "{faust_r_euc_csls:median}", "{faust_r_euc_csls:flip_rate}", "{faust_r_euc_csls:geodesics_method}", "`docs/results/faust_r_euc_csls/`"]
 
   curves_ablation:
     file: docs/results.md

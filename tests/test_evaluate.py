@@ -643,3 +643,40 @@ def test_cli_remesh_writes_the_floor_and_refuses_a_second_view(ds, tmp_path, cap
                   np.zeros(642, np.int64))
     with pytest.raises(ValueError, match="point cloud"):
         Remeshing(100).view(cloud)
+
+
+def test_csls_search_reads_the_maps_by_the_dense_definition(ds, tmp_path):
+    """evaluate(search="csls") and --search csls: each map is argmin_j 2|a_i - b_j|^2 - r_j
+    (r_j: mean squared distance of b_j to its k nearest source embeddings), computed densely
+    here; it differs from the nearest-neighbour map, and the report says how it was read."""
+    from canon import api
+
+    ckpt = _tiny_checkpoint(tmp_path / "model.pt")
+    model = api.load_model(ckpt)
+    out = tmp_path / "csls"
+    assert main(["--checkpoint", str(ckpt), "--data", str(ds.root), "--out", str(out),
+                 "--search", "csls", "--csls-k", "4", "--save-maps", str(tmp_path / "m.npz"),
+                 "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert "4 nearest Phi_X rows (CSLS" in summary["map"]
+    changed = 0
+    with np.load(tmp_path / "m.npz") as z:
+        for xn, yn in ds.pairs("test"):
+            px = api.embed(model, ds.shape(xn).points).astype(np.float64)
+            py = api.embed(model, ds.shape(yn).points).astype(np.float64)
+            D = ((px[:, None, :] - py[None, :, :]) ** 2).sum(-1)
+            r = np.sort(D, axis=0)[:4].mean(axis=0)
+            np.testing.assert_array_equal(z[pair_key(xn, yn)], np.argmin(2 * D - r, axis=1))
+            changed += int((z[pair_key(xn, yn)] != D.argmin(1)).sum())
+    assert changed > 0
+    r = evaluate(ds, "test", lambda p: api.embed(model, p), search="csls", csls_k=4,
+                 progress=False)
+    assert r.mean == pytest.approx(summary["mean"], rel=1e-9)
+    with pytest.raises(ValueError, match="needs embed_fn"):
+        evaluate(ds, "test", map_fn=ground_truth_map, search="csls", progress=False)
+    with pytest.raises(SystemExit, match="--search reads maps from a model"):
+        main(["--maps", str(tmp_path / "m.npz"), "--data", str(ds.root), "--out", str(out),
+              "--search", "csls"])
+    with pytest.raises(SystemExit, match="--csls-k must be >= 1"):
+        main(["--checkpoint", str(ckpt), "--data", str(ds.root), "--out", str(out),
+              "--search", "csls", "--csls-k", "0"])

@@ -230,6 +230,25 @@ def test_backends_give_the_same_map(pair, tmp_path, model, capsys):
     assert rc == 2 and "nope.pt" in err and "no such checkpoint file" in err
 
 
+def test_csls_search_is_canon_match_with_search_csls(pair, tmp_path, model, capsys):
+    """--search csls: the map of canon.match(..., search="csls"), which is
+    canon.neighbors.csls_neighbors of the two embeddings, on both backends; not the plain
+    nearest-neighbour map."""
+    from canon.neighbors import csls_neighbors
+
+    a, b, (Vx, Fx), (Vy, Fy) = pair
+    ref = canon.match(Vx, Vy, model, search="csls")
+    np.testing.assert_array_equal(ref, csls_neighbors(canon.embed(model, Vx),
+                                                      canon.embed(model, Vy)))
+    assert (ref != canon.match(Vx, Vy, model)).any()
+    for backend in ("torch", "numpy"):
+        rc, out, _ = run([a, b, "--out", tmp_path / backend, "--no-picture", "--search", "csls",
+                          "--backend", backend], capsys)
+        assert rc == 0 and "hubs penalised (CSLS, k = 30)" in out
+        got = np.load(tmp_path / backend / "map.npy")
+        assert (got == ref).mean() >= (1.0 if backend == "torch" else 0.999)  # float32 rounding
+
+
 @pytest.mark.parametrize("kind", ["empty", "nan", "small", "format", "missing", "flat"])
 def test_clear_errors_name_the_file(kind, pair, tmp_path, capsys):
     a, _, _, _ = pair
@@ -413,6 +432,14 @@ def test_marin_checkpoint_with_numpy_backend_is_a_clear_error(pair, tmp_path, ma
     assert rc == 2 and "Traceback" not in err
     assert str(marin_ckpt) in err and "Marin" in err and "use --backend torch" in err
     assert not (tmp_path / "n").exists()
+
+
+def test_marin_checkpoint_refuses_another_search(pair, tmp_path, marin_ckpt, capsys):
+    a, b, _, _ = pair
+    rc, _, err = run([a, b, "--out", tmp_path / "c", "--model", marin_ckpt, "--search", "csls"],
+                     capsys)
+    assert rc == 2 and "Traceback" not in err and "--search csls" in err and "Marin" in err
+    assert not (tmp_path / "c").exists()
 
 
 # ----------------------------------------------------------------------------- models

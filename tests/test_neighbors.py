@@ -90,3 +90,98 @@ def test_torch_and_integer_input():
 def test_bad_inputs_raise(A, B, match):
     with pytest.raises(ValueError, match=match):
         nearest_neighbors(A, B)
+
+
+# ----------------------------------------------------------------------------- CSLS
+
+def _dense_csls(A, B, k):
+    """argmin_j 2 |a_i - b_j|^2 - r_j with r_j the mean of b_j's k smallest squared distances
+    to the rows of A: the definition, densely in float64 (first minimum on ties)."""
+    A = np.asarray(A, np.float64)
+    B = np.asarray(B, np.float64)
+    D = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
+    r = np.sort(D, axis=0)[:min(k, len(A))].mean(axis=0)
+    return np.argmin(2 * D - r[None], axis=1), r
+
+
+@pytest.mark.parametrize("n,m,d,k", [(300, 400, 50, 30), (500, 200, 8, 10), (40, 900, 3, 100),
+                                     (1, 5, 2, 3)])
+def test_csls_matches_the_dense_definition(n, m, d, k):
+    from canon.neighbors import csls_neighbors, hub_scores
+
+    rng = np.random.default_rng(n + m + d)
+    A = rng.standard_normal((n, d))
+    B = 0.8 * rng.standard_normal((m, d)) + 0.3
+    want, r = _dense_csls(A, B, k)
+    np.testing.assert_allclose(hub_scores(A, B, k), r, rtol=1e-5)
+    got = csls_neighbors(A, B, k)
+    assert got.dtype == np.int64 and got.shape == (n,)
+    np.testing.assert_array_equal(got, want)
+    if n > 1:     # the penalty changes the map: the test could tell CSLS from plain NN
+        assert (got != nearest_neighbors(A, B)).any()
+
+
+def test_csls_turns_points_away_from_a_hub():
+    """A closed form on a line: sources at 0, 1, 2; targets at 1 (a hub: the nearest of all
+    three sources) and 3.2. Squared distances of source 2: 1 to the hub, 1.44 to 3.2. Hub
+    scores, k = 1: r = (0, 1.44); k = 2: r = (0.5, (1.44 + 4.84) / 2 = 3.14). For source 2,
+    2 d^2 - r is 2 against 1.44 (k = 1) and 1.5 against -0.26 (k = 2): it moves to 3.2;
+    sources 0 and 1 keep the hub (1.5 or 2 against 17.34 or more)."""
+    from canon.neighbors import csls_neighbors, hub_scores
+
+    A = np.array([[0.0], [1.0], [2.0]])
+    B = np.array([[1.0], [3.2]])
+    np.testing.assert_allclose(hub_scores(A, B, 1), [0.0, 1.44], atol=1e-6)
+    np.testing.assert_allclose(hub_scores(A, B, 2), [0.5, 3.14], rtol=1e-6)
+    np.testing.assert_array_equal(nearest_neighbors(A, B), [0, 0, 0])
+    for k in (1, 2):
+        np.testing.assert_array_equal(csls_neighbors(A, B, k), [0, 0, 1])
+
+
+@pytest.mark.parametrize("offset,spread", [(1e4, 1.0), (0.0, 1e-20), (0.0, 1e20)])
+def test_csls_offsets_and_scales(offset, spread):
+    """Far from the origin, tiny and huge coordinates (float32 hub scores would over- or
+    underflow unscaled): the same map as at unit scale (CSLS is invariant to translating
+    and scaling both sets)."""
+    from canon.neighbors import csls_neighbors
+
+    rng = np.random.default_rng(2)
+    A = rng.standard_normal((300, 6))
+    B = rng.standard_normal((500, 6))
+    want = _dense_csls(A, B, 30)[0]
+    np.testing.assert_array_equal(csls_neighbors(offset + spread * A, offset + spread * B), want)
+
+
+def test_csls_in_blocks_and_with_the_numpy_search(monkeypatch):
+    """Distance blocks of a few rows, and the torch- and numba-free inner search of the
+    match command: the same map."""
+    import canon.neighbors as nb
+    from canon.match_cli import nearest_neighbors_numpy
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((700, 20)).astype(np.float32)
+    B = rng.standard_normal((650, 20)).astype(np.float32)
+    want = nb.csls_neighbors(A, B)
+    np.testing.assert_array_equal(want, _dense_csls(A, B, nb.CSLS_K)[0])
+    np.testing.assert_array_equal(nb.csls_neighbors(A, B, nearest=nearest_neighbors_numpy), want)
+    monkeypatch.setattr(nb, "_CSLS_BLOCK", 1500)      # 2-3 rows a block
+    np.testing.assert_array_equal(nb.csls_neighbors(A, B), want)
+
+
+def test_search_by_name_and_bad_inputs():
+    from canon.neighbors import csls_neighbors, search
+
+    rng = np.random.default_rng(4)
+    A, B = rng.standard_normal((50, 4)), rng.standard_normal((60, 4))
+    np.testing.assert_array_equal(search(A, B, "nn"), nearest_neighbors(A, B))
+    np.testing.assert_array_equal(search(A, B, "csls", 5), csls_neighbors(A, B, 5))
+    with pytest.raises(ValueError, match="search must be one of nn, csls"):
+        search(A, B, "hungarian")
+    with pytest.raises(ValueError, match="k must be >= 1"):
+        csls_neighbors(A, B, 0)
+    with pytest.raises(ValueError, match="csls_neighbors: A has NaN"):
+        csls_neighbors(np.full((3, 4), np.nan), B)
+    with pytest.raises(ValueError, match="csls_neighbors: A .* differ in dimension"):
+        csls_neighbors(A[:, :3], B)
+    with pytest.raises(ValueError, match="csls_neighbors: B is empty"):
+        csls_neighbors(A, B[:0])

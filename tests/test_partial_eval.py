@@ -186,6 +186,8 @@ def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
     assert (rep / "pck.png").is_file() and (rep / "area.png").is_file()
     with pytest.raises(SystemExit, match="no --refine"):
         main(["--maps", str(npz), "--data", str(out), "--out", str(rep), "--refine", "zoomout"])
+    with pytest.raises(SystemExit, match="--search csls is measured on full shapes only"):
+        main(["--maps", str(npz), "--data", str(out), "--out", str(rep), "--search", "csls"])
 
 
 def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path):
