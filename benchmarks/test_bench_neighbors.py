@@ -76,7 +76,7 @@ def test_scipy_ckdtree(benchmark, data):
 # The hub-corrected search (canon.neighbors.csls_neighbors, ``--search csls``) beside the
 # plain one and a dense torch version of the same rule, on FAUST_r-sized embeddings.
 CN = 5000
-CSLS_GROUP = f"search {CN}x{CN} k={K}: nearest neighbours vs CSLS"
+CSLS_GROUP = f"search {CN}x{CN} d={K}: nearest neighbours vs CSLS (k = 30)"
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ from data_tools.cache import atomic_write_bytes
 from .config import Config
 from .data import model_input
 from .model import PointNetSeg, max_pool
-from .neighbors import CSLS_K, search as search_map
+from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError (missing, truncated, not canon's, other architecture) lives in the torch-free
 # canon.numpy_forward, so that both inference paths raise the same class.
 from .numpy_forward import CheckpointError, check_checkpoint  # noqa: F401
@@ -226,7 +226,8 @@ def shape_matcher(model, search: str = "nn", k: int = CSLS_K):
 
 def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, faces_y=None,
           schedule=None, search: str = "nn") -> np.ndarray:
-    """Pointwise map X -> Y by nearest neighbours in embedding space, at full resolution.
+    """Pointwise map X -> Y by a search in embedding space (nearest neighbours by default),
+    at full resolution.
 
     points_x (n_x, 3), points_y (n_y, 3) (numpy or torch). Returns ``map_xy`` (n_x,) int64:
     ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}, with Φ_X, Φ_Y from
@@ -240,11 +241,13 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     ``faces_y`` (m_y, 3); ``schedule`` (k0, k1, step) defaults to
     :data:`canon.refine.DEFAULT_SCHEDULE`.
     """
+    if search not in SEARCHES:
+        raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
+    if refine not in ("none", "zoomout"):
+        raise ValueError(f"refine must be 'none' or 'zoomout', got {refine!r}")
     map_xy = search_map(*embed_pair(model, points_x, points_y), search)
     if refine == "none":
         return map_xy
-    if refine != "zoomout":
-        raise ValueError(f"refine must be 'none' or 'zoomout', got {refine!r}")
     from .refine import DEFAULT_SCHEDULE, spectral_basis, zoomout
 
     if faces_x is None or faces_y is None:

@@ -983,9 +983,6 @@ def _partial_argv(args) -> list[str]:
     """The ``canon.partial_eval`` command line for these parsed ``canon.evaluate`` args."""
     if args.html:
         raise ValueError("the partial protocol has no --html views; use --protocol samples")
-    if args.search != "nn":
-        raise ValueError("--search csls is measured on full shapes only; the partial "
-                         "protocol reads maps by nearest neighbours")
     if args.refine != "none" or args.rotate != "none" or args.scale != "1:1":
         raise ValueError("the partial protocol has no --refine / --rotate / --scale; "
                          "use --protocol samples (needs geodesic matrices) or drop them")
@@ -997,7 +994,8 @@ def _partial_argv(args) -> list[str]:
             else ["--maps", str(args.maps)])
     argv += ["--data", str(args.data), "--out", str(args.out), "--split", args.split,
              "--geodesics", args.geodesics, "--up", args.up, "--device", args.device,
-             "--render-pairs", str(args.render_pairs)]
+             "--render-pairs", str(args.render_pairs), "--search", args.search,
+             "--csls-k", str(args.csls_k)]
     if args.max_pairs is not None:
         argv += ["--max-pairs", str(args.max_pairs)]
     if args.save_maps is not None:

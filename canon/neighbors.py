@@ -14,6 +14,7 @@ while cKDTree picks any of them.
 """
 from __future__ import annotations
 
+import operator
 import sys
 
 import numpy as np
@@ -23,7 +24,7 @@ SEARCHES = ("nn", "csls")
 #: neighbours in A whose mean squared distance is a row of B's hub score (chosen on FAUST_r
 #: val with three models that never saw it; docs/matching.md, "Hub-corrected search")
 CSLS_K = 30
-# float64 entries of one distance block in csls_neighbors (32 MiB)
+# float32 entries of one distance block of hub_scores (16 MiB)
 _CSLS_BLOCK = 1 << 22
 # Rows of A per block of each thread: about this many float32 elements of scratch (4 MiB).
 _BLOCK_ELEMENTS = 1 << 20
@@ -60,6 +61,21 @@ def nearest_neighbors(A, B):
     return out
 
 
+def _centred_scaled(A, B):
+    """(Ac, Bc, e): A (n, d) and B (m, d) centred on B's mean and multiplied by e, the power
+    of two that brings the largest |coordinate| into [0.5, 1) (1 for all-equal points), as
+    float64 arrays; nearest-neighbour and CSLS maps do not change under either, and float32
+    copies of them neither lose digits to a common offset nor over/underflow."""
+    c = B.mean(axis=0, dtype=np.float64)
+    Ac, Bc = A - c, B - c
+    e = 1.0
+    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
+    if scale > 0:
+        e = float(np.ldexp(1.0, -int(np.frexp(scale)[1])))
+        Ac, Bc = Ac * e, Bc * e
+    return Ac, Bc, e
+
+
 def _float32_ranking(A, B):
     """The float32 inputs of the candidate ranking shared by :func:`nearest_neighbors` and
     :func:`canon.match_cli.nearest_neighbors_numpy`. A (n, k), B (m, k) float arrays ->
@@ -70,12 +86,7 @@ def _float32_ranking(A, B):
     u (k/2 + 4)(|a| + max|b|)^2 covers rounding the inputs, the BLAS dot product and the final
     subtraction, doubled for safety."""
     k = A.shape[1]
-    c = B.mean(axis=0, dtype=np.float64)
-    Ac, Bc = A - c, B - c
-    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
-    if scale > 0:
-        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
-        Ac, Bc = Ac * e, Bc * e
+    Ac, Bc, _ = _centred_scaled(A, B)
     A32 = np.ascontiguousarray(Ac, dtype=np.float32)
     B32 = np.ascontiguousarray(Bc, dtype=np.float32)
     b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
@@ -105,41 +116,56 @@ def _as_points(X, name, fn: str = "nearest_neighbors"):
     return np.ascontiguousarray(X)
 
 
-def hub_scores(A, B, k: int = CSLS_K) -> np.ndarray:
-    """r (m,) float64: the mean squared Euclidean distance from each row of B (m, d) to its
-    min(k, n) nearest rows of A (n, d). A row of B with a small r lies near many rows of A
-    (a hub of the A -> B search). Computed in float32 on both sets centred on B's mean (a
-    relative error of about 1e-6, which only shifts the penalty of :func:`csls_neighbors`;
-    scaled by a power of two first, so no coordinate range over- or underflows), in blocks of
-    about 4M distances."""
-    A = _as_points(A, "A", "hub_scores")
-    B = _as_points(B, "B", "hub_scores")
-    if A.shape[1] != B.shape[1]:
-        raise ValueError(f"hub_scores: A {A.shape} and B {B.shape} differ in dimension")
+def _check_k(k, fn: str) -> int:
+    """k as an int >= 1, else a ValueError naming ``fn``."""
+    try:
+        if isinstance(k, (bool, np.bool_)):
+            raise TypeError
+        k = operator.index(k)
+    except TypeError:
+        raise ValueError(f"{fn}: k must be an integer >= 1, got {k!r}") from None
     if k < 1:
-        raise ValueError(f"hub_scores: k must be >= 1, got {k}")
-    k = min(int(k), A.shape[0])
-    c = B.mean(axis=0, dtype=np.float64)
-    Ac, Bc = A - c, B - c
-    e = 1.0      # a power of two that brings the coordinates near 1: no float32 over/underflow
-    scale = max(float(np.abs(Ac).max()), float(np.abs(Bc).max()))
-    if scale > 0:
-        e = np.ldexp(1.0, -int(np.frexp(scale)[1]))
-    A32 = np.ascontiguousarray(Ac * e, dtype=np.float32)
-    B32 = np.ascontiguousarray(Bc * e, dtype=np.float32)
-    a2 = np.einsum("ij,ij->i", A32, A32)
-    b2 = np.einsum("ij,ij->i", B32, B32)
+        raise ValueError(f"{fn}: k must be an integer >= 1, got {k}")
+    return k
+
+
+def _hub_scores_scaled(Ac, Bc, k: int) -> np.ndarray:
+    """:func:`hub_scores` of prepared float64 sets (:func:`_centred_scaled`): the k nearest
+    rows of Ac of each row of Bc chosen by float32 distances in blocks, their mean squared
+    distance recomputed in float64."""
+    n, d = Ac.shape
+    k = min(k, n)
+    A32 = np.ascontiguousarray(Ac, dtype=np.float32)
+    B32 = np.ascontiguousarray(Bc, dtype=np.float32)
+    a2 = np.einsum("ij,ij->i", A32, A32, dtype=np.float64).astype(np.float32)
+    b2 = np.einsum("ij,ij->i", B32, B32, dtype=np.float64).astype(np.float32)
     AT = np.ascontiguousarray(A32.T)
-    rows = max(1, _CSLS_BLOCK // A.shape[0])
-    r = np.empty(B.shape[0])
-    for s in range(0, B.shape[0], rows):
+    rows = max(1, min(_CSLS_BLOCK // n, _CSLS_BLOCK // (k * d)))
+    r = np.empty(Bc.shape[0])
+    for s in range(0, Bc.shape[0], rows):
         D = B32[s:s + rows] @ AT
         D *= -2.0
         D += a2[None]
         D += b2[s:s + rows, None]
-        near = np.partition(D, k - 1, axis=1)[:, :k]
-        r[s:s + rows] = np.maximum(near, 0.0).mean(axis=1, dtype=np.float64)
-    return r / (e * e)
+        near = np.argpartition(D, k - 1, axis=1)[:, :k]          # (rows, k) indices into A
+        diff = Bc[s:s + rows, None, :] - Ac[near]                  # (rows, k, d) float64
+        r[s:s + rows] = np.einsum("rkd,rkd->r", diff, diff) / k
+    return r
+
+
+def hub_scores(A, B, k: int = CSLS_K) -> np.ndarray:
+    """r (m,) float64: the mean squared Euclidean distance from each row of B (m, d) to its
+    min(k, n) nearest rows of A (n, d). A row of B with a small r lies near many rows of A
+    (a hub of the A -> B search). The neighbours are chosen by float32 distances (on both
+    sets centred and scaled by a power of two, :func:`_centred_scaled`; a near tie may pick
+    the other of two almost equally near rows), their distances are float64."""
+    A = _as_points(A, "A", "hub_scores")
+    B = _as_points(B, "B", "hub_scores")
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"hub_scores: A {A.shape} and B {B.shape} differ in dimension")
+    k = _check_k(k, "hub_scores")
+    Ac, Bc, e = _centred_scaled(A, B)
+    return _hub_scores_scaled(Ac, Bc, k) / (e * e)
 
 
 def csls_neighbors(A, B, k: int = CSLS_K, nearest=None) -> np.ndarray:
@@ -153,23 +179,26 @@ def csls_neighbors(A, B, k: int = CSLS_K, nearest=None) -> np.ndarray:
     out). Used as map_xy = csls_neighbors(Phi_X, Phi_Y): x_i -> y_{map_xy[i]}, like
     :func:`nearest_neighbors`. -> (n,) int64.
 
-    The minimisation is an exact nearest-neighbour search, ``nearest`` (default
+    Given r, the minimisation is an exact nearest-neighbour search, ``nearest`` (default
     :func:`nearest_neighbors`; any function with its contract), in d + 1 dimensions:
     |(a, 0) - (b_j, sqrt(P - r_j / 2))|^2 = |a - b_j|^2 - r_j / 2 + P with P = max r / 2,
-    so ties go to the lowest index of B. Cost: two dense searches. Raises ValueError for
-    wrong shapes, mismatched d, k < 1, empty or non-finite input.
+    on both sets centred and scaled by a power of two first (which moves no argmin), so ties
+    go to the lowest index of B and no coordinate range over- or underflows. Cost: two
+    dense searches. Raises ValueError for wrong shapes, mismatched d, k not an integer
+    >= 1, empty or non-finite input.
     """
     A = _as_points(A, "A", "csls_neighbors")
     B = _as_points(B, "B", "csls_neighbors")
     if A.shape[1] != B.shape[1]:
         raise ValueError(f"csls_neighbors: A {A.shape} and B {B.shape} differ in dimension")
-    if k < 1:
-        raise ValueError(f"csls_neighbors: k must be >= 1, got {k}")
-    half = 0.5 * hub_scores(A, B, k)
+    k = _check_k(k, "csls_neighbors")
+    Ac, Bc, _ = _centred_scaled(A, B)
+    half = 0.5 * _hub_scores_scaled(Ac, Bc, k)
     lift = np.sqrt(half.max() - half)
-    A1 = np.hstack([A.astype(np.float64), np.zeros((A.shape[0], 1))])
-    B1 = np.hstack([B.astype(np.float64), lift[:, None]])
+    A1 = np.hstack([Ac, np.zeros((Ac.shape[0], 1))])
+    B1 = np.hstack([Bc, lift[:, None]])
     return (nearest or nearest_neighbors)(A1, B1)
+
 
 def search(A, B, method: str = "nn", k: int = CSLS_K) -> np.ndarray:
     """map (n,) int64 from the rows of A (n, d) to those of B (m, d) by the search
@@ -179,7 +208,7 @@ def search(A, B, method: str = "nn", k: int = CSLS_K) -> np.ndarray:
         return nearest_neighbors(A, B)
     if method == "csls":
         return csls_neighbors(A, B, k)
-    raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {method!r}")
+    raise ValueError(f"search: method must be one of {', '.join(SEARCHES)}, got {method!r}")
 
 
 def describe_search(method: str = "nn", k: int = CSLS_K) -> str:
@@ -189,4 +218,5 @@ def describe_search(method: str = "nn", k: int = CSLS_K) -> str:
     if method == "csls":
         return (f"map_xy[i] = argmin_j 2|Phi_X[i] - Phi_Y[j]|^2 - r_j, r_j the mean squared "
                 f"distance of Phi_Y[j] to its {k} nearest Phi_X rows (CSLS, hub-corrected)")
-    raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {method!r}")
+    raise ValueError(f"describe_search: method must be one of {', '.join(SEARCHES)}, "
+                     f"got {method!r}")

@@ -58,6 +58,8 @@ import numpy as np
 
 from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json
 
+from .neighbors import CSLS_K, SEARCHES
+
 #: PCK thresholds, fractions of sqrt(area(N)) (errors / 100), as canon.evaluate
 PCK_THRESHOLDS = np.linspace(0.0, 0.25, 51)
 #: bins of the fraction of area removed
@@ -270,13 +272,15 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
                      map_fn: Callable | None = None, geodesics: str = "heat",
                      max_pairs: int | None = None, keep_maps: bool | int = False,
                      progress: bool = True, map_method: str | None = None,
-                     solver_factory: Callable | None = None) -> PartialReport:
+                     solver_factory: Callable | None = None, search: str = "nn",
+                     csls_k: int = CSLS_K) -> PartialReport:
     """Score partial -> null maps of a split with the contest's measure (module docstring).
 
     dataset: a prepared dataset (or its folder) with pairing ``"target"`` and side arrays
     (``OUT/baryc``, :func:`data_tools.sources.shrec16.load_baryc`). Give ``embed_fn(points)
-    -> (n, k)`` (maps by nearest neighbours in the embedding) or ``map_fn(shape_x, shape_n)
-    -> map_xn``. solver_factory(V, F) overrides the ``geodesics`` method (tests).
+    -> (n, k)`` (maps by nearest neighbours in the embedding, or by
+    :func:`canon.neighbors.csls_neighbors` with ``search="csls"``) or ``map_fn(shape_x,
+    shape_n) -> map_xn``. solver_factory(V, F) overrides the ``geodesics`` method (tests).
     """
     from tqdm.auto import tqdm
 
@@ -303,14 +307,17 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
     else:
         keep = set()
     if embed_fn is not None:
-        from .neighbors import nearest_neighbors
+        from .neighbors import describe_search, search as search_map
 
         embedding = _embedder(embed_fn)
         map_method = map_method or ("nearest neighbours in the learned embedding, full "
-                                    "resolution: map_xy[i] = argmin_j |Phi_X[i] - Phi_N[j]|")
+                                    "resolution: " + describe_search(search, csls_k))
 
         def map_fn(x, y):
-            return nearest_neighbors(embedding(x), embedding(y))
+            return search_map(embedding(x), embedding(y), search, csls_k)
+    elif search != "nn":
+        raise ValueError(f"search {search!r} reads maps from embeddings: it needs embed_fn "
+                         "(a map_fn makes its own maps)")
     map_method = map_method or "maps given by the caller"
     factory = solver_factory or (lambda V, F: make_solver(V, F, geodesics))
 
@@ -478,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--up", choices=("auto", "x", "y", "z"), default="auto")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--search", choices=SEARCHES, default="nn",
+                   help="how maps are read from the embeddings (canon.evaluate --search)")
+    p.add_argument("--csls-k", type=int, default=CSLS_K, metavar="K")
     return p
 
 
@@ -492,6 +502,11 @@ def main(argv=None, command: str | None = None) -> int:
     errors: tuple = (CacheError, ValueError, FileNotFoundError, KeyError)
     up = "z" if args.up == "auto" else args.up
     try:
+        if args.maps is not None and args.search != "nn":
+            raise ValueError("--search reads maps from a model's embeddings; --maps re-scores "
+                             "maps already made")
+        if args.csls_k < 1:
+            raise ValueError(f"--csls-k must be >= 1, got {args.csls_k}")
         ds = PreparedDataset(args.data)
         if args.maps is not None:
             with np.load(args.maps, allow_pickle=False) as z:
@@ -517,7 +532,8 @@ def main(argv=None, command: str | None = None) -> int:
             model = load_model(args.checkpoint, device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
-            report = evaluate_partial(ds, args.split, **matcher_args(model),
+            report = evaluate_partial(ds, args.split,
+                                      **matcher_args(model, args.search, args.csls_k),
                                       geodesics=args.geodesics, max_pairs=args.max_pairs,
                                       keep_maps=keep, progress=not args.no_progress)
             meta = {"checkpoint": str(args.checkpoint.resolve()),

@@ -680,3 +680,27 @@ def test_csls_search_reads_the_maps_by_the_dense_definition(ds, tmp_path):
     with pytest.raises(SystemExit, match="--csls-k must be >= 1"):
         main(["--checkpoint", str(ckpt), "--data", str(ds.root), "--out", str(out),
               "--search", "csls", "--csls-k", "0"])
+
+
+def test_csls_search_of_a_scale_from_target_model_and_the_marin_refusal(ds, tmp_path):
+    """A ``scale_from: target`` model's maps need both shapes (X at Y's size): matcher_args
+    gives shape_matcher with the search, so each map is csls_neighbors of embed_pair. A
+    pairwise (Marin) model makes its own maps and refuses another search."""
+    from canon import api
+    from canon.evaluate import matcher_args
+    from canon.neighbors import csls_neighbors
+
+    model = api.load_model(_tiny_checkpoint(tmp_path / "t.pt", normalize="unit",
+                                            scale_from="target"))
+    args = matcher_args(model, "csls", 4)
+    assert set(args) == {"map_fn", "map_method"} and "CSLS" in args["map_method"]
+    for xn, yn in ds.pairs("test")[:2]:
+        x, y = ds.shape(xn), ds.shape(yn)
+        np.testing.assert_array_equal(args["map_fn"](x, y),
+                                      csls_neighbors(*api.embed_pair(model, x.points, y.points), 4))
+
+    class Pairwise:
+        pairwise = True
+
+    with pytest.raises(ValueError, match="the Marin baseline makes its own maps"):
+        matcher_args(Pairwise(), "csls")

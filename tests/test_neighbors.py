@@ -125,8 +125,9 @@ def test_csls_turns_points_away_from_a_hub():
     """A closed form on a line: sources at 0, 1, 2; targets at 1 (a hub: the nearest of all
     three sources) and 3.2. Squared distances of source 2: 1 to the hub, 1.44 to 3.2. Hub
     scores, k = 1: r = (0, 1.44); k = 2: r = (0.5, (1.44 + 4.84) / 2 = 3.14). For source 2,
-    2 d^2 - r is 2 against 1.44 (k = 1) and 1.5 against -0.26 (k = 2): it moves to 3.2;
-    sources 0 and 1 keep the hub (1.5 or 2 against 17.34 or more)."""
+    2 d^2 - r is 2 against 1.44 (k = 1) and 1.5 against -0.26 (k = 2): it moves to 3.2.
+    Source 0 keeps the hub (2 / 1.5 against 19.04 / 17.34), and so does source 1 (0 / -0.5
+    against 8.24 / 6.54)."""
     from canon.neighbors import csls_neighbors, hub_scores
 
     A = np.array([[0.0], [1.0], [2.0]])
@@ -138,11 +139,12 @@ def test_csls_turns_points_away_from_a_hub():
         np.testing.assert_array_equal(csls_neighbors(A, B, k), [0, 0, 1])
 
 
-@pytest.mark.parametrize("offset,spread", [(1e4, 1.0), (0.0, 1e-20), (0.0, 1e20)])
+@pytest.mark.parametrize("offset,spread", [(1e4, 1.0), (0.0, 1e-20), (0.0, 1e20),
+                                           (0.0, 1e-160), (0.0, 1e160)])
 def test_csls_offsets_and_scales(offset, spread):
     """Far from the origin, tiny and huge coordinates (float32 hub scores would over- or
-    underflow unscaled): the same map as at unit scale (CSLS is invariant to translating
-    and scaling both sets)."""
+    underflow unscaled, and squared distances of 1e160 overflow float64): the same map as at
+    unit scale (CSLS is invariant to translating and scaling both sets)."""
     from canon.neighbors import csls_neighbors
 
     rng = np.random.default_rng(2)
@@ -175,10 +177,12 @@ def test_search_by_name_and_bad_inputs():
     A, B = rng.standard_normal((50, 4)), rng.standard_normal((60, 4))
     np.testing.assert_array_equal(search(A, B, "nn"), nearest_neighbors(A, B))
     np.testing.assert_array_equal(search(A, B, "csls", 5), csls_neighbors(A, B, 5))
-    with pytest.raises(ValueError, match="search must be one of nn, csls"):
+    with pytest.raises(ValueError, match="search: method must be one of nn, csls"):
         search(A, B, "hungarian")
-    with pytest.raises(ValueError, match="k must be >= 1"):
-        csls_neighbors(A, B, 0)
+    for k in (0, 2.5, True):
+        with pytest.raises(ValueError, match="csls_neighbors: k must be an integer >= 1"):
+            csls_neighbors(A, B, k)
+    np.testing.assert_array_equal(csls_neighbors(A, B, np.int64(5)), csls_neighbors(A, B, 5))
     with pytest.raises(ValueError, match="csls_neighbors: A has NaN"):
         csls_neighbors(np.full((3, 4), np.nan), B)
     with pytest.raises(ValueError, match="csls_neighbors: A .* differ in dimension"):

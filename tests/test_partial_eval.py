@@ -186,8 +186,40 @@ def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
     assert (rep / "pck.png").is_file() and (rep / "area.png").is_file()
     with pytest.raises(SystemExit, match="no --refine"):
         main(["--maps", str(npz), "--data", str(out), "--out", str(rep), "--refine", "zoomout"])
-    with pytest.raises(SystemExit, match="--search csls is measured on full shapes only"):
+    with pytest.raises(SystemExit, match="--search reads maps from a model's embeddings"):
         main(["--maps", str(npz), "--data", str(out), "--out", str(rep), "--search", "csls"])
+
+
+def test_partial_measure_reads_maps_by_the_chosen_search(standin, tmp_path):
+    """canon.evaluate --search csls on a partial dataset: the partial measure scores
+    canon.neighbors.csls_neighbors of the two embeddings, which differ from the
+    nearest-neighbour maps, and the report says so."""
+    import torch
+
+    from canon import api
+    from canon.config import Config
+    from canon.evaluate import main
+    from canon.model import PointNetSeg
+    from canon.neighbors import csls_neighbors, nearest_neighbors
+
+    out, _ = standin
+    torch.manual_seed(0)
+    model = PointNetSeg(k=8, width=0.125)
+    ckpt = tmp_path / "model.pt"
+    api.save_checkpoint(ckpt, {"config": Config(k=8, width=0.125).to_dict(), "arch": model.arch(),
+                               "model": model.state_dict(), "optimizer": None, "step": 0,
+                               "best_val": float("nan"), "rng": {}})
+    rep, maps = tmp_path / "rep", tmp_path / "maps.npz"
+    assert main(["--checkpoint", str(ckpt), "--data", str(out), "--out", str(rep), "--search",
+                 "csls", "--csls-k", "5", "--save-maps", str(maps), "--no-progress"]) == 0
+    assert "5 nearest Phi_X rows (CSLS" in json.loads((rep / "summary.json").read_text())["map"]
+    loaded, ds, changed = api.load_model(ckpt), PreparedDataset(out), 0
+    with np.load(maps) as z:
+        for xn, yn in ds.pairs("test"):
+            px, py = (api.embed(loaded, ds.shape(n).points) for n in (xn, yn))
+            np.testing.assert_array_equal(z[f"{xn}__{yn}"], csls_neighbors(px, py, 5))
+            changed += int((z[f"{xn}__{yn}"] != nearest_neighbors(px, py)).sum())
+    assert changed > 0
 
 
 def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path):
