@@ -1015,7 +1015,8 @@ def run(args) -> dict:
         folder = out if single else out / f"{x.name}__{y.name}"
         written = write_map(folder, map_xy)
         t = time.perf_counter()
-        caption = f"{Path(matcher.model_spec).stem}" + (" + ZoomOut" if args.refine == "zoomout" else "")
+        caption = (f"{Path(matcher.model_spec).stem}" + (", CSLS" if args.search == "csls" else "")
+                   + (" + ZoomOut" if args.refine == "zoomout" else ""))
         if picture:
             written.append(write_picture(folder / "match.png", x, y, map_xy, caption, up))
         if args.html:
