@@ -25,20 +25,26 @@ K = 50
 GROUP = f"nearest neighbours {N}x{M} k={K} float32"
 
 
-@pytest.fixture(scope="module")
-def data():
+def _embeddings(n, m, seed, spread=1.0, shift=0.0):
+    """(A (n, K), B (m, K)) float32 Gaussian clouds, with the thread counts set and the numba
+    kernel compiled / loaded from its cache."""
     torch.set_num_threads(THREADS)
     numba.set_num_threads(THREADS)
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((N, K)).astype(np.float32)
-    B = rng.standard_normal((M, K)).astype(np.float32)
-    ref = cKDTree(B).query(A)[1]
-    nearest_neighbors(A[:8], B[:8])  # compile / load the numba cache
-    return A, B, ref
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, K)).astype(np.float32)
+    B = (spread * rng.standard_normal((m, K)) + shift).astype(np.float32)
+    nearest_neighbors(A[:8], B[:8])
+    return A, B
 
 
-def _record(benchmark, fn, rounds, warmup=1):
-    benchmark.group = GROUP
+@pytest.fixture(scope="module")
+def data():
+    A, B = _embeddings(N, M, 0)
+    return A, B, cKDTree(B).query(A)[1]
+
+
+def _record(benchmark, fn, rounds, warmup=1, group=GROUP):
+    benchmark.group = group
     benchmark.extra_info.update(threads=THREADS, loadavg_1min=os.getloadavg()[0])
     cpu = []
 
@@ -83,24 +89,13 @@ CSLS_GROUP = f"search {CN}x{CN} d={K}: nearest neighbours vs CSLS (k = 30)"
 def csls_data():
     from canon.neighbors import csls_neighbors
 
-    torch.set_num_threads(THREADS)
-    numba.set_num_threads(THREADS)
-    rng = np.random.default_rng(1)
-    A = rng.standard_normal((CN, K)).astype(np.float32)
-    B = (0.9 * rng.standard_normal((CN, K)) + 0.1).astype(np.float32)
-    nearest_neighbors(A[:8], B[:8])
+    A, B = _embeddings(CN, CN, 1, spread=0.9, shift=0.1)
     return A, B, csls_neighbors(A, B)
-
-
-def _record_csls(benchmark, fn, rounds):
-    benchmark.group = CSLS_GROUP
-    benchmark.extra_info.update(threads=THREADS, loadavg_1min=os.getloadavg()[0])
-    return benchmark.pedantic(fn, rounds=rounds, iterations=1, warmup_rounds=1)
 
 
 def test_search_nearest_neighbors(benchmark, csls_data):
     A, B, _ = csls_data
-    got = _record_csls(benchmark, lambda: nearest_neighbors(A, B), rounds=5)
+    got = _record(benchmark, lambda: nearest_neighbors(A, B), rounds=5, group=CSLS_GROUP)
     np.testing.assert_array_equal(got, cKDTree(B).query(A)[1])
 
 
@@ -108,8 +103,8 @@ def test_search_csls(benchmark, csls_data):
     from canon.neighbors import csls_neighbors
 
     A, B, ref = csls_data
-    np.testing.assert_array_equal(_record_csls(benchmark, lambda: csls_neighbors(A, B),
-                                               rounds=5), ref)
+    np.testing.assert_array_equal(_record(benchmark, lambda: csls_neighbors(A, B),
+                                          rounds=5, group=CSLS_GROUP), ref)
 
 
 def test_search_csls_torch_dense(benchmark, csls_data):
@@ -124,5 +119,5 @@ def test_search_csls_torch_dense(benchmark, csls_data):
         r = D.topk(CSLS_K, dim=0, largest=False).values.mean(0)
         return (2 * D - r).argmin(1).numpy()
 
-    got = _record_csls(benchmark, dense, rounds=3)
+    got = _record(benchmark, dense, rounds=3, group=CSLS_GROUP)
     assert (got == ref).mean() > 0.999          # float32 rounding of near ties

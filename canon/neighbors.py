@@ -116,8 +116,13 @@ def _as_points(X, name, fn: str = "nearest_neighbors"):
     return np.ascontiguousarray(X)
 
 
-def _check_k(k, fn: str) -> int:
-    """k as an int >= 1, else a ValueError naming ``fn``."""
+def _csls_inputs(A, B, k, fn: str):
+    """The checked inputs of :func:`hub_scores` / :func:`csls_neighbors` (``fn``, named in
+    every ValueError): (Ac, Bc, e) of :func:`_centred_scaled` and k as an int >= 1."""
+    A = _as_points(A, "A", fn)
+    B = _as_points(B, "B", fn)
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"{fn}: A {A.shape} and B {B.shape} differ in dimension")
     try:
         if isinstance(k, (bool, np.bool_)):
             raise TypeError
@@ -126,7 +131,7 @@ def _check_k(k, fn: str) -> int:
         raise ValueError(f"{fn}: k must be an integer >= 1, got {k!r}") from None
     if k < 1:
         raise ValueError(f"{fn}: k must be an integer >= 1, got {k}")
-    return k
+    return (*_centred_scaled(A, B), k)
 
 
 def _hub_scores_scaled(Ac, Bc, k: int) -> np.ndarray:
@@ -159,12 +164,7 @@ def hub_scores(A, B, k: int = CSLS_K) -> np.ndarray:
     (a hub of the A -> B search). The neighbours are chosen by float32 distances (on both
     sets centred and scaled by a power of two, :func:`_centred_scaled`; a near tie may pick
     the other of two almost equally near rows), their distances are float64."""
-    A = _as_points(A, "A", "hub_scores")
-    B = _as_points(B, "B", "hub_scores")
-    if A.shape[1] != B.shape[1]:
-        raise ValueError(f"hub_scores: A {A.shape} and B {B.shape} differ in dimension")
-    k = _check_k(k, "hub_scores")
-    Ac, Bc, e = _centred_scaled(A, B)
+    Ac, Bc, e, k = _csls_inputs(A, B, k, "hub_scores")
     return _hub_scores_scaled(Ac, Bc, k) / (e * e)
 
 
@@ -187,12 +187,7 @@ def csls_neighbors(A, B, k: int = CSLS_K, nearest=None) -> np.ndarray:
     dense searches. Raises ValueError for wrong shapes, mismatched d, k not an integer
     >= 1, empty or non-finite input.
     """
-    A = _as_points(A, "A", "csls_neighbors")
-    B = _as_points(B, "B", "csls_neighbors")
-    if A.shape[1] != B.shape[1]:
-        raise ValueError(f"csls_neighbors: A {A.shape} and B {B.shape} differ in dimension")
-    k = _check_k(k, "csls_neighbors")
-    Ac, Bc, _ = _centred_scaled(A, B)
+    Ac, Bc, _, k = _csls_inputs(A, B, k, "csls_neighbors")
     half = 0.5 * _hub_scores_scaled(Ac, Bc, k)
     lift = np.sqrt(half.max() - half)
     A1 = np.hstack([Ac, np.zeros((Ac.shape[0], 1))])
