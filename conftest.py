@@ -7,21 +7,37 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-#: the real benchmarks (FAUST_r, TOSCA_r), beside the repository unless CANON_DATASETS says
+#: the real benchmarks (FAUST_r, TOSCA_r, SHREC16_partial): $CANON_DATASETS, else
+#: ../shared/datasets beside the repository (where CI lays them). Tests and benchmarks find a
+#: dataset only through :func:`dataset_path` / :func:`require_dataset`.
 DATASETS = Path(os.environ.get("CANON_DATASETS",
                                Path(__file__).resolve().parent.parent / "shared" / "datasets"))
-
 
 #: every skip of a test whose real dataset is missing starts so; ``.ci/run`` allows these
 #: skips and no other
 DATASET_ABSENT = "dataset absent: "
 
+#: the subfolder that marks each dataset as present
+_MARKER = {"FAUST_r": "off", "TOSCA_r": "off", "SHREC16_partial": "null"}
 
-def _dataset(name: str) -> Path:
+
+def dataset_path(name: str) -> Path | None:
+    """The folder of real dataset ``name`` (a key of ``_MARKER``), or None when it is absent."""
     root = DATASETS / name
-    if not (root / "off").is_dir():
-        pytest.skip(f"{DATASET_ABSENT}{name} not present at {root} (set CANON_DATASETS)")
+    return root if (root / _MARKER.get(name, "")).is_dir() else None
+
+
+def require_dataset(name: str) -> Path:
+    """The folder of real dataset ``name``; skips the calling test (reason starting with
+    :data:`DATASET_ABSENT`) when it is absent."""
+    root = dataset_path(name)
+    if root is None:
+        pytest.skip(f"{DATASET_ABSENT}{name} not present at {DATASETS / name} "
+                    "(set CANON_DATASETS)")
     return root
+
+
+_dataset = require_dataset
 
 
 # ----------------------------------------------------------------------------- skip log
@@ -72,6 +88,12 @@ def faust_r_root():
 def tosca_r_root():
     """Raw TOSCA_r folder; the test is skipped when it is absent."""
     return _dataset("TOSCA_r")
+
+
+@pytest.fixture(scope="session")
+def shrec16_root():
+    """Raw SHREC16_partial folder; the test is skipped when it is absent."""
+    return _dataset("SHREC16_partial")
 
 
 @pytest.fixture(scope="session")
@@ -212,3 +234,27 @@ def tosca_r_standin(tmp_path_factory):
     root = tmp_path_factory.mktemp("standin") / "TOSCA_r"
     classes = {f"{c}{i}": c for c, k in TOSCA_CLASSES.items() for i in range(k)}
     return write_standin(root, sorted(classes), classes)
+
+
+#: the FAUST_r test shapes of :func:`faust_r_few`: 6 ordered pairs, each a row of every
+#: FAUST_r report's pairs.csv
+FAUST_R_FEW = ("tr_reg_080", "tr_reg_081", "tr_reg_082")
+
+
+@pytest.fixture(scope="session")
+def faust_r_few(tmp_path_factory):
+    """A prepared folder of real FAUST_r made by ``prepare faust_r`` as the reports' was
+    (``--given-method sparse --geodesics heat``), with the shapes :data:`FAUST_R_FEW` as its
+    test split (and one train shape); ~20 s. Skipped when FAUST_r is absent."""
+    import json
+
+    from data_tools.prepare import main
+
+    root = require_dataset("FAUST_r")
+    tmp = tmp_path_factory.mktemp("faust_r_few")
+    split = tmp / "split.json"
+    split.write_text(json.dumps({"train": ["tr_reg_000"], "val": [], "test": list(FAUST_R_FEW)}))
+    out = tmp / "data"
+    main(["faust_r", "--root", str(root), "--out", str(out), "--given-method", "sparse",
+          "--geodesics", "heat", "--split-file", str(split), "--no-progress", "--jobs", "1"])
+    return out

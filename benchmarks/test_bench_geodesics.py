@@ -4,7 +4,7 @@
         --benchmark-columns=min,mean,rounds
 
 Cases: a generated bumpy grid (always runs) and FAUST_r ``tr_reg_080`` (5000 vertices; skipped
-when ``$CANON_DATA/FAUST_r`` / ``/work/shared/datasets/FAUST_r`` is absent). Each record's
+when FAUST_r is absent: ``conftest.require_dataset``). Each record's
 ``extra_info`` holds ``per_source_s``, ``mean_rel_err`` (mean of |d - d_exact| / d_exact over
 all pairs with d_exact > 0, the source's own zero excluded) and ``speedup_vs_exact`` (exact's
 seconds per source, timed in the same run, over the method's); a table of the three is
@@ -43,8 +43,7 @@ N_BATCH = int(os.environ.get("GEODESICS_BENCH_BATCH", "64"))
 EXACT_NPY = os.environ.get("GEODESICS_BENCH_EXACT", "")
 N_PAR = int(os.environ.get("GEODESICS_BENCH_PAR", "32"))
 FULL = os.environ.get("GEODESICS_BENCH_FULL", "") not in ("", "0")
-FAUST = os.path.join(os.environ.get("CANON_DATA", "/work/shared/datasets"),
-                     "FAUST_r", "off", "tr_reg_080.off")
+FAUST_MESH = ("FAUST_r", "off", "tr_reg_080.off")      # found by conftest.require_dataset
 
 _CACHE = {}
 
@@ -54,9 +53,9 @@ def _mesh(name):
         V2, F = igl.triangulated_grid(40, 40)
         z = 0.2 * np.sin(3 * V2[:, 0]) * np.cos(2 * V2[:, 1])
         return np.c_[V2, z], F.astype(np.int64)
-    if not os.path.exists(FAUST):
-        pytest.skip(f"{FAUST} not found")
-    V, F = igl.read_triangle_mesh(FAUST)
+    from conftest import require_dataset
+
+    V, F = igl.read_triangle_mesh(str(require_dataset(FAUST_MESH[0]).joinpath(*FAUST_MESH[1:])))
     return np.ascontiguousarray(V, np.float64), np.ascontiguousarray(F, np.int64)
 
 

@@ -190,13 +190,15 @@ def numba_raster_kernels():
 
 # ----------------------------------------------------------------------------- embedding
 
-FAUST_OFF = REPO.parent / "shared" / "datasets" / "FAUST_r" / "off"
 _MIN = {}
 
 
 def _faust_pair(tmp_path):
-    a, b = FAUST_OFF / "tr_reg_080.off", FAUST_OFF / "tr_reg_081.off"
-    if a.is_file() and b.is_file():
+    from conftest import dataset_path
+
+    root = dataset_path("FAUST_r")
+    if root is not None:
+        a, b = root / "off" / "tr_reg_080.off", root / "off" / "tr_reg_081.off"
         return a, b
     from data_tools.io import write_mesh
 

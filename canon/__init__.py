@@ -11,7 +11,7 @@ Public API (imported lazily, so ``import canon`` is cheap)::
     canon.nearest_neighbors(A, B)                     # (n,) int64
     canon.match(points_x, points_y, model, search="csls")   # hubs penalised (canon.neighbors)
     canon.csls_neighbors(A, B)                        # (n,) int64
-    canon.models.names()                              # shipped models: faust_r, faust_r_euc, synthetic
+    canon.models.names()                              # the shipped models (python -m canon models)
 
 From the shell: ``python -m canon match A.off B.off --out DIR`` (docs/matching.md) and
 ``python -m canon models``.

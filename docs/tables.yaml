@@ -13,88 +13,88 @@ reports:
   faust_r_full:
     path: docs/results/faust_r_all80
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt
+    args: --checkpoint canon/models/faust_r.pt
   faust_r_full_zoomout:
     path: docs/results/faust_r_all80_zoomout
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --refine zoomout
+    args: --checkpoint canon/models/faust_r.pt --refine zoomout
   faust_r_full_scale:
     path: docs/results/faust_r_all80_scale
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --scale 0.2:5
+    args: --checkpoint canon/models/faust_r.pt --scale 0.2:5
   faust_r_full_up:
     path: docs/results/faust_r_all80_up
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --rotate up
+    args: --checkpoint canon/models/faust_r.pt --rotate up
   faust_r_euc:
     path: docs/results/faust_r_euc
     data: faust_r_exact
-    args: --checkpoint checkpoints/faust_r_euc.pt
+    args: --checkpoint canon/models/faust_r_euc.pt
   faust_r_euc_zoomout:
     path: docs/results/faust_r_euc_zoomout_heat
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_euc.pt --refine zoomout
+    args: --checkpoint canon/models/faust_r_euc.pt --refine zoomout
   synthetic:
     path: docs/results/synthetic_stride_faust
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt
+    args: --checkpoint canon/models/synthetic.pt
   synthetic_up:
     path: docs/results/synthetic_stride_faust_up
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --rotate up
+    args: --checkpoint canon/models/synthetic.pt --rotate up
   synthetic_scale:
     path: docs/results/synthetic_stride_faust_scale
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --scale 0.2:5
+    args: --checkpoint canon/models/synthetic.pt --scale 0.2:5
   synthetic_so3:
     path: docs/results/synthetic_stride_faust_so3
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --rotate so3
+    args: --checkpoint canon/models/synthetic.pt --rotate so3
   synthetic_zoomout:
     path: docs/results/synthetic_stride_faust_zoomout
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --refine zoomout
+    args: --checkpoint canon/models/synthetic.pt --refine zoomout
   faust_r_full_csls:
     path: docs/results/faust_r_all80_csls
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --search csls
+    args: --checkpoint canon/models/faust_r.pt --search csls
   faust_r_full_csls_remesh8k:
     path: docs/results/remesh_faust_r_all80_8k_m_csls
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --remesh 8000 --scale 1.6:1.8 --search csls
+    args: --checkpoint canon/models/faust_r.pt --remesh 8000 --scale 1.6:1.8 --search csls
   faust_r_full_remesh8k:
     path: docs/results/remesh_faust_r_all80_8k_m
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --remesh 8000 --scale 1.6:1.8
+    args: --checkpoint canon/models/faust_r.pt --remesh 8000 --scale 1.6:1.8
   faust_r_full_csls_zoomout:
     path: docs/results/faust_r_all80_csls_zoomout
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_full.pt --refine zoomout --search csls
+    args: --checkpoint canon/models/faust_r.pt --refine zoomout --search csls
   faust_r_euc_heat:
     path: docs/results/faust_r_euc_heat
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_euc.pt
+    args: --checkpoint canon/models/faust_r_euc.pt
   faust_r_euc_csls:
     path: docs/results/faust_r_euc_csls
     data: faust_r_heat
-    args: --checkpoint checkpoints/faust_r_euc.pt --search csls
+    args: --checkpoint canon/models/faust_r_euc.pt --search csls
   synthetic_csls:
     path: docs/results/synthetic_stride_faust_csls
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --search csls
+    args: --checkpoint canon/models/synthetic.pt --search csls
   synthetic_csls_up:
     path: docs/results/synthetic_stride_faust_csls_up
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --rotate up --search csls
+    args: --checkpoint canon/models/synthetic.pt --rotate up --search csls
   synthetic_csls_zoomout:
     path: docs/results/synthetic_stride_faust_csls_zoomout
     data: faust_r_heat
-    args: --checkpoint checkpoints/synthetic_full.pt --refine zoomout --search csls
+    args: --checkpoint canon/models/synthetic.pt --refine zoomout --search csls
   partial_full:
     path: docs/results/shrec16_partial_long
     data: shrec16
-    args: --checkpoint checkpoints/shrec16_partial.pt
-  partial_full_1000:            # the first 1000 steps (the shipped file until commit 043141b)
+    args: --checkpoint canon/models/shrec16_partial.pt
+  partial_full_1000:            # the shipped model's first 1000 steps; not shipped
     path: docs/results/shrec16_partial_full
     data: shrec16
   partial_euc:                  # its checkpoint is not shipped (docs/partial.md retrains it)
@@ -104,11 +104,11 @@ reports:
     path: docs/results/shrec16_partial_euc_long
     data: shrec16
 
-  marin_shrec16:                # Marin et al. 2020, 3500 + 3500 steps (docs/results/marin_shrec16/run.sh); not shipped
+  marin_shrec16:                # Marin et al. 2020, 3500 + 3500 steps (docs/results.md); not shipped
     path: docs/results/marin_shrec16
     data: shrec16
-  # the paper's curves and the ablation (docs/results/paper_curves/job.sh; their
-  # checkpoints are not in the tree: the job script retrains them)
+  # the paper's curves and the ablation (docs/results.md gives the commands; their
+  # checkpoints are not in the tree)
   curves_full_k10_n5000:
     path: docs/results/paper_curves/full_k10_n5000
     data: faust_r_heat
@@ -188,32 +188,39 @@ reports:
 tables:
   shipped_models:
     file: README.md
-    header: [checkpoint, trained on, FAUST_r test mean (nearest neighbour), "hub-corrected (`--search csls`)\\*", + ZoomOut\*, flip rate]
+    header: [model, for, FAUST_r test, + ZoomOut, flip rate]
     rows:
-      - ["[`checkpoints/faust_r_full.pt`](checkpoints/faust_r_full.md) (full loss, λ = γ = 1, any units)", "the synthetic humans, then FAUST_r 000–079", "**{faust_r_full:mean}**\\*", "{faust_r_full_csls:mean}", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
-      - ["[`checkpoints/faust_r_euc.pt`](checkpoints/faust_r_euc.md) (Euclidean loss only)", FAUST_r 000–071, "**{faust_r_euc:mean}**", "{faust_r_euc_csls:mean}", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc:flip_rate}"]
-      - ["[`checkpoints/synthetic_full.pt`](checkpoints/synthetic_full.md) (full loss, λ = γ = 1, learned frame, any units)", "17100 synthetic anny humans (13 pose families)", "**{synthetic:mean}**\\*", "{synthetic_csls:mean}", "**{synthetic_zoomout:mean}**", "{synthetic:flip_rate}"]
+      - ["[`faust_r`](canon/models/faust_r.md)", "human bodies, y up, any units (recommended)", "**{faust_r_full:mean}**", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
+      - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; y up, FAUST_r's units", "{faust_r_euc_heat:mean}", "{faust_r_euc_zoomout:mean}", "{faust_r_euc_heat:flip_rate}"]
+      - ["[`synthetic`](canon/models/synthetic.md)", "humans turned any way about y, any units; never saw FAUST_r", "{synthetic:mean}", "{synthetic_zoomout:mean}", "{synthetic:flip_rate}"]
+      # DiffusionNet backbone: the rows of faust_r_dn and synthetic_dn go here, each citing
+      # its reports (defined under `reports:` above), once the models are shipped.
+  partial_shipped:
+    file: README.md
+    header: [model, for, "SHREC'16 cuts", holes, flip rate]
+    rows:
+      - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "a partial shape (cut or holes) to its whole shape; z up, any units", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
   csls_test:
     file: docs/results.md
     header: [model, test set, nearest neighbour, CSLS (k = 30), "+ ZoomOut: from NN / from CSLS", reports]
     rows:
-      - ["`faust_r_full.pt`", FAUST_r test, "{faust_r_full:mean}", "**{faust_r_full_csls:mean}**", "{faust_r_full_zoomout:mean} / {faust_r_full_csls_zoomout:mean}", "`faust_r_all80{,_csls,_zoomout,_csls_zoomout}/`"]
-      - ["`faust_r_full.pt`", "8k vertices, metres (`--remesh 8000 --scale 1.6:1.8`)", "{faust_r_full_remesh8k:mean}", "**{faust_r_full_csls_remesh8k:mean}**", "", "`remesh_faust_r_all80_8k_m{,_csls}/`"]
-      - ["`faust_r_euc.pt`", FAUST_r test, "{faust_r_euc_heat:mean}", "**{faust_r_euc_csls:mean}**", "", "`faust_r_euc_heat/`, `faust_r_euc_csls/`"]
-      - ["`synthetic_full.pt`", FAUST_r test, "{synthetic:mean}", "**{synthetic_csls:mean}**", "{synthetic_zoomout:mean} / {synthetic_csls_zoomout:mean}", "`synthetic_stride_faust{,_csls,_zoomout,_csls_zoomout}/`"]
-      - ["`synthetic_full.pt`", "each shape turned about y (`--rotate up`)", "{synthetic_up:mean}", "**{synthetic_csls_up:mean}**", "", "`synthetic_stride_faust{_up,_csls_up}/`"]
+      - ["`faust_r`", FAUST_r test, "{faust_r_full:mean}", "**{faust_r_full_csls:mean}**", "{faust_r_full_zoomout:mean} / {faust_r_full_csls_zoomout:mean}", "`faust_r_all80{,_csls,_zoomout,_csls_zoomout}/`"]
+      - ["`faust_r`", "8k vertices, metres (`--remesh 8000 --scale 1.6:1.8`)", "{faust_r_full_remesh8k:mean}", "**{faust_r_full_csls_remesh8k:mean}**", "", "`remesh_faust_r_all80_8k_m{,_csls}/`"]
+      - ["`faust_r_euc`", FAUST_r test, "{faust_r_euc_heat:mean}", "**{faust_r_euc_csls:mean}**", "", "`faust_r_euc_heat/`, `faust_r_euc_csls/`"]
+      - ["`synthetic`", FAUST_r test, "{synthetic:mean}", "**{synthetic_csls:mean}**", "{synthetic_zoomout:mean} / {synthetic_csls_zoomout:mean}", "`synthetic_stride_faust{,_csls,_zoomout,_csls_zoomout}/`"]
+      - ["`synthetic`", "each shape turned about y (`--rotate up`)", "{synthetic_up:mean}", "**{synthetic_csls_up:mean}**", "", "`synthetic_stride_faust{_up,_csls_up}/`"]
   partial_models:
-    file: README.md
-    header: [model, cuts, holes, flip rate, reproduce]
+    file: docs/results.md
+    header: [model, cuts, holes, flip rate, how]
     rows:
-      - ["[`checkpoints/shrec16_partial.pt`](checkpoints/shrec16_partial.md) (full loss, λ = 1, γ = 0.1; 1000 + 2250 steps)", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}", "the card's two `python -m canon.train` commands, then `python -m canon.evaluate --checkpoint RUN/best.pt --data DIR --out REPORT`"]
+      - ["`shrec16_partial` (full loss, λ = 1, γ = 0.1; 1000 + 2250 steps)", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}", "its card's commands"]
       - ["the same, its first 1000 steps", "{partial_full_1000:by_kind.cuts.mean}", "{partial_full_1000:by_kind.holes.mean}", "{partial_full_1000:all.flip_rate}", "`python -m canon.train --config partial_cpu --data DIR --out RUN --steps 1000`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 + 2500 steps (the shipped model's budget)", "{partial_euc_long:by_kind.cuts.mean}", "{partial_euc_long:by_kind.holes.mean}", "{partial_euc_long:all.flip_rate}", "the card's two commands with `--set lam=0 --set gam=0`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 steps", "{partial_euc:by_kind.cuts.mean}", "{partial_euc:by_kind.holes.mean}", "{partial_euc:all.flip_rate}", "the same with `--set lam=0 --set gam=0 --steps 1000`"]
-      - ["Marin et al. 2020 (k = 20, d = 40; 3500 + 3500 steps, the partial model's input handling)", "{marin_shrec16:by_kind.cuts.mean}", "{marin_shrec16:by_kind.holes.mean}", "{marin_shrec16:all.flip_rate}", "`bash docs/results/marin_shrec16/run.sh`"]
+      - ["Marin et al. 2020 (k = 20, d = 40; 3500 + 3500 steps, the partial model's input handling)", "{marin_shrec16:by_kind.cuts.mean}", "{marin_shrec16:by_kind.holes.mean}", "{marin_shrec16:all.flip_rate}", "below"]
       - ["the paper: full / Euclidean embedding / Marin et al. 2020", 13 / 20 / 15, 10 / 18 / 12, "", ""]
   synthetic_card:
-    file: checkpoints/synthetic_full.md
+    file: canon/models/synthetic.md
     header: [test set, map, mean, median, flip rate, report]
     rows:
       - [FAUST_r test, nearest neighbour, "**{synthetic:mean}**", "{synthetic:median}", "{synthetic:flip_rate}", "`docs/results/synthetic_stride_faust/`"]
@@ -222,8 +229,8 @@ tables:
       - ["FAUST_r test, each shape turned about y at random", nearest neighbour, "{synthetic_up:mean}", "{synthetic_up:median}", "{synthetic_up:flip_rate}", "`docs/results/synthetic_stride_faust_up/`"]
       - ["FAUST_r test, each shape scaled by 0.2–5", nearest neighbour, "{synthetic_scale:mean}", "{synthetic_scale:median}", "{synthetic_scale:flip_rate}", "`docs/results/synthetic_stride_faust_scale/`"]
       - ["FAUST_r test, each shape rotated on SO(3)", nearest neighbour, "{synthetic_so3:mean}", "{synthetic_so3:median}", "{synthetic_so3:flip_rate}", "`docs/results/synthetic_stride_faust_so3/`"]
-  faust_r_full_card:
-    file: checkpoints/faust_r_full.md
+  faust_r_card:
+    file: canon/models/faust_r.md
     header: [map, mean, median, flip rate, geodesics, report]
     rows:
       - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_full:median}", "{faust_r_full:flip_rate}", "{faust_r_full:geodesics_method}", "`docs/results/faust_r_all80/`"]
@@ -232,13 +239,21 @@ tables:
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean}", "{faust_r_full_scale:median}", "{faust_r_full_scale:flip_rate}", "{faust_r_full_scale:geodesics_method}", "`docs/results/faust_r_all80_scale/`"]
       - ["nearest neighbour, each shape turned about y (`--rotate up`)", "{faust_r_full_up:mean}", "{faust_r_full_up:median}", "{faust_r_full_up:flip_rate}", "{faust_r_full_up:geodesics_method}", "`docs/results/faust_r_all80_up/`"]
   faust_r_euc_card:
-    file: checkpoints/faust_r_euc.md
+    file: canon/models/faust_r_euc.md
     header: [map, mean, median, flip rate, geodesics, report]
     rows:
       - [nearest neighbour, "**{faust_r_euc:mean}**", "{faust_r_euc:median}", "{faust_r_euc:flip_rate}", "{faust_r_euc:geodesics_method}", "`docs/results/faust_r_euc/`"]
       - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_euc_zoomout:mean}**", "{faust_r_euc_zoomout:median}", "{faust_r_euc_zoomout:flip_rate}", "{faust_r_euc_zoomout:geodesics_method}", "`docs/results/faust_r_euc_zoomout_heat/`"]
       - ["nearest neighbour", "{faust_r_euc_heat:mean}", "{faust_r_euc_heat:median}", "{faust_r_euc_heat:flip_rate}", "{faust_r_euc_heat:geodesics_method}", "`docs/results/faust_r_euc_heat/`"]
       - ["hub-corrected nearest neighbour (`--search csls`)", "{faust_r_euc_csls:mean}", "{faust_r_euc_csls:median}", "{faust_r_euc_csls:flip_rate}", "{faust_r_euc_csls:geodesics_method}", "`docs/results/faust_r_euc_csls/`"]
+
+  partial_card:
+    file: canon/models/shrec16_partial.md
+    header: [model, cuts, holes, flip rate, report]
+    rows:
+      - ["this model (1000 + 2250 steps)", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}", "`docs/results/shrec16_partial_long/`"]
+      - ["the same, its first 1000 steps", "{partial_full_1000:by_kind.cuts.mean}", "{partial_full_1000:by_kind.holes.mean}", "{partial_full_1000:all.flip_rate}", "`docs/results/shrec16_partial_full/`"]
+      - ["Euclidean embedding (λ = γ = 0), 1000 steps", "{partial_euc:by_kind.cuts.mean}", "{partial_euc:by_kind.holes.mean}", "{partial_euc:all.flip_rate}", "`docs/results/shrec16_partial_euc/`"]
 
   curves_ablation:
     file: docs/results.md

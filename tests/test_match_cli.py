@@ -20,7 +20,6 @@ from canon import models as shipped
 from data_tools.io import write_mesh, write_points
 
 REPO = Path(__file__).resolve().parents[1]
-FAUST = REPO.parent / "shared" / "datasets" / "FAUST_r"
 
 
 def blob(seed=0, n_lat=14, n_lon=20, scale=1.0):
@@ -445,11 +444,11 @@ def test_marin_checkpoint_refuses_another_search(pair, tmp_path, marin_ckpt, cap
 # ----------------------------------------------------------------------------- models
 
 def test_shipped_models_load_by_name_and_path(model):
-    assert {"faust_r", "faust_r_euc", "synthetic"} <= set(shipped.names())
-    ckpt = canon.load_model(str(REPO / "checkpoints" / "faust_r_full.pt"))
+    assert {"faust_r", "faust_r_euc", "synthetic", "shrec16_partial"} <= set(shipped.names())
+    ckpt = canon.load_model(str(shipped.model_path("faust_r")))           # by path
     for a, b in zip(model.state_dict().values(), ckpt.state_dict().values()):
         assert np.array_equal(a.numpy(), b.numpy())
-    assert canon.load_model("faust_r_full").config == model.config
+    assert canon.load_model("faust_r_full").config == model.config       # by alias
     syn = canon.load_model("synthetic")
     assert syn.config.name == shipped.info("synthetic")["config"]["name"]
     with pytest.raises(canon.CheckpointError, match="not a shipped model"):
@@ -458,72 +457,72 @@ def test_shipped_models_load_by_name_and_path(model):
         canon.load_model(str(REPO / "nope.pt"))
 
 
-def test_shipped_files_are_weights_only_and_cards_hash_the_file(capsys):
+def test_each_model_is_in_the_repository_once_weights_only():
+    """One copy of each shipped model's weights: canon/models/NAME.pt, no training state,
+    and no other tracked .pt file holding the same tensors."""
     import torch
 
+    tracked = subprocess.run(["git", "ls-files", "*.pt"], cwd=REPO, capture_output=True,
+                             text=True).stdout.split()
+    shipped_files = {f"canon/models/{shipped.info(n)['file']}" for n in shipped.names()}
+    assert set(tracked) == shipped_files, "a .pt outside canon/models/ (resume checkpoints: " \
+        "checkpoints/resume/, untracked)"
+    for name in shipped.names():
+        ck = torch.load(shipped.model_path(name), weights_only=True)
+        assert not {"optimizer", "rng", "train_model"} & set(ck), name
+
+
+def test_cards_are_short_and_say_what_a_user_needs(capsys):
     for name in shipped.names():
         meta = shipped.info(name)
-        path = Path(meta["path"])
-        assert meta["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
-        ck = torch.load(path, weights_only=True)
-        assert "optimizer" not in ck and "rng" not in ck
-        assert path.stat().st_size < 4e6       # weights only (width 1.0: 3.5 MB)
-        text = shipped.card(name)
-        assert meta["sha256"] in text and "test scores" in text
+        text = meta["card_text"]
+        assert len(text.splitlines()) <= 60, name
+        assert meta["sha256"] == hashlib.sha256(Path(meta["path"]).read_bytes()).hexdigest()
+        assert {"expects", "architecture", "training data", "losses", "steps"} <= set(meta["facts"])
+        assert "up" in meta["facts"]["expects"] and "units" in meta["facts"]["expects"]
+        assert "## Commands that made it" in text and f"--build {name} " in text
         assert meta["scores"], name                       # the card's Scores table was read
+        # the card names the training file the reports were made from
+        stated = re.search(r"sha256\s+`([0-9a-f]{8})…`", text).group(1)
+        assert meta["source_sha256"].startswith(stated), name
+        assert shipped.card(name).startswith(text.rstrip()) and meta["sha256"] in shipped.card(name)
     assert shipped.main([]) == 0
-    out = capsys.readouterr().out
-    assert "faust_r" in out and "synthetic" in out and "3.51" in out
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) <= 2 * len(shipped.names())
+    assert any(ln.startswith("faust_r (alias faust_r_full)") for ln in out)
+    assert "3.51 (nearest neighbour), 1.97 (+ ZoomOut)" in "\n".join(out)
+    assert "SHREC'16 test: cuts 18.65, holes 17.65" in "\n".join(out)
+    assert shipped.main(["partial"]) == 0
+    assert capsys.readouterr().out.startswith("# shrec16_partial:")
+    assert shipped.main(["no_such_model"]) == 2
 
 
-def test_build_reads_a_replaced_checkpoint_and_card(tmp_path):
-    """The replacement workflow: a new checkpoint + card, one rebuild, new numbers and hash."""
-    src = tmp_path / "checkpoints"
-    src.mkdir()
-    shutil.copy(REPO / "checkpoints" / "synthetic_full.pt", src / "new.pt")
-    text = (REPO / "checkpoints" / "synthetic_full.md").read_text()
-    card = re.sub(r"\*\*\d+\.\d+\*\*", "**9.99**", text, count=1)   # the first bold score
-    assert card != text
-    (src / "new.md").write_text(card)
-    meta = shipped.build_one("syn2", src / "new.pt", aliases=["s2"], out_dir=tmp_path / "out")
-    assert any(r.get("mean") == "9.99" for r in meta["scores"])
-    assert (tmp_path / "out" / "syn2.md").read_text() == card
-    saved = json.loads((tmp_path / "out" / "syn2.json").read_text())
-    assert saved["source_sha256"] == hashlib.sha256((src / "new.pt").read_bytes()).hexdigest()
-    assert not saved["card_sha256_mismatch"]
-    # the same checkpoint gives the same bytes as the shipped file (deterministic build)
-    assert (tmp_path / "out" / "syn2.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
-    # a card left over from an older checkpoint is flagged
-    stated = re.search(r"\*\*sha256\*\*: `([0-9a-f]{8})", card).group(1)
-    (src / "new.md").write_text(card.replace(stated, "00000000"))
-    assert shipped.build_one("syn3", src / "new.pt", out_dir=tmp_path / "out")["card_sha256_mismatch"]
-
-
-def test_build_keeps_what_best_val_measures(tmp_path, monkeypatch):
-    """A run without a val split records best_of "train_loss": the shipped file keeps it and
-    the card labels the number a training loss; an older checkpoint (no best_of) says best_val."""
+def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
+    """``--build NAME CKPT``: the weights-only file of a training checkpoint (optimiser and RNG
+    state added back here) is byte for byte the shipped one, the record names the source's
+    sha256, and a build without a card is refused."""
     import torch
 
-    from canon.api import save_checkpoint
+    from canon.api import CheckpointError, save_checkpoint
 
-    src = tmp_path / "checkpoints"
-    src.mkdir()
-    ck = torch.load(REPO / "checkpoints" / "synthetic_full.pt", weights_only=True)
-    assert "best_of" not in ck
-    shutil.copy(REPO / "checkpoints" / "synthetic_full.md", src / "old.md")
-    shutil.copy(REPO / "checkpoints" / "synthetic_full.md", src / "fit.md")
-    save_checkpoint(src / "old.pt", ck)
-    save_checkpoint(src / "fit.pt", {**ck, "best_of": "train_loss"})
+    src = torch.load(shipped.model_path("synthetic"), weights_only=True)
+    train_state = {**src, "optimizer": {"state": {}, "param_groups": []}, "rng": {"seed": 0},
+                   "best_of": "train_loss"}
+    save_checkpoint(tmp_path / "run.pt", train_state)
     out = tmp_path / "out"
-    texts = {}
-    for name in ("old", "fit"):
-        meta = shipped.build_one(name, src / f"{name}.pt", out_dir=out)
-        monkeypatch.setattr(shipped, "info", lambda n, meta=meta: {
-            **meta, "name": n, "path": out / f"{n}.pt", "size": 1, "sha256": "x"})
-        texts[name] = shipped.card(name)
-    assert torch.load(out / "fit.pt", weights_only=True)["best_of"] == "train_loss"
-    assert "best training loss (the run had no val split)" in texts["fit"]
-    assert "best_val:" in texts["old"] and "training loss" not in texts["old"].split("step:")[1]
+    out.mkdir()
+    with pytest.raises(CheckpointError, match="no card"):
+        shipped.build_one("syn2", tmp_path / "run.pt", out_dir=out)
+    shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn2.md")
+    meta = shipped.build_one("syn2", tmp_path / "run.pt", aliases=["s2"], out_dir=out)
+    built = torch.load(out / "syn2.pt", weights_only=True)
+    assert "optimizer" not in built and "rng" not in built and built["best_of"] == "train_loss"
+    assert meta["source_sha256"] == hashlib.sha256((tmp_path / "run.pt").read_bytes()).hexdigest()
+    assert json.loads((out / "syn2.json").read_text())["aliases"] == ["s2"]
+    save_checkpoint(tmp_path / "plain.pt", {k: v for k, v in train_state.items() if k != "best_of"})
+    shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn3.md")
+    shipped.build_one("syn3", tmp_path / "plain.pt", out_dir=out)
+    assert (out / "syn3.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
 
 
 def test_setup_ships_the_models():
@@ -539,9 +538,8 @@ def test_cli_registered():
 
 # ----------------------------------------------------------------------------- FAUST_r
 
-@pytest.mark.skipif(not (FAUST / "off" / "tr_reg_080.off").is_file(),
-                    reason=f"dataset absent: FAUST_r not present at {FAUST}")
-def test_faust_pair_matches_api_and_is_fast(tmp_path):
+def test_faust_pair_matches_api_and_is_fast(tmp_path, faust_r_root):
+    FAUST = faust_r_root
     a, b = FAUST / "off" / "tr_reg_080.off", FAUST / "off" / "tr_reg_081.off"
     t = time.perf_counter()
     env = {k: v for k, v in os.environ.items() if k != "CANON_BACKEND"}
@@ -555,7 +553,7 @@ def test_faust_pair_matches_api_and_is_fast(tmp_path):
     Vx, _ = read_mesh(a)
     Vy, _ = read_mesh(b)
     got = np.load(tmp_path / "m" / "map.npy")
-    ref = canon.match(Vx, Vy, canon.load_model("checkpoints/faust_r_full.pt"))
+    ref = canon.match(Vx, Vy, canon.load_model("faust_r"))
     assert (got == ref).mean() >= 0.999        # NumPy vs torch forward: float32 rounding
     # <= 5 s is the issue's target on an idle 2-core machine; not asserted (shared CI load)
     print(f"python -m canon match on a FAUST_r pair: {wall:.1f} s wall")
@@ -596,8 +594,10 @@ def test_html_view_draws_both_shapes_in_headless_chromium(pair, tmp_path, capsys
 
 
 def test_models_build_without_checkpoints_is_a_clear_error(tmp_path, capsys):
-    assert shipped.main(["--build", "faust_r", "--root", str(tmp_path)]) == 2
+    before = shipped.model_path("faust_r").read_bytes()
+    assert shipped.main(["--build", "faust_r", str(tmp_path / "none.pt")]) == 2
     assert "no such checkpoint file" in capsys.readouterr().err
+    assert shipped.model_path("faust_r").read_bytes() == before
 
 
 def test_a_scale_from_target_model_embeds_the_source_at_the_targets_size(pair, tmp_path,

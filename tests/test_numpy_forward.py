@@ -19,14 +19,17 @@ import torch
 
 import canon
 from canon import match_cli
+from canon import models as shipped
 from canon import numpy_forward as nf
+from conftest import dataset_path
 from data_tools.io import read_mesh, write_mesh
 
 REPO = Path(__file__).resolve().parents[1]
-FAUST = REPO.parent / "shared" / "datasets" / "FAUST_r" / "off"
-CHECKPOINTS = ["faust_r", "faust_r_euc", "synthetic", str(REPO / "checkpoints" / "synthetic_full.pt"),
-               str(REPO / "checkpoints" / "shrec16_partial.pt"),
-               str(REPO / "checkpoints" / "faust_r_full.pt")]
+FAUST_ROOT = dataset_path("FAUST_r")
+FAUST = FAUST_ROOT / "off" if FAUST_ROOT is not None else REPO / "no-FAUST_r"
+# by name, then the same files by path
+CHECKPOINTS = ["faust_r", "faust_r_euc", "synthetic", str(shipped.model_path("synthetic")),
+               str(shipped.model_path("shrec16_partial")), str(shipped.model_path("faust_r"))]
 EMB_ATOL = 2e-5
 MAP_AGREEMENT = 0.999
 
@@ -98,8 +101,8 @@ def test_embedding_and_map_agree_with_torch(spec, shapes):
 def test_frame_angle_and_canonical_points_agree_with_torch(shapes):
     from canon import frame as tframe
 
-    tm = canon.load_model(str(REPO / "checkpoints" / "synthetic_full.pt"))
-    npm = nf.load_model(str(REPO / "checkpoints" / "synthetic_full.pt"))
+    tm = canon.load_model(str(shipped.model_path("synthetic")))
+    npm = nf.load_model(str(shipped.model_path("synthetic")))
     X = shapes[0]
     for t in (0.0, 1.3, -2.5):
         p = tframe.turn(X, t, 1)

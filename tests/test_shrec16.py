@@ -18,7 +18,6 @@ from data_tools.shape import ground_truth_map, sample_ground_truth
 from data_tools.sources import shrec16
 from data_tools.sources.toy import icosphere, reflection_symmetry
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "SHREC16_partial"
 CLASSES = {"cat": 1.0, "dog": 1.3}
 
 
@@ -331,10 +330,10 @@ def test_null_given_symmetry_matches_the_mirror(fresh):
 
 # ----------------------------------------------------------------------------- real data
 
-def test_real_dataset_plan(tmp_path):
-    if not (REAL / "null").is_dir():
-        pytest.skip(f"dataset absent: {REAL}")
+def test_real_dataset_plan(tmp_path, shrec16_root):
     import argparse
+
+    REAL = shrec16_root
 
     out = tmp_path
     args = argparse.Namespace(root=REAL, out=out, test_file=None, val_per_kind=1,

@@ -7,7 +7,7 @@ norm: layer         # per-point LayerNorm (see canon/model.py)
 n_points: 3000        # random (symmetric-closed) subsample per shape per step
 normalize: center
 rotation: up          # "random rotations": the paper does not say which; about the up axis
-up_axis: 1
+up_axis: 2            # SHREC'16 (and TOSCA) shapes are z up: they stand on z = 0
 flip_axis: 0
 lam: 1.0
 gam: 0.1
