@@ -31,12 +31,15 @@ import torch
 from canon.softmap import softmap_apply, softmap_dense
 
 THREADS = 2
-SIZES = [1000, 3000, 6890, 13718]
+#: CANON_BENCH_SMALL=1: one size only (CI-sized; the direction is still asserted)
+SMALL = os.environ.get("CANON_BENCH_SMALL", "") not in ("", "0")
+SIZES = [3000] if SMALL else [1000, 3000, 6890, 13718]
 K, D = 50, 3
 ROUNDS = {1000: 5, 3000: 3, 6890: 2, 13718: 1}
 DENSE_BIG = os.environ.get("SOFTMAP_BENCH_DENSE_BIG", "") not in ("", "0")
 NO_MEMORY = os.environ.get("SOFTMAP_BENCH_NO_MEMORY", "") not in ("", "0")
 _MIN_TIME = {}
+_PEAK = {}
 
 _CHILD = r"""
 import json, sys
@@ -112,6 +115,13 @@ def test_softmap_fwd_bwd(benchmark, backend, n):
     benchmark.extra_info["cpu_s_min"] = min(cpu)
     _MIN_TIME[backend, n] = benchmark.stats.stats.min
     if backend == "numba" and ("dense", n) in _MIN_TIME:
-        benchmark.extra_info["speedup_vs_dense"] = _MIN_TIME["dense", n] / _MIN_TIME["numba", n]
+        speedup = _MIN_TIME["dense", n] / _MIN_TIME["numba", n]
+        benchmark.extra_info["speedup_vs_dense"] = speedup
+        if n >= 3000:       # measured 3.7-6.2x from n = 3000 up (docs/results.md, "Speed")
+            assert speedup > 1, f"the streaming soft map is slower than dense at n = {n}"
     if not NO_MEMORY:
         benchmark.extra_info["peak_rss_mb"] = _peak_rss_mb(backend, n)
+        if backend == "numba" and ("dense", n) in _PEAK:
+            assert benchmark.extra_info["peak_rss_mb"] < _PEAK["dense", n], \
+                "the streaming soft map used more memory than the dense one"
+        _PEAK[backend, n] = benchmark.extra_info["peak_rss_mb"]
