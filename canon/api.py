@@ -25,6 +25,7 @@ from data_tools.cache import atomic_write_bytes
 from .config import Config
 from .data import model_input
 from .model import PointNetSeg, max_pool
+from .nets.diffusionnet import DiffusionNet, TorchOperators, input_features
 from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError (missing, truncated, not canon's, other architecture) lives in the torch-free
 # canon.numpy_forward, so that both inference paths raise the same class.
@@ -69,6 +70,8 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
 
             model = MarinNet(**{k: v for k, v in arch.items() if k != "method"},
                              stage=ckpt["config_obj"].marin_stage)
+        elif isinstance(arch, dict) and arch.get("backbone") == "diffusionnet":
+            model = DiffusionNet(**{k: v for k, v in arch.items() if k != "backbone"})
         else:
             model = PointNetSeg(**arch)
     except (TypeError, ValueError) as e:
@@ -160,8 +163,26 @@ def _as_points(points, name: str) -> np.ndarray:
     return points.astype(np.float32)
 
 
+def is_diffusionnet(model) -> bool:
+    """Whether ``model`` (or the module a DDP wrapper holds) is the DiffusionNet backbone."""
+    return isinstance(getattr(model, "module", model), DiffusionNet)
+
+
+def _as_faces(faces, n: int):
+    if faces is None:
+        return None
+    faces = np.asarray(faces.detach().cpu().numpy() if isinstance(faces, torch.Tensor)
+                       else faces)
+    if faces.size == 0:
+        return None
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= n:
+        raise ValueError(f"faces must be (m, 3) vertex indices in [0, {n}), got shape "
+                         f"{faces.shape}")
+    return faces.astype(np.int64)
+
+
 @torch.no_grad()
-def embed(model, points, scale: float | None = None) -> np.ndarray:
+def embed(model, points, scale: float | None = None, faces=None) -> np.ndarray:
     """Φ = f_θ(points): (n, 3) numpy or torch -> (n, k) np.float32, at full resolution.
 
     Applies the model's input normalisation (``model.config.normalize``) exactly as in
@@ -170,19 +191,40 @@ def embed(model, points, scale: float | None = None) -> np.ndarray:
     full shape's (:func:`target_scale`; :func:`embed_pair` does this). Runs in ``eval()``
     mode without gradients, on the model's device; the model's train/eval mode is restored
     afterwards.
+
+    ``faces`` (m, 3): the DiffusionNet backbone computes the shape's operators from the
+    mesh (:func:`data_tools.operators.cached_operators`; without faces, as a point cloud);
+    the PointNet ignores them.
     """
     if getattr(model, "pairwise", False):
         raise TypeError("this model's maps need both shapes (the Marin baseline): use "
                         "canon.marin.match(points_x, points_y, model)")
-    p = model_points(model, _as_points(points, "points"), scale)
+    raw = _as_points(points, "points")
+    p = model_points(model, raw, scale)
     param = next(model.parameters())
     was_training = model.training
     model.eval()
     try:
-        phi = model(torch.from_numpy(p).to(param.device, param.dtype)[None])[0]
+        if is_diffusionnet(model):
+            phi = _embed_diffusionnet(model, raw, p, _as_faces(faces, len(raw)), param)
+        else:
+            phi = model(torch.from_numpy(p).to(param.device, param.dtype)[None])[0]
     finally:
         model.train(was_training)
     return phi.float().cpu().numpy()
+
+
+def _embed_diffusionnet(model, raw: np.ndarray, p: np.ndarray, faces, param) -> torch.Tensor:
+    """DiffusionNet's Φ (n, k) of one shape: operators of the raw points (intrinsic, so in
+    any frame and units), input features from them or, for ``inputs: xyz``, the normalised
+    points ``p``."""
+    from data_tools.operators import cached_operators
+
+    net = getattr(model, "module", model)
+    ops = cached_operators(raw, faces, net.k_eig)
+    feat = input_features(net.inputs, ops, p)
+    t_ops = TorchOperators.from_numpy(ops, net.k_eig).to(param.device)
+    return net(torch.from_numpy(feat).to(param.device, param.dtype), t_ops)
 
 
 def target_scale(model, points_y) -> float | None:
@@ -196,10 +238,13 @@ def target_scale(model, points_y) -> float | None:
     return rms_radius(_as_points(points_y, "points_y"))
 
 
-def embed_pair(model, points_x, points_y) -> tuple[np.ndarray, np.ndarray]:
+def embed_pair(model, points_x, points_y, faces_x=None, faces_y=None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """(Φ_X (n_x, k), Φ_Y (n_y, k)) for matching X -> Y: :func:`embed` of each, X with
-    :func:`target_scale` (Y's RMS radius where the model says ``scale_from: target``)."""
-    return (embed(model, points_x, target_scale(model, points_y)), embed(model, points_y))
+    :func:`target_scale` (Y's RMS radius where the model says ``scale_from: target``);
+    faces for the DiffusionNet backbone's operators."""
+    return (embed(model, points_x, target_scale(model, points_y), faces_x),
+            embed(model, points_y, None, faces_y))
 
 
 def shape_matcher(model, search: str = "nn", k: int = CSLS_K):
@@ -213,7 +258,8 @@ def shape_matcher(model, search: str = "nn", k: int = CSLS_K):
 
     def phi(shape, scale):
         if (shape.name, scale) not in phis:
-            phis[shape.name, scale] = embed(model, shape.points, scale)
+            phis[shape.name, scale] = embed(model, shape.points, scale,
+                                            getattr(shape, "faces", None))
         return phis[shape.name, scale]
 
     def map_fn(x, y) -> np.ndarray:
@@ -245,7 +291,7 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
     if refine not in ("none", "zoomout"):
         raise ValueError(f"refine must be 'none' or 'zoomout', got {refine!r}")
-    map_xy = search_map(*embed_pair(model, points_x, points_y), search)
+    map_xy = search_map(*embed_pair(model, points_x, points_y, faces_x, faces_y), search)
     if refine == "none":
         return map_xy
     from .refine import DEFAULT_SCHEDULE, spectral_basis, zoomout

@@ -67,6 +67,8 @@ PRECISIONS = ("auto", "float32", "bfloat16")
 ROTATIONS = ("none", "up", "so3")
 LR_SCHEDULES = ("constant", "cosine")
 METHODS = ("canon", "marin")
+BACKBONES = ("pointnet", "diffusionnet")
+DN_INPUTS = ("wks", "hks", "xyz")
 MARIN_STAGES = ("basis", "desc")
 MARIN_DESC_LOSSES = ("fro", "transfer")
 
@@ -88,8 +90,15 @@ class Config:
     marin_d: int = 40            # descriptor dimension (the paper: 40; k = 20)
     marin_desc_loss: str = "fro"  # MARIN_DESC_LOSSES: stage 2's loss, ||C_est - C_gt||_F^2
     #    ("fro", the paper's) or the coordinate transfer of the soft map with C_est ("transfer")
-    # -- model (see canon.model.PointNetSeg)
+    # -- model: BACKBONES, the paper's PointNet (canon.model.PointNetSeg) or DiffusionNet
+    #    (canon.nets.diffusionnet: intrinsic, on each shape's operators, data_tools.operators)
+    backbone: str = "pointnet"
     k: int = 50                  # embedding dimension
+    dn_width: int = 128          # diffusionnet: channels C of every block
+    dn_blocks: int = 4           # diffusionnet: residual blocks
+    dn_inputs: str = "wks"       # diffusionnet: DN_INPUTS (wks / hks: intrinsic; xyz: coordinates)
+    dn_k_eig: int = 128          # diffusionnet: eigenpairs of the spectral diffusion
+    dn_dropout: float = 0.0      # diffusionnet: dropout inside each block's MLP
     width: float = 1.0           # multiplier on every hidden width of the PointNet
     norm: str = "layer"          # per-point normalisation after each hidden layer: NORMS
     # -- data
@@ -168,6 +177,15 @@ class Config:
             (self.marin_d >= 1, "marin_d >= 1"),
             (self.marin_desc_loss in MARIN_DESC_LOSSES,
              f"marin_desc_loss must be one of {MARIN_DESC_LOSSES}, got {self.marin_desc_loss!r}"),
+            (self.backbone in BACKBONES,
+             f"backbone must be one of {BACKBONES}, got {self.backbone!r}"),
+            (self.dn_inputs in DN_INPUTS,
+             f"dn_inputs must be one of {DN_INPUTS}, got {self.dn_inputs!r}"),
+            (self.dn_width >= 1 and self.dn_blocks >= 1 and self.dn_k_eig >= 2,
+             "dn_width >= 1, dn_blocks >= 1, dn_k_eig >= 2"),
+            (0 <= self.dn_dropout < 1, "0 <= dn_dropout < 1"),
+            (self.backbone == "pointnet" or self.method == "canon",
+             "the diffusionnet backbone trains method canon"),
             (self.method != "marin" or not self.uses_symmetry,
              "method marin has no symmetry terms: set lam = gam = 0"),
         ]

@@ -24,7 +24,10 @@ import numpy as np
 import torch
 
 from data_tools.cache import PreparedDataset
+from data_tools.operators import OperatorCache
 from data_tools.shape import Shape, ground_truth_map
+
+from .nets.diffusionnet import TorchOperators, input_features
 
 # the input normalisation is torch-free (canon.match uses it without torch); re-exported
 from .geometry import VOXEL_CELLS, normalization, normalize_points, voxel_thinning  # noqa: F401
@@ -141,6 +144,40 @@ def restrict_sym(idx: np.ndarray, sym: np.ndarray | None) -> np.ndarray:
     return np.where(s >= 0, pos[np.maximum(s, 0)], -1).astype(np.int64)
 
 
+class OperatorStore:
+    """The diffusionnet backbone's per-shape operators and intrinsic input features for the
+    shapes of a prepared dataset, computed once (stored in the dataset's
+    ``operators/k{K}/`` cache, :class:`data_tools.operators.OperatorCache`, so a rerun or a
+    killed fill reuses them shape by shape) and kept in memory as torch tensors."""
+
+    def __init__(self, dataset: PreparedDataset, cfg):
+        self.ds, self.cfg = dataset, cfg
+        self.cache = OperatorCache(dataset.root, cfg.dn_k_eig)
+        self._ops: dict[str, TorchOperators] = {}
+        self._feat: dict[str, torch.Tensor] = {}
+
+    def fill(self, names, progress: bool = True) -> None:
+        """Compute or load the operators of ``names`` (a progress bar on stderr)."""
+        from tqdm import tqdm
+
+        todo = [n for n in names if n not in self._ops]
+        for name in tqdm(todo, desc="operators", unit="shape", disable=not progress or not todo):
+            self.get(self.ds.shape(name))
+
+    def get(self, s: Shape) -> tuple[TorchOperators, torch.Tensor | None]:
+        """(operators, intrinsic input features (n, c) or None for ``dn_inputs: xyz``)."""
+        if s.name not in self._ops:
+            ops = self.cache.get(s.name, s.points, s.faces)
+            self._ops[s.name] = TorchOperators.from_numpy(ops, self.cfg.dn_k_eig)
+            if self.cfg.dn_inputs != "xyz":
+                self._feat[s.name] = torch.from_numpy(input_features(self.cfg.dn_inputs, ops))
+        return self._ops[s.name], self._feat.get(s.name)
+
+
+#: batch entries of the diffusionnet backbone that are per-shape lists (vertex counts differ)
+LIST_KEYS = ("feat_x", "feat_xf", "feat_y", "feat_yf", "ops_x", "ops_y")
+
+
 class PairSampler:
     """Draws batches of training pairs (X, Y) from one split of a prepared dataset.
 
@@ -189,6 +226,8 @@ class PairSampler:
             raise ValueError(f"{dataset.root}: scale_from 'target' needs pairing 'target' "
                              f"(partial -> full shape), the dataset's is {pairing!r}")
         self._radii: dict[str, float] = {}
+        self.operators = (OperatorStore(dataset, cfg)
+                          if getattr(cfg, "backbone", "pointnet") == "diffusionnet" else None)
 
     def _weights(self, s: Shape) -> np.ndarray | None:
         """Sampling weights of a shape's points: None (uniform) or its vertex areas."""
@@ -264,7 +303,28 @@ class PairSampler:
                 out[f"sym_{key}"] = restrict_sym(idx, s.sym)
                 out[f"lin_target_{key}"] = qf[np.maximum(sym_full, 0)]
                 out[f"lin_mask_{key}"] = sym_full >= 0
+                if self.operators is not None:
+                    out[f"feat_{key}f"] = torch.from_numpy(qf)
+        if self.operators is not None:
+            self._diffusionnet_inputs(out, (("x", x, qx, idx_x), ("y", y, qy, idx_y)))
         return out
+
+    def _diffusionnet_inputs(self, out: dict, shapes) -> None:
+        """Add the diffusionnet backbone's full-resolution entries to a pair's ``out``:
+        ``idx_s`` (n,) the subsample's vertex indices, ``ops_s`` the shape's
+        :class:`TorchOperators`, ``feat_s`` (and ``feat_sf``) the network input of S (and
+        of its mirror S_f): the intrinsic features (the same for both: only the operators
+        differ, by the conjugate gradient) or the full-resolution network coordinates."""
+        for key, s, q, idx in shapes:
+            ops, feat = self.operators.get(s)
+            out[f"idx_{key}"] = idx.astype(np.int64)
+            out[f"ops_{key}"] = ops
+            if feat is not None:
+                out[f"feat_{key}"] = feat
+                if f"feat_{key}f" in out:
+                    out[f"feat_{key}f"] = feat
+            else:
+                out[f"feat_{key}"] = torch.from_numpy(q)
 
     def batch(self, step: int) -> dict:
         """This rank's batch of step ``step``: a dict of torch tensors, b = per-rank pairs.
@@ -273,11 +333,15 @@ class PairSampler:
         P_Y[map_xy_gt[i]], ``euc_mask`` (b, n) bool; with symmetry losses, for s in x, y:
         ``p_sf`` (b, n, 3) X_f's input, ``sym_s`` (b, n) int64 symmetry within the
         subsample (−1 = none), ``lin_target_s`` (b, n, 3) = P_Xf[sym_x[i]],
-        ``lin_mask_s`` (b, n) bool. Also ``names``: the list of (x, y).
+        ``lin_mask_s`` (b, n) bool. Also ``names``: the list of (x, y). The diffusionnet
+        backbone adds ``idx_s`` (b, n) int64 and the per-shape lists :data:`LIST_KEYS`
+        (:meth:`_diffusionnet_inputs`).
         """
         rng = np.random.default_rng([self.cfg.seed, self.rank, int(step)])
         names = self.draw_pairs(rng)
         items = [self.pair(self.ds.shape(a), self.ds.shape(b), rng) for a, b in names]
-        out = {k: torch.from_numpy(np.stack([it[k] for it in items])) for k in items[0]}
+        out = {k: ([it[k] for it in items] if k in LIST_KEYS
+                   else torch.from_numpy(np.stack([it[k] for it in items])))
+               for k in items[0]}
         out["names"] = names
         return out

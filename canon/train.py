@@ -62,11 +62,12 @@ from data_tools.shape import sample_ground_truth
 from .api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_checkpoint,
                   shape_matcher)
 from .config import Config, ConfigError, apply_overrides, load_config
-from .data import PairSampler
+from .data import LIST_KEYS, PairSampler
 from .losses import pair_losses
 from .marin import MarinNet, forward_losses as marin_losses
 from .metrics import geodesic_errors
 from .model import PointNetSeg, widen
+from .nets.diffusionnet import DiffusionNet
 
 LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr")
 log = logging.getLogger("canon.train")
@@ -90,12 +91,33 @@ def forward_losses(model, batch: dict, cfg: Config, device,
     b = batch["p_x"].shape[0]
     device = torch.device(device)
     with torch.autocast(device.type, dtype=torch.bfloat16, enabled=dtype == torch.bfloat16):
-        phi = model(torch.cat([batch[k] for k in keys]).to(device, non_blocking=True))
-    phi = phi.float()
-    parts = dict(zip(keys, phi.split(b)))
-    t = {k: v.to(device, non_blocking=True) for k, v in batch.items() if k != "names"}
+        if cfg.backbone == "diffusionnet":
+            parts = diffusionnet_embeddings(model, batch, keys, device)
+        else:
+            phi = model(torch.cat([batch[k] for k in keys]).to(device, non_blocking=True))
+            parts = dict(zip(keys, phi.split(b)))
+    parts = {k: v.float() for k, v in parts.items()}
+    t = {k: v.to(device, non_blocking=True) for k, v in batch.items()
+         if k != "names" and k not in LIST_KEYS}
     return pair_losses(parts["p_x"], parts.get("p_xf"), parts["p_y"], parts.get("p_yf"),
                        t, cfg.lam, cfg.gam, cfg.ridge)
+
+
+def diffusionnet_embeddings(model, batch: dict, keys, device) -> dict:
+    """Φ of each shape of a diffusionnet batch, run at full resolution on the shape's
+    operators (its mirror's for the ``*f`` keys: the conjugate gradient) and read at the
+    subsample: {key: (b, n, k)} for each key of ``keys`` (``"p_x"``, ``"p_xf"``, ...)."""
+    out = {}
+    for key in keys:
+        s = key[2]                                  # "x" or "y"
+        rows = []
+        for i, feat in enumerate(batch[f"feat_{key[2:]}"]):
+            ops = batch[f"ops_{s}"][i]
+            ops = (ops.mirrored() if key.endswith("f") else ops).to(device)
+            phi = model(feat.to(device, non_blocking=True), ops)
+            rows.append(phi[batch[f"idx_{s}"][i].to(device)])
+        out[key] = torch.stack(rows)
+    return out
 
 
 # ----------------------------------------------------------------------------- validation
@@ -144,10 +166,14 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
 # ----------------------------------------------------------------------------- run folder
 
 def build_network(cfg: Config):
-    """The network a config trains: :class:`PointNetSeg`, or for ``method: marin`` the
-    baseline's basis and descriptor networks (:class:`canon.marin.MarinNet`)."""
+    """The network a config trains: :class:`PointNetSeg`, :class:`DiffusionNet` for
+    ``backbone: diffusionnet``, or for ``method: marin`` the baseline's basis and
+    descriptor networks (:class:`canon.marin.MarinNet`)."""
     if cfg.method == "marin":
         return MarinNet.from_config(cfg)
+    if cfg.backbone == "diffusionnet":
+        return DiffusionNet(k=cfg.k, width=cfg.dn_width, blocks=cfg.dn_blocks,
+                            inputs=cfg.dn_inputs, k_eig=cfg.dn_k_eig, dropout=cfg.dn_dropout)
     return PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm)
 
 
@@ -615,6 +641,9 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         keep_freed_memory()
     dtype = resolve_precision(cfg.precision, device)
 
+    if ddp and cfg.backbone == "diffusionnet":
+        raise ConfigError("the diffusionnet backbone trains on one process (one device); "
+                          "DDP is for the PointNet")
     vpairs = val_pairs(ds, cfg.val_pairs)
     state = _RunState(cfg, device, ckpt, init, out, resume, rank,
                       best_of="val" if vpairs else "train_loss")
@@ -623,6 +652,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
         state.model, device_ids=[device.index] if device.type == "cuda" else None)
         if ddp else state.model)
     sampler = PairSampler(ds, cfg, rank=rank, world=world)
+    if sampler.operators is not None:       # every training shape's operators, up front
+        sampler.operators.fill(sampler.names, progress and rank == 0)
     warned: set = set()
     if rank == 0:
         log.info("config %s: %s", cfg.name, cfg.to_dict())

@@ -1,0 +1,1 @@
+"""The networks: the DiffusionNet backbone (:mod:`canon.nets.diffusionnet`)."""
