@@ -543,14 +543,18 @@ def remesh_floor(D: np.ndarray, view_y: View, dst: np.ndarray, area: float,
 
 def _embedder(embed_fn: Callable, perturb: Perturbation | None = None
               ) -> Callable[[Shape], np.ndarray]:
-    """Wrap ``embed_fn`` so each shape is embedded once (after ``perturb``) and checked."""
+    """Wrap ``embed_fn`` so each shape is embedded once (after ``perturb``) and checked.
+    An ``embed_fn`` with the attribute ``takes_faces`` is called as ``embed_fn(points,
+    faces)`` (the shape's faces, None for a cloud view)."""
     cache: dict[str, np.ndarray] = {}
     dims: dict[str, int] = {}
 
     def embedding(shape: Shape) -> np.ndarray:
         if shape.name not in cache:
             points = shape.points if perturb is None else perturb.apply(shape.name, shape.points)
-            phi = np.asarray(embed_fn(points))
+            phi = np.asarray(embed_fn(points, shape.faces) if getattr(embed_fn, "takes_faces",
+                                                                      False)
+                             else embed_fn(points))
             if phi.ndim != 2 or phi.shape[0] != shape.n:
                 raise ValueError(f"embedding of {shape.name} has shape {phi.shape}, expected "
                                  f"({shape.n}, k): one row per point")
@@ -1074,7 +1078,11 @@ def matcher_args(model, search: str = "nn", k: int = CSLS_K) -> dict:
         return {"map_fn": shape_matcher(model, search, k), "map_method": (
             "nearest neighbours in the learned embedding, full resolution: "
             + describe_search(search, k) + ", X divided by Y's RMS radius (scale_from: target)")}
-    out = {"embed_fn": lambda pts: embed(model, pts)}
+    def embed_fn(points, faces=None):
+        return embed(model, points, faces=faces)
+
+    embed_fn.takes_faces = True        # the DiffusionNet backbone's operators need them
+    out = {"embed_fn": embed_fn}
     if search != "nn":
         out.update(search=search, csls_k=k)
     return out
@@ -1123,7 +1131,7 @@ def main(argv=None) -> int:
             from .api import CheckpointError, load_model
 
             errors += (CheckpointError,)
-            model = load_model(args.checkpoint, device=args.device)
+            model = load_model(str(args.checkpoint), device=args.device)
             for warning in check_frame(model, ds, args.allow_frame_mismatch):
                 print(f"python -m canon.evaluate: warning: {warning}", file=sys.stderr)
             if args.up == "auto" and getattr(model, "config", None) is not None:

@@ -506,7 +506,20 @@ class NumpyModel:
     def __init__(self, ckpt: dict, path="<checkpoint>"):
         self.path = path
         self.config = ckpt["config_obj"]
-        self.net = NumpyPointNet(ckpt["arch"], ckpt["model"], path)
+        arch = ckpt["arch"]
+        self.backbone = arch.get("backbone", "pointnet") if isinstance(arch, dict) else "pointnet"
+        if self.backbone == "diffusionnet":
+            # here, not at the top: the DiffusionNet path needs scipy (its operators), the
+            # PointNet path of `canon match` stays NumPy-only
+            from .nets.numpy_diffusionnet import NumpyDiffusionNet
+
+            ws = _WeightSet(ckpt["model"], path, "model")
+            try:
+                self.net = NumpyDiffusionNet(arch, ws, path)
+            except (TypeError, KeyError, ValueError) as e:
+                raise CheckpointError(f"{path}: unknown architecture {arch!r} ({e})") from None
+        else:
+            self.net = NumpyPointNet(arch, ckpt["model"], path)
         self.k = self.net.k
         self.frame = None
         if ckpt.get("frame") is not None:
@@ -520,16 +533,29 @@ class NumpyModel:
         return normalize_points(points, self.config.normalize,
                                 getattr(self.config, "unit_radius", 1.0), scale)
 
-    def embed(self, points, chunk: int = EMBED_CHUNK, scale: float | None = None) -> np.ndarray:
+    @property
+    def is_diffusionnet(self) -> bool:
+        return self.backbone == "diffusionnet"
+
+    def embed(self, points, chunk: int = EMBED_CHUNK, scale: float | None = None,
+              faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) (any float dtype; cast to float32 first, as
         :func:`canon.api.embed` does), computed ``chunk`` points at a time; ``scale`` as in
-        :func:`canon.api.embed`."""
+        :func:`canon.api.embed`. The DiffusionNet backbone runs on the shape's operators
+        (from ``faces`` (m, 3), or as a point cloud without them), all n points at once."""
         p = np.asarray(points)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
             raise ValueError(f"points must be (n, 3) with n >= 1, got shape {p.shape}")
         if not np.isfinite(p).all():
             raise ValueError("points contains non-finite coordinates")
-        return self.net.forward(self.model_points(p.astype(np.float32), scale), chunk)
+        p = p.astype(np.float32)
+        if self.is_diffusionnet:
+            from data_tools.operators import cached_operators, input_features  # scipy
+
+            ops = cached_operators(p, faces, self.net.k_eig)
+            return self.net.forward(input_features(self.net.inputs, ops,
+                                                   self.model_points(p, scale)), ops)
+        return self.net.forward(self.model_points(p, scale), chunk)
 
 
 def resolve_model(name_or_path):

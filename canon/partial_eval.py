@@ -529,7 +529,7 @@ def main(argv=None, command: str | None = None) -> int:
             from .evaluate import matcher_args
 
             errors += (CheckpointError,)
-            model = load_model(args.checkpoint, device=args.device)
+            model = load_model(str(args.checkpoint), device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
             report = evaluate_partial(ds, args.split,

@@ -43,7 +43,8 @@ from .spectral import CLOUD_NEIGHBORS, _eigenpairs, hks as _hks, wks as _wks
 
 __all__ = ["ShapeOperators", "shape_operators", "outward_normals", "cloud_normals",
            "tangent_frames", "gradient_matrices", "operator_key", "OperatorCache",
-           "wks_descriptor", "hks_descriptor", "cached_operators", "OPERATOR_VERSION",
+           "wks_descriptor", "hks_descriptor", "input_features", "INPUTS", "N_DESCRIPTORS",
+           "cached_operators", "OPERATOR_VERSION",
            "DEFAULT_K"]
 
 #: bumped whenever the numbers an operator file holds would change
@@ -245,7 +246,10 @@ def _mesh_laplacian(V: np.ndarray, F: np.ndarray):
     Laplacian of ``robust_laplacian.mesh_laplacian``."""
     import igl
 
-    if igl.is_edge_manifold(F):
+    manifold = igl.is_edge_manifold(F)
+    if isinstance(manifold, tuple):      # libigl >= 2.6 also returns the offending edges
+        manifold = manifold[0]
+    if bool(manifold):
         L = -igl.cotmatrix(V, F)
         M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
         if np.isfinite(L.data).all() and (M.diagonal() > 0).all():
@@ -320,6 +324,27 @@ def _standardise(D: np.ndarray, mass: np.ndarray) -> np.ndarray:
     mu = w @ D
     sd = np.sqrt(w @ (D - mu) ** 2)
     return ((D - mu) / np.maximum(sd, 1e-12)).astype(np.float32)
+
+
+#: the DiffusionNet backbone's inputs (canon.nets.diffusionnet) and their sizes
+INPUTS = ("wks", "hks", "xyz")
+N_DESCRIPTORS = {"wks": 128, "hks": 16, "xyz": 3}
+
+
+def input_features(inputs: str, ops: ShapeOperators, points: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """The DiffusionNet input of one shape: (n, N_DESCRIPTORS[inputs]) float32. ``"wks"`` /
+    ``"hks"`` from the operators (:func:`wks_descriptor`, :func:`hks_descriptor`); ``"xyz"``
+    is ``points`` (n, 3), already normalised as the model's config says."""
+    if inputs == "wks":
+        return wks_descriptor(ops, N_DESCRIPTORS["wks"])
+    if inputs == "hks":
+        return hks_descriptor(ops, N_DESCRIPTORS["hks"])
+    if inputs == "xyz":
+        if points is None:
+            raise ValueError("inputs 'xyz' need the points")
+        return np.ascontiguousarray(points, np.float32)
+    raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
 
 
 # ----------------------------------------------------------------------------- cache

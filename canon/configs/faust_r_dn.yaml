@@ -19,9 +19,9 @@ batch_size: 1         # one pair a step (4 shapes at full resolution: X, X_f, Y,
 lr: 1.0e-3
 lr_schedule: cosine
 lr_min: 1.0e-5
-lr_decay_steps: 3000
+lr_decay_steps: 2000
 precision: float32
-steps: 3000
+steps: 2000
 seed: 0
 log_every: 10
 val_every: 250

@@ -29,14 +29,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from data_tools.operators import ShapeOperators, hks_descriptor, wks_descriptor
+# the inputs are torch-free (the NumPy forward, canon.numpy_forward, computes them too)
+from data_tools.operators import INPUTS, N_DESCRIPTORS, ShapeOperators, input_features  # noqa: F401
 
 # torch calls its CSR tensors "beta"; matrix-times-dense with autograd, all this uses, works
 warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta state")
 
-INPUTS = ("wks", "hks", "xyz")
-#: descriptor sizes of the intrinsic inputs (WKS energies, HKS times)
-N_DESCRIPTORS = {"wks": 128, "hks": 16, "xyz": 3}
 
 
 @dataclass
@@ -78,21 +76,6 @@ class TorchOperators:
     def to(self, device) -> "TorchOperators":
         return TorchOperators(*(t.to(device) for t in (self.mass, self.evals, self.evecs,
                                                         self.grad_x, self.grad_y)))
-
-
-def input_features(inputs: str, ops: ShapeOperators, points: np.ndarray | None = None
-                   ) -> np.ndarray:
-    """The network's input for one shape: (n, N_DESCRIPTORS[inputs]) float32. ``"wks"`` /
-    ``"hks"`` from the operators; ``"xyz"`` is ``points`` (n, 3), already normalised."""
-    if inputs == "wks":
-        return wks_descriptor(ops, N_DESCRIPTORS["wks"])
-    if inputs == "hks":
-        return hks_descriptor(ops, N_DESCRIPTORS["hks"])
-    if inputs == "xyz":
-        if points is None:
-            raise ValueError("inputs 'xyz' need the points")
-        return np.ascontiguousarray(points, np.float32)
-    raise ValueError(f"inputs must be one of {INPUTS}, got {inputs!r}")
 
 
 def spectral_diffusion(u: torch.Tensor, ops: TorchOperators, t: torch.Tensor) -> torch.Tensor:
