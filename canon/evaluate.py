@@ -1128,10 +1128,11 @@ def main(argv=None) -> int:
             meta = {"maps_file": str(args.maps.resolve()),
                     "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, load_model
+            from .api import CheckpointError, load_model, resolve_model
 
             errors += (CheckpointError,)
-            model = load_model(str(args.checkpoint), device=args.device)
+            args.checkpoint = Path(resolve_model(str(args.checkpoint)))  # a name: its file
+            model = load_model(args.checkpoint, device=args.device)
             for warning in check_frame(model, ds, args.allow_frame_mismatch):
                 print(f"python -m canon.evaluate: warning: {warning}", file=sys.stderr)
             if args.up == "auto" and getattr(model, "config", None) is not None:

@@ -525,11 +525,12 @@ def main(argv=None, command: str | None = None) -> int:
                                       map_method=f"maps saved in {args.maps}")
             meta = {"maps_file": str(args.maps.resolve()), "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, load_model
+            from .api import CheckpointError, load_model, resolve_model
             from .evaluate import matcher_args
 
             errors += (CheckpointError,)
-            model = load_model(str(args.checkpoint), device=args.device)
+            args.checkpoint = Path(resolve_model(str(args.checkpoint)))  # a name: its file
+            model = load_model(args.checkpoint, device=args.device)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
             report = evaluate_partial(ds, args.split,
