@@ -30,7 +30,7 @@ import scipy.sparse as sp
 import torch
 
 from canon.nets.diffusionnet import (DiffusionNet, TorchOperators, input_features,
-                                     spectral_diffusion)
+                                     sparse_matmul, spectral_diffusion)
 from data_tools.operators import (OperatorCache, OperatorError, cached_operators,
                                   cloud_normals, hks_descriptor, operator_key, shape_operators,
                                   tangent_frames, wks_descriptor)
@@ -149,6 +149,24 @@ def posed():
 
 
 # ----------------------------------------------------------------------------- 1. diffusion
+
+def test_sparse_matmul_and_its_backward_match_the_dense_product(mesh_ops):
+    """Guards sparse_matmul (the gradient operators' product with a backward through the
+    stored transpose): its value and its gradient in x must be those of the dense matrix,
+    for the shape's real gradient operator and for its mirrored (negated) copy."""
+    _, _, ops = mesh_ops
+    T = TorchOperators.from_numpy(ops, 16)
+    G = ops.grad_y.toarray().astype(np.float64)
+    rng = np.random.default_rng(3)
+    x0, w = rng.standard_normal((G.shape[1], 5)), rng.standard_normal((G.shape[0], 5))
+    M = T.mirrored()
+    for A, At, sign in ((T.grad_y, T.grad_yt, 1.0), (M.grad_y, M.grad_yt, -1.0)):
+        x = torch.tensor(x0, dtype=torch.float32, requires_grad=True)
+        y = sparse_matmul(A, At, x)
+        (y * torch.tensor(w, dtype=torch.float32)).sum().backward()
+        np.testing.assert_allclose(y.detach().numpy(), sign * G @ x0, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(x.grad.numpy(), sign * G.T @ w, rtol=1e-4, atol=1e-4)
+
 
 def test_spectral_diffusion_matches_the_dense_heat_flow(mesh_ops):
     """Guards the operators' mass / eigenbasis and spectral_diffusion's formula: for a

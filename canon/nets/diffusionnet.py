@@ -37,17 +37,42 @@ warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta 
 
 
 
+class _SparseMatmul(torch.autograd.Function):
+    """y = A x for a constant sparse CSR A (n, m) and a dense x (m, C) -> (n, C).
+
+    The backward multiplies by ``At``, A's transpose stored once per shape: torch's own
+    backward of a CSR product transposes A on every call (a sort of its entries), which
+    costs more than the rest of a DiffusionNet training step together."""
+
+    @staticmethod
+    def forward(ctx, A, At, x):
+        ctx.At = At
+        return torch.sparse.mm(A, x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        return None, None, torch.sparse.mm(ctx.At, grad)
+
+
+def sparse_matmul(A: torch.Tensor, At: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """A x (A sparse CSR (n, m), At its transpose (m, n), x dense (m, C)), differentiable in x."""
+    return _SparseMatmul.apply(A, At, x)
+
+
 @dataclass
 class TorchOperators:
     """One shape's operators as torch tensors: mass (n,), evals (k,), evecs (n, k),
     grad_x / grad_y (n, n) sparse CSR float32 (the real and imaginary parts of the tangent
-    gradient; the mirror image has grad_y negated)."""
+    gradient; the mirror image has grad_y negated) and their transposes grad_xt / grad_yt
+    (for the backward pass)."""
 
     mass: torch.Tensor
     evals: torch.Tensor
     evecs: torch.Tensor
     grad_x: torch.Tensor
     grad_y: torch.Tensor
+    grad_xt: torch.Tensor
+    grad_yt: torch.Tensor
 
     @classmethod
     def from_numpy(cls, ops: ShapeOperators, k: int | None = None) -> "TorchOperators":
@@ -67,15 +92,17 @@ class TorchOperators:
         return cls(torch.from_numpy(np.ascontiguousarray(ops.mass, np.float32)),
                    torch.from_numpy(np.ascontiguousarray(ops.evals[:k], np.float32)),
                    torch.from_numpy(np.ascontiguousarray(ops.evecs[:, :k], np.float32)),
-                   csr(ops.grad_x), csr(ops.grad_y))
+                   csr(ops.grad_x), csr(ops.grad_y), csr(ops.grad_x.T), csr(ops.grad_y.T))
 
     def mirrored(self) -> "TorchOperators":
         """The mirror image's operators (conjugate gradient)."""
-        return TorchOperators(self.mass, self.evals, self.evecs, self.grad_x, -self.grad_y)
+        return TorchOperators(self.mass, self.evals, self.evecs, self.grad_x, -self.grad_y,
+                              self.grad_xt, -self.grad_yt)
 
     def to(self, device) -> "TorchOperators":
-        return TorchOperators(*(t.to(device) for t in (self.mass, self.evals, self.evecs,
-                                                        self.grad_x, self.grad_y)))
+        return TorchOperators(*(t.to(device) for t in (
+            self.mass, self.evals, self.evecs, self.grad_x, self.grad_y, self.grad_xt,
+            self.grad_yt)))
 
 
 def spectral_diffusion(u: torch.Tensor, ops: TorchOperators, t: torch.Tensor) -> torch.Tensor:
@@ -102,8 +129,8 @@ class DiffusionBlock(nn.Module):
 
     def gradient_features(self, h: torch.Tensor, ops: TorchOperators) -> torch.Tensor:
         """g = tanh(Re(conj(w) ⊙ A w)), w = G h: (n, C) -> (n, C)."""
-        wx = torch.sparse.mm(ops.grad_x, h)
-        wy = torch.sparse.mm(ops.grad_y, h)
+        wx = sparse_matmul(ops.grad_x, ops.grad_xt, h)
+        wy = sparse_matmul(ops.grad_y, ops.grad_yt, h)
         bx = self.a_re(wx) - self.a_im(wy)
         by = self.a_re(wy) + self.a_im(wx)
         return torch.tanh(wx * bx + wy * by)
