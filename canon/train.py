@@ -24,6 +24,13 @@ is > 0 (to choose a checkpoint on data the run does not validate on), ``log.csv`
 imports, TensorBoard events. Checkpoints are written atomically and load with
 ``torch.load(weights_only=True)`` (:func:`canon.api.load_model`).
 
+Killed runs (SIGKILL, out of memory): ``--resume`` continues from the last ``last.pt``, so
+at most the ``ckpt_every`` steps after it are lost and redone; ``log.csv`` drops its rows
+after that step and TensorBoard its events; a run killed while writing a checkpoint keeps
+the previous file whole (its temporary file is deleted on the next start); one killed
+before its first ``last.pt`` starts over at step 0. The result is the uninterrupted run's,
+checkpoint tensors and log bit for bit on the same device and thread count.
+
 Weight averaging (``ema_decay`` > 0, e.g. ``--set ema_decay=0.999``): an exponential moving
 average of the weights is updated after every step; it is what is validated, what
 ``best.pt`` / ``last.pt`` hold as ``"model"`` (so evaluation needs nothing else) and what the
@@ -44,6 +51,7 @@ import argparse
 import copy
 import csv
 import dataclasses
+import io
 import logging
 import math
 import os
@@ -56,7 +64,7 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from data_tools.cache import PreparedDataset
+from data_tools.cache import PreparedDataset, atomic_write_bytes, remove_stale_temporaries
 from data_tools.shape import sample_ground_truth
 
 from .api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_checkpoint,
@@ -245,15 +253,19 @@ def _set_rng_state(state: dict) -> None:
 
 
 def _truncate_log(path: Path, step: int) -> None:
-    """Keep the rows of ``log.csv`` up to ``step`` (those after the checkpoint are redone)."""
+    """Keep the rows of ``log.csv`` up to ``step`` (those after the checkpoint are redone;
+    ``step`` 0, a run starting anew, keeps none)."""
     if not path.is_file():
         return
     with open(path, newline="") as f:
-        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+        # a row cut short by a kill while it was written has empty (None) fields
+        rows = [r for r in csv.DictReader(f)
+                if None not in r.values() and int(r["step"]) <= step]
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode(), sync=False)   # whole, even if killed
 
 
 def _setup_logging(out: Path, rank: int) -> None:
@@ -483,6 +495,9 @@ class _RunState:
                          self.origin["step"])
             if resume:
                 log.info("--resume: no %s yet, starting a new run", out / "last.pt")
+            if rank == 0:
+                # rows a run killed before its first last.pt left: this run redoes them
+                _truncate_log(out / "log.csv", 0)
         if cfg.ema_decay > 0 and self.ema is None:
             self.ema = copy.deepcopy(self.model)  # starts at the initial (or --init) weights
 
@@ -630,6 +645,8 @@ def train(config: str | None, data, out, resume: bool = False, steps: int | None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _setup_logging(out, rank)
+    if rank == 0:   # a checkpoint's temporary file left by a run killed while writing it
+        remove_stale_temporaries(out, subfolders=())
     args = argparse.Namespace(config=config, resume=resume, steps=steps, seed=seed,
                               overrides=list(overrides or ()))
     cfg, ckpt = _resolve_config(args, out)

@@ -39,14 +39,35 @@ hashes (:func:`migrate_geodesic_record`) before it touches any shape file.
 
 All writes are atomic: to a temporary file in the same folder, then ``os.replace``.
 :class:`PreparedDataset` is the only reader.
+
+Next to the format, this module holds what every per-shape cache uses:
+
+- cache entries (:func:`write_entry`, :func:`read_entry`, :func:`load_or_build`): one
+  ``.npz`` of named arrays plus their input ``key`` and content ``hash``, written atomically
+  and checked on read; ``shapes/NAME.npz`` is one. A rerun reuses an entry whose own key and
+  hash check out, with or without a manifest, and rebuilds a corrupt one (truncated,
+  bit-flipped) after a one-line warning naming it;
+- the folder lock (:func:`writer_lock`, :func:`register_reader`): one writer at a time,
+  none while another process reads (``DIR/.lock``, ``DIR/.readers/``); refusals raise
+  :class:`FolderBusy` naming the folder and the other process.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import itertools
 import json
+import logging
 import os
+import re
+import secrets
+import socket
+import sys
+import time
+import weakref
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -56,10 +77,28 @@ from .shape import Shape
 FORMAT_VERSION = 1
 _ARRAYS = ("points", "faces", "corr", "ref_map", "sym", "area")
 _NO_SYM = -2
+#: names a cache entry keeps for itself (:func:`write_entry`)
+_ENTRY_META = ("key", "hash")
+log = logging.getLogger("data_tools")
 
 
 class CacheError(RuntimeError):
     """A prepared dataset is missing, of another version, or corrupt; says how to rebuild."""
+
+
+class CacheEntryError(CacheError):
+    """A cache file that cannot be used as it is. ``reason``: ``"missing"``, ``"stale"``
+    (stored for other inputs: its key differs) or ``"corrupt"`` (unreadable, truncated, not
+    an entry, or its content hash does not match)."""
+
+    def __init__(self, path, reason: str, detail: str):
+        super().__init__(f"{path}: {detail}")
+        self.path, self.reason, self.detail = Path(path), reason, detail
+
+
+class FolderBusy(CacheError):
+    """Another process writes the folder, or (for a writer) reads it; names the folder and
+    the process."""
 
 
 # ----------------------------------------------------------------------------- hashing
@@ -137,15 +176,19 @@ def input_key(*parts) -> str:
 
 # ----------------------------------------------------------------------------- atomic writes
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+def atomic_write_bytes(path: Path, data: bytes, sync: bool = True) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename: a reader, or a
+    process killed at any point, sees the old file or the new one, never a part. ``sync``:
+    fsync before the rename (survives a power loss too; not needed against a killed process).
+    """
     path = Path(path)
     tmp = temporary_sibling(path, suffix=".tmp")
     try:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -174,7 +217,34 @@ def _shape_arrays(shape: Shape) -> dict:
 
 def write_shape(path: Path, shape: Shape, key: str) -> str:
     """Store ``shape`` at ``path`` (an ``.npz``) atomically; returns its content hash."""
-    arrays = _shape_arrays(shape)
+    return write_entry(path, _shape_arrays(shape), key)
+
+
+def stored_key(path: Path) -> str | None:
+    """The input key stored in a shape file, or ``None`` if absent or unreadable (truncated)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return str(z["key"])
+    except Exception:
+        return None
+
+
+# ----------------------------------------------------------------------------- cache entries
+# One file per shape and per kind of precomputed data (shapes/NAME.npz; later operators,
+# descriptors): named arrays plus the key of their inputs and the hash of their content.
+
+def write_entry(path: Path, arrays: dict, key: str) -> str:
+    """Store named arrays as one cache entry at ``path`` (an uncompressed ``.npz``),
+    atomically (temporary file in the same folder, then ``os.replace``).
+
+    arrays: {name: ndarray}, names other than ``"key"`` and ``"hash"``; object arrays are
+    refused (entries load with ``allow_pickle=False``). key: identifies the inputs the
+    arrays were computed from (:func:`input_key`); stored beside them, with the content hash
+    :func:`array_hash` of ``arrays``. Returns that hash.
+    """
+    clash = set(arrays) & set(_ENTRY_META)
+    if clash:
+        raise ValueError(f"{path}: array names {sorted(clash)} are reserved for the entry")
     digest = array_hash(arrays)
     path = Path(path)
     tmp = temporary_sibling(path, suffix=".npz")
@@ -188,13 +258,300 @@ def write_shape(path: Path, shape: Shape, key: str) -> str:
     return digest
 
 
-def stored_key(path: Path) -> str | None:
-    """The input key stored in a shape file, or ``None`` if absent or unreadable (truncated)."""
+def _load_entry(path: Path, verify: bool = True) -> tuple[dict, str, str]:
+    """(arrays, stored key, stored hash) of an entry; raises :class:`CacheEntryError`
+    ("missing" or "corrupt"; with ``verify``, also when the content hash does not match)."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return str(z["key"])
-    except Exception:
+            if not set(_ENTRY_META) <= set(z.files):
+                raise CacheEntryError(path, "corrupt", "not a cache entry (no stored key "
+                                                       "and hash)")
+            arrays = {k: z[k] for k in z.files if k not in _ENTRY_META}
+            key, digest = str(z["key"]), str(z["hash"])
+    except FileNotFoundError as e:
+        raise CacheEntryError(path, "missing", "missing") from e
+    except CacheEntryError:
+        raise
+    except Exception as e:  # truncated zip, CRC error, garbage bytes, missing member
+        raise CacheEntryError(path, "corrupt", f"unreadable ({type(e).__name__}: {e})") from e
+    if verify:
+        actual = array_hash(arrays)
+        if actual != digest:
+            raise CacheEntryError(path, "corrupt", f"content hash mismatch (stored "
+                                                   f"{digest[:12]}, found {actual[:12]})")
+    return arrays, key, digest
+
+
+def read_entry(path: Path, key: str | None = None, with_hash: bool = False):
+    """The arrays {name: ndarray} of the cache entry at ``path``, checked: its content hash
+    must match and, with ``key``, its stored key must equal ``key``; with ``with_hash``, the
+    pair (arrays, content hash). Raises :class:`CacheEntryError` (``reason`` "missing",
+    "corrupt" or "stale")."""
+    arrays, stored, digest = _load_entry(path)
+    if key is not None and stored != key:
+        raise CacheEntryError(path, "stale", "made from other inputs (its key differs)")
+    return (arrays, digest) if with_hash else arrays
+
+
+def load_or_build(path: Path, key: str, build: Callable[[], dict]) -> tuple[dict, str]:
+    """The cache entry at ``path`` for inputs ``key``, built and stored when it is not there.
+
+    A stored entry whose key is ``key`` and whose content hash checks out is returned as it
+    is. Otherwise ``build()`` (-> {name: ndarray}) runs and its arrays are stored with
+    :func:`write_entry`: silently when the file is missing or stale (made for other inputs),
+    after a one-line warning naming the file when it is corrupt (truncated, bit-flipped).
+
+    Returns (arrays, status), status ``"reused"``, ``"built"`` or ``"rebuilt"`` (was corrupt).
+    Not locked: a folder with several writers takes :func:`writer_lock` around its writes.
+    """
+    try:
+        return read_entry(path, key), "reused"
+    except CacheEntryError as e:
+        status = "rebuilt" if e.reason == "corrupt" else "built"
+        if status == "rebuilt":
+            log.warning("%s; rebuilding it", e)
+    arrays = build()
+    write_entry(path, arrays, key)
+    return arrays, status
+
+
+def file_sha256(path: Path, block: int = 1 << 24) -> str:
+    """sha256 of a file's bytes, read in ``block``-byte pieces (bounded memory)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+#: what temporary_sibling and the geodesic progress file name their temporaries:
+#: ``.STEM.XXXXXXXX.SUFFIX`` (mkstemp's 8 random characters) and ``FILE.PID.tmp``
+_TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}\.(tmp|npz|npy|json)$|^.+\.progress\.json\.\d+\.tmp$")
+
+
+def remove_stale_temporaries(folder: Path, subfolders=("shapes", "geodesics")) -> int:
+    """Delete the temporary files an interrupted writer left in ``folder`` (and its
+    ``subfolders``); call it only while holding :func:`writer_lock`. Returns how many."""
+    n = 0
+    for d in [Path(folder)] + [Path(folder) / s for s in subfolders]:
+        if not d.is_dir():
+            continue
+        for p in d.iterdir():
+            if _TEMPORARY.match(p.name) and p.is_file():
+                p.unlink()
+                n += 1
+    if n:
+        log.warning("%s: removed %d temporary file(s) left by an interrupted run", folder, n)
+    return n
+
+
+# ----------------------------------------------------------------------------- the lock
+# One writer at a time per folder, and no writer while another process reads the folder.
+# FOLDER/.lock is held with flock(LOCK_EX) by the writer (the kernel drops it when the
+# writer dies, however it dies) and holds the writer's pid and command while it runs; a
+# reader registers itself as FOLDER/.readers/PID-TOKEN for as long as it reads.
+
+LOCK_FILE = ".lock"
+READERS_DIR = ".readers"
+
+
+def _process_start(pid: int) -> str:
+    """The start time of process ``pid`` (Linux: /proc/PID/stat field 22), so a pid reused
+    by a newer process is not taken for the old one; ``""`` where unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return stat.rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return ""
+
+
+def _alive(pid: int, start: str = "") -> bool:
+    """Whether process ``pid`` runs (and, where ``start`` is known, is the same process)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # someone else's process: it exists
+    return not start or _process_start(pid) in ("", start)
+
+
+def _holder(fd: int) -> dict:
+    """What the lock file open as ``fd`` says about its writer ({} when empty)."""
+    os.lseek(fd, 0, os.SEEK_SET)
+    text = os.read(fd, 1 << 16).decode("utf-8", "replace").strip()
+    if not text:
+        return {}
+    try:
+        info = json.loads(text)
+        return info if isinstance(info, dict) else {"pid": "?"}
+    except ValueError:
+        return {"pid": "?", "command": text[:200]}
+
+
+def _describe(info: dict) -> str:
+    """'pid N on HOST, `COMMAND`, since TIME' of a lock file's record."""
+    parts = [f"pid {info.get('pid', '?')}" + (f" on {info['host']}" if info.get("host") else "")]
+    if info.get("command"):
+        parts.append(f"`{info['command']}`")
+    if info.get("since"):
+        parts.append(f"since {info['since']}")
+    return ", ".join(parts)
+
+
+def _reader_marks(folder: Path) -> list[tuple[Path, dict]]:
+    """The reader marks of ``folder``: (path, record) pairs."""
+    d = Path(folder) / READERS_DIR
+    out = []
+    if d.is_dir():
+        for p in sorted(d.iterdir()):
+            try:
+                out.append((p, json.loads(p.read_text())))
+            except (OSError, ValueError):
+                out.append((p, {}))
+    return out
+
+
+def _folder_id(folder: Path) -> list[int]:
+    st = os.stat(folder)
+    return [st.st_dev, st.st_ino]
+
+
+def _other_readers(folder: Path) -> list[dict]:
+    """The live processes other than this one that read ``folder`` (their marks' records);
+    marks of dead processes, or copied from another folder, are deleted (so: only under the
+    writer lock)."""
+    me, ident, live = os.getpid(), _folder_id(folder), []
+    for path, rec in _reader_marks(folder):
+        pid = rec.get("pid")
+        if not isinstance(pid, int) or rec.get("folder") != ident or not _alive(
+                pid, rec.get("start", "")):
+            path.unlink(missing_ok=True)
+        elif pid != me:
+            live.append(rec)
+    return live
+
+
+def _open_lock(folder: Path, write: bool) -> int | None:
+    """The lock file's descriptor; a reader of a folder it may not write gets ``None``."""
+    path = Path(folder) / LOCK_FILE
+    try:
+        return os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        if write:
+            raise
+    try:
+        return os.open(path, os.O_RDONLY)
+    except OSError:
         return None
+
+
+def _take(fd: int, folder: Path, exclusive: bool) -> dict:
+    """flock the lock file ``fd`` without waiting (exclusive: a writer; shared: a reader
+    checking in); returns the record of a writer that did not finish ({} if none). Raises
+    :class:`FolderBusy` naming the writer that holds the lock."""
+    try:
+        fcntl.flock(fd, (fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH) | fcntl.LOCK_NB)
+    except BlockingIOError:
+        what = "another writer holds its lock" if exclusive else "being written"
+        then = " or write to another folder" if exclusive else ""
+        raise FolderBusy(f"{folder}: {what} ({_describe(_holder(fd))}); wait for it to "
+                         f"finish{then}") from None
+    return _holder(fd)
+
+
+@contextmanager
+def writer_lock(folder, command: str = "") -> Iterator[None]:
+    """Hold the writer lock of ``folder`` for the ``with`` block: one writer at a time, and
+    none while another process reads the folder.
+
+    Raises :class:`FolderBusy`, naming the folder and the other process (pid, command,
+    start), when another writer holds the lock or another process has the folder open
+    through :class:`PreparedDataset` (or :func:`register_reader`). The lock is an ``flock``
+    on ``folder/.lock``, so it ends with its holder however that ends; the file keeps the
+    holder's record until the block completes, so a writer that was killed (or raised) is
+    reported: the next writer takes its lock over with a one-line warning naming its pid,
+    and readers warn that the folder may be incomplete. ``command``: what the record names
+    (default: this process's command line). Readers in this process are not in the way.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = _open_lock(folder, write=True)
+    try:
+        previous = _take(fd, folder, exclusive=True)
+        if previous:
+            log.warning("%s: its last writer (%s) did not finish; taking over its lock",
+                        folder, _describe(previous))
+        readers = _other_readers(folder)
+        if readers:
+            raise FolderBusy(f"{folder}: read by " + "; ".join(_describe(r) for r in readers)
+                             + " (a training or evaluation run?); stop it first or write to "
+                             "another folder")
+        record = {"pid": os.getpid(), "host": socket.gethostname(),
+                  "command": command or " ".join(sys.argv),
+                  "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(record) + "\n").encode(), 0)
+        yield
+        os.ftruncate(fd, 0)  # finished: nothing to report
+    finally:
+        os.close(fd)  # releases the flock
+
+
+class ReaderMark:
+    """This process's mark as a reader of a folder (:func:`register_reader`); ``close()``
+    (or garbage collection, or the end of the process) removes it."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._finalizer = weakref.finalize(self, _unmark, path, os.getpid())
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+def _unmark(path: Path, pid: int) -> None:
+    if os.getpid() != pid:  # a forked child's copy: the mark is its parent's
+        return
+    try:
+        path.unlink()
+    except OSError:
+        pass
+
+
+def register_reader(folder) -> ReaderMark | None:
+    """Mark this process as a reader of ``folder`` (a writer refuses to start while the
+    mark is there); raises :class:`FolderBusy` when a writer holds the folder's lock now.
+    Returns ``None`` where the folder cannot be written (a read-only copy: no writer can
+    change it under this process either).
+
+    The check and the mark happen under a shared ``flock`` of ``folder/.lock``, so a writer
+    either sees the mark or the reader sees the writer. A writer that did not finish is
+    reported with a one-line warning (the folder may be incomplete).
+    """
+    folder = Path(folder)
+    fd = _open_lock(folder, write=False)
+    if fd is None:
+        return None
+    try:
+        unfinished = _take(fd, folder, exclusive=False)
+        if unfinished:
+            log.warning("%s: its last writer (%s) did not finish: the folder may be "
+                        "incomplete; rerun that command to complete it", folder,
+                        _describe(unfinished))
+        pid = os.getpid()
+        path = folder / READERS_DIR / f"{pid}-{secrets.token_hex(4)}"
+        record = {"pid": pid, "start": _process_start(pid), "folder": _folder_id(folder),
+                  "command": " ".join(sys.argv)[:300],
+                  "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+        try:
+            path.parent.mkdir(exist_ok=True)
+            path.write_text(json.dumps(record))
+        except OSError:
+            return None
+        return ReaderMark(path)
+    finally:
+        os.close(fd)
 
 
 # ----------------------------------------------------------------------------- the reader
@@ -207,9 +564,15 @@ class PreparedDataset:
     >>> x = ds.shape("tr_reg_080"); D = ds.geodesics("tr_reg_080")  # (n, n) float32 memmap
     """
 
-    def __init__(self, root, verify: bool = True):
+    def __init__(self, root, verify: bool = True, lock: bool = True):
+        """root: the prepared folder. verify: check each shape's content hash on load.
+        lock: register as a reader of the folder (and of the folders a merged one links
+        into) for the object's lifetime, so that no prepare rewrites it meanwhile
+        (:func:`register_reader`; raises :class:`FolderBusy` while one writes it); a writer
+        reading its own folder passes ``False``."""
         self.root = Path(root)
         self.verify = verify
+        self._marks: list[ReaderMark] = []
         mpath = self.root / "manifest.json"
         if not mpath.is_file():
             raise CacheError(f"{self.root}: no manifest.json: not a prepared dataset "
@@ -223,6 +586,36 @@ class PreparedDataset:
             raise CacheError(f"{mpath}: format version {version}, this canon reads "
                              f"{FORMAT_VERSION}; {self._rebuild_hint()}")
         self._cache: dict[str, Shape] = {}
+        if lock:
+            self._register()
+
+    def _register(self) -> None:
+        """Reader marks in this folder and in every input folder of a merged one."""
+        folders = [self.root] + [Path(m["root"]) for m in self.manifest.get("merged_from", [])
+                                 if isinstance(m, dict) and Path(m.get("root", "")).is_dir()]
+        try:
+            for folder in folders:
+                mark = register_reader(folder)
+                if mark is not None:
+                    self._marks.append(mark)
+        except FolderBusy:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Stop being a reader of the folder (a writer may start); loaded shapes stay."""
+        for mark in self._marks:
+            mark.close()
+        self._marks = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __getstate__(self):
+        return {**self.__dict__, "_marks": []}  # a copy in another process is not a reader
 
     def _rebuild_hint(self) -> str:
         cmd = getattr(self, "manifest", {}).get("command") if hasattr(self, "manifest") else None
@@ -285,19 +678,16 @@ class PreparedDataset:
             raise KeyError(f"{self.root}: no shape {name!r}")
         path = self.root / "shapes" / f"{name}.npz"
         try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: z[k] for k in _ARRAYS}
-                digest = str(z["hash"])
-        except FileNotFoundError as e:
-            raise CacheError(f"{path}: missing; {self._rebuild_hint()}") from e
-        except Exception as e:  # truncated zip, bad pickle, missing member
-            raise CacheError(f"{path}: unreadable ({type(e).__name__}: {e}); "
-                             f"{self._rebuild_hint()}") from e
-        if self.verify:
-            actual = array_hash(arrays)
-            if actual != digest or digest != entry["hash"]:
-                raise CacheError(f"{path}: content hash mismatch (stored {entry['hash'][:12]}, "
-                                 f"found {actual[:12]}); {self._rebuild_hint()}")
+            arrays, _, digest = _load_entry(path, verify=self.verify)
+        except CacheEntryError as e:
+            raise CacheError(f"{e}; {self._rebuild_hint()}") from e
+        missing = [k for k in _ARRAYS if k not in arrays]
+        if missing:
+            raise CacheError(f"{path}: not a shape file (no {', '.join(missing)}); "
+                             f"{self._rebuild_hint()}")
+        if self.verify and digest != entry["hash"]:
+            raise CacheError(f"{path}: content hash mismatch (stored {entry['hash'][:12]}, "
+                             f"found {digest[:12]}); {self._rebuild_hint()}")
         sym = arrays["sym"]
         shape = Shape(
             name=name,

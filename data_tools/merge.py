@@ -26,7 +26,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .cache import PreparedDataset, atomic_write_json
+from .cache import FolderBusy, PreparedDataset, atomic_write_json, writer_lock
 
 #: manifest params that must agree across inputs when present (the reference sampling)
 SAMPLING_KEYS = ("topology", "template_vertices", "reference_sampling")
@@ -81,6 +81,13 @@ def merge(inputs, out, prefixes=None, command: str | None = None) -> PreparedDat
     out = Path(out)
     if out.resolve() in [p.resolve() for p in inputs]:
         raise MergeError(f"{out}: the output folder is one of the inputs")
+    with writer_lock(out, command or "python -m data_tools.merge"):
+        _write_merged(sets, prefixes, out, command)
+    return PreparedDataset(out)
+
+
+def _write_merged(sets: list[PreparedDataset], prefixes, out: Path, command) -> None:
+    """The links and the manifest of the merged folder ``out`` (under its writer lock)."""
     (out / "shapes").mkdir(parents=True, exist_ok=True)
     shapes, splits, geo_shapes, geo_record = {}, {}, {}, None
     for ds, prefix in zip(sets, prefixes):
@@ -127,7 +134,6 @@ def merge(inputs, out, prefixes=None, command: str | None = None) -> PreparedDat
     if geo_record is not None:
         manifest["geodesics"] = dict(geo_record, shapes=geo_shapes)
     atomic_write_json(out / "manifest.json", manifest)
-    return PreparedDataset(out)
 
 
 def main(argv=None) -> int:
@@ -141,7 +147,7 @@ def main(argv=None) -> int:
     command = "python -m data_tools.merge " + shlex.join(sys.argv[1:] if argv is None else argv)
     try:
         ds = merge(args.inputs, args.out, args.prefix, command)
-    except (ValueError, KeyError, OSError) as e:
+    except (ValueError, KeyError, OSError, FolderBusy) as e:
         print(f"python -m data_tools.merge: error: {e}", file=sys.stderr)
         return 2
     counts = ", ".join(f"{s} {len(n)}" for s, n in ds.splits.items())

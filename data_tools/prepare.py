@@ -2,25 +2,38 @@
 
 Runs a source's :class:`~data_tools.sources.Plan`: builds every shape (in parallel with
 ``--jobs``), stores it atomically, writes the manifest, and with ``--geodesics exact|heat``
-computes the all-pairs geodesic matrices of the evaluation splits. Rerunning skips every shape
-whose stored input key matches and every geodesic matrix already finished; an interrupted run
-resumes where it stopped. The format is documented in :mod:`data_tools.cache`.
+computes the all-pairs geodesic matrices of the evaluation splits. The format is documented in
+:mod:`data_tools.cache`.
+
+Reruns and interruptions: a rerun reuses every stored shape file whose own input key is the
+task's and whose content hash checks out (the manifest is rebuilt from the files, so a run
+killed before writing it loses only the shapes being built), every finished geodesic matrix
+whose record (mesh hash, method, solver version, sha256 of its bytes) checks out, and resumes
+an unfinished matrix at its first unfinished row block. Files that fail their check are
+rebuilt with a one-line warning naming them. The run holds the folder's writer lock
+(:func:`~data_tools.cache.writer_lock`): a second prepare, or one while another process
+reads the folder, stops with a message naming that process.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import logging
 import shlex
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
-from .cache import (FORMAT_VERSION, PreparedDataset, atomic_write_json, mesh_hash,
-                    migrate_geodesic_record, stored_key, stored_mesh_hash, write_shape)
+from .cache import (FORMAT_VERSION, CacheEntryError, FolderBusy, PreparedDataset,
+                    atomic_write_json, file_sha256, mesh_hash, migrate_geodesic_record,
+                    read_entry, remove_stale_temporaries, write_shape, writer_lock)
 from .sources import SOURCES, load_source
 
 GEODESIC_METHODS = ("exact", "heat", "graph", "none")
+log = logging.getLogger("data_tools")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,37 +67,66 @@ def _build(task):
     return task.name, task.build()
 
 
-def _shape_entry(task, shape, digest) -> dict:
-    return {"key": task.key, "hash": digest, "mesh": mesh_hash(shape.points, shape.faces),
-            "n": shape.n, "s": int(len(shape.corr)),
-            "class": task.cls, "split": task.split}
+def _shape_entry(task, digest: str, points, faces, corr) -> dict:
+    """The manifest entry of a stored shape: from the arrays just built or read back."""
+    return {"key": task.key, "hash": digest, "mesh": mesh_hash(points, faces),
+            "n": int(len(points)), "s": int(len(corr)), "class": task.cls, "split": task.split}
 
 
-def prepare_shapes(plan, out: Path, jobs: int = 1, progress: bool = True) -> dict:
-    """Build and store every shape of ``plan`` not already stored with the same input key.
+def _stored_entry(task, path: Path) -> tuple[dict | None, bool]:
+    """(manifest entry, was corrupt) of ``task``'s stored shape file: the entry when the file
+    holds the task's input key and its content hash checks out, else ``None``; a corrupt
+    file (truncated, bit-flipped) is reported with a one-line warning naming it."""
+    try:
+        arrays, digest = read_entry(path, task.key, with_hash=True)
+    except CacheEntryError as e:
+        if e.reason == "corrupt":
+            log.warning("%s; rebuilding it", e)
+        return None, e.reason == "corrupt"
+    return _shape_entry(task, digest, arrays["points"], arrays["faces"], arrays["corr"]), False
 
-    Returns the manifest's ``shapes`` dict {name: entry}, in plan order.
+
+def _build_all(todo, jobs: int, store) -> None:
+    """Build every task of ``todo`` (in ``jobs`` processes), handing each result to
+    ``store(name, shape)`` as soon as it is there, so a killed run loses only the shapes
+    being built."""
+    if jobs <= 1 or len(todo) <= 1:
+        for task in todo:
+            store(*_build(task))
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: a forked child of a process whose torch / warp / OpenMP threads are
+    # running can deadlock (anny's model is built in the parent for the preview)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        for future in as_completed([pool.submit(_build, t) for t in todo]):
+            store(*future.result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def prepare_shapes(plan, out: Path, jobs: int = 1, progress: bool = True,
+                   counts: dict | None = None) -> dict:
+    """Build and store every shape of ``plan`` that is not stored already.
+
+    A stored ``shapes/NAME.npz`` is reused when its own input key is the task's and its
+    content hash checks out, whatever the manifest says (a killed run wrote none): a rerun
+    builds only what is missing, stale or corrupt. Returns the manifest's ``shapes`` dict
+    {name: entry}, in plan order; ``counts`` (a dict), when given, gets "reused", "built"
+    and "corrupt" (of the built: files that failed their check).
     """
     shapes_dir = out / "shapes"
     shapes_dir.mkdir(parents=True, exist_ok=True)
-    old = {}
-    mpath = out / "manifest.json"
-    if mpath.is_file():
-        try:
-            old = PreparedDataset(out, verify=False).manifest.get("shapes", {})
-        except Exception:
-            old = {}
-    entries, todo = {}, []
-    for task in plan.tasks:
-        prev = old.get(task.name)
-        path = shapes_dir / f"{task.name}.npz"
-        if prev and prev.get("key") == task.key and stored_key(path) == task.key:
-            entry = dict(prev, split=task.split, **{"class": task.cls})
-            if "mesh" not in entry:  # written before mesh hashes
-                entry["mesh"] = stored_mesh_hash(path)
-            entries[task.name] = entry
-        else:
+    entries, todo, corrupt = {}, [], 0
+    for task in tqdm(plan.tasks, unit="shape", desc="check", disable=not progress, leave=False):
+        entry, bad = _stored_entry(task, shapes_dir / f"{task.name}.npz")
+        corrupt += bad
+        if entry is None:
             todo.append(task)
+        else:
+            entries[task.name] = entry
     bar = tqdm(total=len(plan.tasks), initial=len(plan.tasks) - len(todo), unit="shape",
                desc="shapes", disable=not progress)
     by_name = {t.name: t for t in todo}
@@ -92,35 +134,103 @@ def prepare_shapes(plan, out: Path, jobs: int = 1, progress: bool = True) -> dic
     def store(name, shape):
         task = by_name[name]
         digest = write_shape(shapes_dir / f"{name}.npz", shape, task.key)
-        entries[name] = _shape_entry(task, shape, digest)
+        entries[name] = _shape_entry(task, digest, shape.points, shape.faces, shape.corr)
         bar.update()
 
-    if jobs > 1 and len(todo) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # spawn, not fork: a forked child of a process whose torch / warp / OpenMP threads are
-        # running can deadlock (anny's model is built in the parent for the preview)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-            for name, shape in pool.map(_build, todo, chunksize=max(1, len(todo) // (8 * jobs))):
-                store(name, shape)
-    else:
-        for task in todo:
-            store(*_build(task))
+    _build_all(todo, jobs, store)
     bar.close()
+    if counts is not None:
+        counts.update(reused=len(plan.tasks) - len(todo), built=len(todo), corrupt=corrupt)
     return {t.name: entries[t.name] for t in plan.tasks}
 
 
+# ----------------------------------------------------------------------------- geodesics
+# Each finished matrix geodesics/NAME.npy has a record geodesics/NAME.json: the mesh hash,
+# method and solver version it was computed for and the sha256 of its bytes. The record is
+# written before the computation starts; a matrix counts as finished when it has no progress
+# file (geodesics.sidecar_path), which distance_matrix creates before the matrix and removes
+# last. So a rerun reuses every finished matrix, resumes an unfinished one at its first
+# unfinished row block, and recomputes one whose bytes fail the hash.
+
+def _read_record(path: Path) -> dict | None:
+    try:
+        rec = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def _matrix_problem(path: Path, n: int, sha: str | None) -> str | None:
+    """What is wrong with a finished matrix file (None: nothing)."""
+    try:
+        D = np.load(path, mmap_mode="r")
+    except Exception as e:  # truncated, bad header
+        return f"unreadable ({type(e).__name__}: {e})"
+    shape, dtype = D.shape, D.dtype
+    del D
+    if shape != (n, n) or dtype != np.float32:
+        return f"a {dtype} matrix of shape {shape}, expected float32 ({n}, {n})"
+    if sha is not None and file_sha256(path) != sha:
+        return "content hash mismatch (its bytes changed since it was computed)"
+    return None
+
+
+def _matrix_state(path: Path, want: dict, n: int, legacy: bool) -> str:
+    """"done", "resume" (an unfinished matrix of the same inputs) or "new" for the matrix at
+    ``path`` and the inputs ``want``; ``legacy``: the manifest lists it as finished (folders
+    prepared before matrix records). A finished matrix that fails its check is deleted,
+    with a one-line warning naming it."""
+    import geodesics
+
+    rec_path = path.with_suffix(".json")
+    rec = _read_record(rec_path)
+    unfinished = Path(geodesics.sidecar_path(path)).exists()
+    if rec is None and legacy and path.is_file() and not unfinished:
+        rec = dict(want)
+    if rec is None or any(rec.get(k) != v for k, v in want.items()):
+        return "new"
+    if unfinished:
+        return "resume"
+    if not path.is_file():
+        return "new"
+    problem = _matrix_problem(path, n, rec.get("sha256"))
+    if problem:
+        log.warning("%s: %s; recomputing it", path, problem)
+        path.unlink()
+        return "new"
+    if "sha256" not in rec:  # finished just before its record got the hash
+        atomic_write_json(rec_path, {**want, "sha256": file_sha256(path)})
+    return "done"
+
+
+def _compute_matrix(ds, name: str, path: Path, want: dict, state: str, method: str,
+                    jobs: int, progress: bool) -> None:
+    """Compute (``state`` "new") or finish ("resume") one matrix, then its record's hash."""
+    import geodesics
+
+    shape = ds.shape(name)
+    if shape.faces is None:
+        raise ValueError(f"{name}: a point cloud; --geodesics needs meshes")
+    rec_path = path.with_suffix(".json")
+    if state == "new":
+        for stale in (path, Path(geodesics.sidecar_path(path))):
+            stale.unlink(missing_ok=True)
+        atomic_write_json(rec_path, want)
+    geodesics.distance_matrix(shape.points.astype("float64"), shape.faces, method=method,
+                              out=path, n_jobs=jobs, progress=progress)
+    atomic_write_json(rec_path, {**want, "sha256": file_sha256(path)})
+
+
 def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
-                      progress: bool = True) -> dict:
+                      progress: bool = True, counts: dict | None = None) -> dict:
     """Compute (or resume) the all-pairs geodesic matrix of every shape of ``splits``.
 
     Matrices go to ``out/geodesics/NAME.npy``; the manifest's ``geodesics`` entry records the
     method and, per shape, the mesh hash (:func:`~data_tools.cache.mesh_hash`) the matrix was
     computed for, and the solver's version. A matrix is recomputed when the method, its
     solver version or the mesh changed, not when only the symmetry, samples or split of the
-    shape did.
+    shape did; a killed run resumes (see the comment above). ``counts``, when given, gets
+    "reused", "computed" (new or resumed) and "corrupt" matrices.
     """
     import geodesics
 
@@ -130,36 +240,96 @@ def prepare_geodesics(out: Path, manifest: dict, method: str, splits, jobs: int,
     same = prev.get("method") == method and int(prev.get("solver_version", 1)) == version
     done = dict(prev.get("shapes", {})) if same else {}
     names = [n for s in splits for n in manifest["splits"].get(s, [])]
-    ds = PreparedDataset(out)
+    ds = PreparedDataset(out, lock=False)  # the caller holds the writer lock
     gdir = out / "geodesics"
     gdir.mkdir(exist_ok=True)
     record = {"method": method, "solver_version": version, "splits": list(splits),
               "keyed_by": "mesh", "shapes": {}}
+    tally = {"reused": 0, "computed": 0, "corrupt": 0}
     for i, name in enumerate(names):
         digest = manifest["shapes"][name]["mesh"]
         path = gdir / f"{name}.npy"
-        if done.get(name) == digest and path.is_file():
-            record["shapes"][name] = digest
-            continue
-        shape = ds.shape(name)
-        if shape.faces is None:
-            raise ValueError(f"{name}: a point cloud; --geodesics needs meshes")
-        if progress:
-            tqdm.write(f"geodesics ({method}) {i + 1}/{len(names)}: {name} ({shape.n} vertices)")
-        t0 = time.time()
-        geodesics.distance_matrix(shape.points.astype("float64"), shape.faces, method=method,
-                                  out=path, n_jobs=jobs, progress=progress)
+        want = {"mesh": digest, "method": method, "solver_version": version}
+        had = path.is_file()
+        state = _matrix_state(path, want, manifest["shapes"][name]["n"], done.get(name) == digest)
+        tally["corrupt"] += had and not path.is_file()
+        if state == "done":
+            tally["reused"] += 1
+        else:
+            if progress:
+                tqdm.write(f"geodesics ({method}) {i + 1}/{len(names)}: {name} "
+                           f"({manifest['shapes'][name]['n']} vertices)")
+            t0 = time.time()
+            _compute_matrix(ds, name, path, want, state, method, jobs, progress)
+            tally["computed"] += 1
+            if progress:
+                tqdm.write(f"  {name}: {time.time() - t0:.1f} s")
         record["shapes"][name] = digest
         manifest["geodesics"] = dict(record, shapes={**done, **record["shapes"]})
         atomic_write_json(out / "manifest.json", manifest)  # a finished matrix is never redone
-        if progress:
-            tqdm.write(f"  {name}: {time.time() - t0:.1f} s")
     # matrices of other splits computed earlier with the same method stay valid
-    kept = {n: h for n, h in done.items() if manifest["shapes"].get(n, {}).get("mesh") == h}
+    kept = {n: h for n, h in done.items() if n not in record["shapes"]
+            and manifest["shapes"].get(n, {}).get("mesh") == h}
     record["shapes"] = {**kept, **record["shapes"]}
-    record["splits"] = sorted(set(prev.get("splits", [])) | set(splits)) if done else list(splits)
+    if done:  # the splits of earlier runs first, in the order they were given
+        record["splits"] = list(dict.fromkeys([*prev.get("splits", []), *splits]))
     manifest["geodesics"] = record
+    if counts is not None:
+        counts.update(tally)
     return record
+
+
+def _old_geodesics(out: Path) -> dict | None:
+    """The geodesic record of an earlier run's manifest, keyed by mesh hash (read before any
+    shape file is rewritten: an older record names content hashes, which are turned into
+    mesh hashes from the shape files they were computed for)."""
+    if not (out / "manifest.json").is_file():
+        return None
+    try:
+        return migrate_geodesic_record(out, PreparedDataset(out, verify=False, lock=False).manifest)
+    except Exception:
+        return None
+
+
+def _run(args, plan, out: Path, command: str) -> str:
+    """Everything ``main`` does under the writer lock; returns the summary line."""
+    progress = not args.no_progress
+    remove_stale_temporaries(out)
+    old_geo = _old_geodesics(out)
+    counts = {}
+    shapes = prepare_shapes(plan, out, jobs=args.jobs, progress=progress, counts=counts)
+    params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
+              if k not in ("out", "no_progress", "jobs")}
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "source": args.source,
+        "params": {**params, **plan.params},
+        "command": command,
+        "splits": plan.splits,
+        "pairing": plan.pairing,
+        "symmetry": plan.symmetry,
+        "shapes": shapes,
+    }
+    if plan.frame:
+        manifest["frame"] = dict(plan.frame)
+    if old_geo:
+        # matrices of meshes that changed are dropped from the record (and so recomputed)
+        old_geo["shapes"] = {n: h for n, h in old_geo["shapes"].items()
+                             if shapes.get(n, {}).get("mesh") == h}
+        manifest["geodesics"] = old_geo
+    atomic_write_json(out / "manifest.json", manifest)
+    n_split = ", ".join(f"{k} {len(v)}" for k, v in plan.splits.items())
+    summary = (f"prepared {len(shapes)} shapes ({n_split}) in {out}: {counts['built']} built "
+               f"({counts['corrupt']} of them corrupt), {counts['reused']} reused")
+    if args.geodesics != "none":
+        splits = (args.geodesic_splits.split(",") if args.geodesic_splits
+                  else [s for s in plan.eval_splits if s in plan.splits])
+        g = {}
+        prepare_geodesics(out, manifest, args.geodesics, splits, args.jobs, progress, g)
+        atomic_write_json(out / "manifest.json", manifest)
+        summary += (f"; geodesic matrices: {g['computed']} computed ({g['corrupt']} of them "
+                    f"corrupt), {g['reused']} reused")
+    return summary
 
 
 def main(argv=None) -> int:
@@ -179,45 +349,13 @@ def main(argv=None) -> int:
         plan = module.plan(args)
     except ValueError as e:
         raise SystemExit(f"error: {e}")
-    progress = not args.no_progress
-    old_path = out / "manifest.json"
-    old_geo = None
-    if old_path.is_file():
-        try:
-            # before any shape file is rewritten: an older record names content hashes,
-            # which are turned into mesh hashes from the shape files they were computed for
-            old_geo = migrate_geodesic_record(out, PreparedDataset(out, verify=False).manifest)
-        except Exception:
-            old_geo = None
-    shapes = prepare_shapes(plan, out, jobs=args.jobs, progress=progress)
-    params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()
-              if k not in ("out", "no_progress", "jobs")}
     command = "python -m data_tools.prepare " + " ".join(shlex.quote(a) for a in argv)
-    manifest = {
-        "format_version": FORMAT_VERSION,
-        "source": args.source,
-        "params": {**params, **plan.params},
-        "command": command,
-        "splits": plan.splits,
-        "pairing": plan.pairing,
-        "symmetry": plan.symmetry,
-        "shapes": shapes,
-    }
-    if plan.frame:
-        manifest["frame"] = dict(plan.frame)
-    if old_geo:
-        # matrices of meshes that changed are dropped from the record (and so recomputed)
-        old_geo["shapes"] = {n: h for n, h in old_geo["shapes"].items()
-                             if shapes.get(n, {}).get("mesh") == h}
-        manifest["geodesics"] = old_geo
-    atomic_write_json(old_path, manifest)
-    if args.geodesics != "none":
-        splits = (args.geodesic_splits.split(",") if args.geodesic_splits
-                  else [s for s in plan.eval_splits if s in plan.splits])
-        prepare_geodesics(out, manifest, args.geodesics, splits, args.jobs, progress)
-        atomic_write_json(old_path, manifest)
-    n_split = ", ".join(f"{k} {len(v)}" for k, v in plan.splits.items())
-    print(f"prepared {len(shapes)} shapes ({n_split}) in {out}")
+    try:
+        with writer_lock(out, command):
+            summary = _run(args, plan, out, command)
+    except FolderBusy as e:
+        raise SystemExit(f"error: {e}")
+    print(summary)
     return 0
 
 

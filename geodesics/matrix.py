@@ -4,9 +4,10 @@
 matrix is a memory-mapped ``.npy`` and a sidecar ``<out>.progress.json`` records the finished
 chunks and a content hash of the job (V, F, method, sources, dtype, chunk size, options), so
 a rerun after an interruption resumes at the first unfinished chunk, and a rerun with
-different input starts over instead of mixing rows. The sidecar is replaced atomically
-(temporary file + ``os.replace``) only after the chunk's rows are flushed, and is removed when
-the matrix is complete: a ``.npy`` without a sidecar is a finished matrix.
+different input starts over instead of mixing rows. The sidecar is written before the matrix
+file is created, replaced atomically (temporary file + ``os.replace``) only after a chunk's
+rows are flushed, and removed when the matrix is complete: a ``.npy`` without a sidecar is a
+finished matrix, whenever the process was killed.
 
 Peak memory is the output matrix (none of it when ``out`` is a path) plus a few chunks.
 
@@ -303,8 +304,10 @@ def _open_output(out, shape, dtype, key):
         del D
     parent = os.path.dirname(os.path.abspath(path))
     os.makedirs(parent, exist_ok=True)
+    # the sidecar first: a matrix without one is finished, so none may exist unfinished
+    # without it, even for an instant (a sidecar without its matrix starts over)
+    _write_json(side, fresh)
     D = np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=tuple(shape))
-    _write_json(side, fresh)  # after the file exists: a sidecar always has its matrix
     return D, fresh
 
 

@@ -577,8 +577,10 @@ def test_a_new_solver_version_recomputes_heat_matrices(tmp_path, icosphere, monk
     assert ds.manifest["geodesics"]["solver_version"] == version
     assert ds.geodesics_method == ("heat" if version == 1 else f"heat v{version}")
     m = json.loads((out / "manifest.json").read_text())
-    del m["geodesics"]["solver_version"]                   # as written by the first solver
+    del m["geodesics"]["solver_version"]                   # as written by the first solver,
     (out / "manifest.json").write_text(json.dumps(m))
+    for record in (out / "geodesics").glob("*.json"):      # before per-matrix records
+        record.unlink()
     assert PreparedDataset(out).geodesics_method == "heat"
     calls = []
     real = geodesics.distance_matrix
