@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import io
 import json
 import os
 import sys
@@ -68,6 +69,7 @@ if "numpy" not in sys.modules:
 
 import numpy as np
 
+from data_tools.cache import atomic_write_bytes
 from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh, read_points
 
 from .neighbors import CSLS_K, SEARCHES
@@ -554,7 +556,7 @@ def write_picture(path, x: Input, y: Input, map_xy: np.ndarray, caption: str, up
     gap = np.full((panels[0].shape[0], 8, 3), 255, np.uint8)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(_png_bytes(np.concatenate([panels[0], gap, panels[1]], axis=1)))
+    _write_output(path, _png_bytes(np.concatenate([panels[0], gap, panels[1]], axis=1)))
     return path
 
 
@@ -671,7 +673,7 @@ def write_html(path, x: Input, y: Input, map_xy: np.ndarray, title: str, up: str
         "__DATA__", json.dumps({"shapes": shapes}))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(html, encoding="utf-8")
+    _write_output(path, html.encode("utf-8"))
     return path
 
 
@@ -814,14 +816,17 @@ class Matcher:
         return (f"{self.model_spec} ({self.model_path}; k = {cfg.k}, normalize = {cfg.normalize},"
                 f" up axis {AXES[self.model_up]}; forward: {forward})")
 
-    def embed(self, points: np.ndarray, scale: float | None = None) -> np.ndarray:
+    def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
         chunks of :data:`canon.numpy_forward.EMBED_CHUNK` / :data:`canon.api.EMBED_CHUNK`
-        points, the max-pool exact); ``scale`` as in :func:`canon.api.embed`."""
+        points, the max-pool exact); ``scale`` as in :func:`canon.api.embed`; ``faces``
+        (m, 3) for the DiffusionNet backbone's operators (None: a point cloud)."""
         if self.backend == "numpy":
-            return self.model.embed(points, scale=scale)
-        from .api import embed_chunked
+            return self.model.embed(points, scale=scale, faces=faces)
+        from .api import embed, embed_chunked, is_diffusionnet
 
+        if is_diffusionnet(self.model):
+            return embed(self.model, points, scale, faces)
         return embed_chunked(self.model, points, scale=scale)
 
     def _phi_towards(self, x: Input, y: Input) -> np.ndarray:
@@ -835,7 +840,8 @@ class Matcher:
         key = (x.path, y.path)
         if key not in self._towards:
             t = time.perf_counter()
-            self._towards[key] = self.embed(x.P, scale=normalization(y.P, "unit")[1])
+            self._towards[key] = self.embed(x.P, scale=normalization(y.P, "unit")[1],
+                                            faces=x.Fk)
             self.times["embed"] += time.perf_counter() - t
         return self._towards[key]
 
@@ -851,7 +857,7 @@ class Matcher:
             self.times["read"] += time.perf_counter() - t
             if not self.pairwise:       # the Marin baseline embeds inside match()
                 t = time.perf_counter()
-                s.phi = self.embed(s.P)
+                s.phi = self.embed(s.P, faces=s.Fk)
                 self.times["embed"] += time.perf_counter() - t
             self.shapes[key] = s
         return self.shapes[key]
@@ -912,10 +918,20 @@ class Matcher:
         return out
 
 
+def _write_output(path: Path, data: bytes) -> None:
+    """Every output file is written whole or not at all (temporary file + rename): a run
+    killed half-way leaves no truncated map or picture under its final name."""
+    atomic_write_bytes(path, data, sync=False)
+
+
 def write_map(out: Path, map_xy: np.ndarray) -> list[Path]:
+    """map.npy and map.txt of one pair in the folder ``out`` (map_xy: (n_x,) int)."""
     out.mkdir(parents=True, exist_ok=True)
-    np.save(out / "map.npy", map_xy.astype(np.int64))
-    np.savetxt(out / "map.txt", map_xy, fmt="%d")
+    npy, txt = io.BytesIO(), io.StringIO()
+    np.save(npy, map_xy.astype(np.int64))
+    np.savetxt(txt, map_xy, fmt="%d")
+    _write_output(out / "map.npy", npy.getvalue())
+    _write_output(out / "map.txt", txt.getvalue().encode())
     return [out / "map.txt", out / "map.npy"]
 
 
@@ -1036,11 +1052,11 @@ def run(args) -> dict:
                 print(f"{s.path}: {'; '.join(s.notes)}")
         import csv
 
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / "pairs.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+        _write_output(out / "pairs.csv", buf.getvalue().encode())
         once = "embedded per pair" if matcher.pairwise else "each embedded once"
         print(f"{len(pairs)} pairs of {len(matcher.shapes)} shapes ({once}); "
               f"maps in {out}/SOURCE__TARGET/, list in {out / 'pairs.csv'}")
