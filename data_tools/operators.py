@@ -32,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -410,6 +409,24 @@ class OperatorCache:
         self.k = int(k)
         self.computed = 0
         self.reused = 0
+        self.removed_temporaries = self._remove_dead_temporaries()
+
+    def _remove_dead_temporaries(self) -> int:
+        """Delete the temporary files (``.NAME.npz.PID.tmp``) that writers killed while
+        writing left behind: those whose PID is no running process. Returns how many."""
+        removed = 0
+        for tmp in self.dir.glob(".*.tmp") if self.dir.is_dir() else ():
+            try:
+                pid = int(tmp.name.rsplit(".", 2)[-2])
+                os.kill(pid, 0)              # raises when no such process
+                continue
+            except ProcessLookupError:
+                pass
+            except (ValueError, PermissionError):
+                continue                    # not ours, or another user's live process
+            tmp.unlink(missing_ok=True)
+            removed += 1
+        return removed
 
     def path(self, name: str) -> Path:
         return self.dir / f"{name}.npz"
@@ -424,7 +441,7 @@ class OperatorCache:
             with np.load(path, allow_pickle=False) as f:
                 z = {a: f[a] for a in f.files}
             ok = str(z["checksum"]) == _checksum(z)
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        except Exception as e:  # a damaged zip directory raises anything from np.load
             log.warning("%s: unreadable operator file (%s: %s); rebuilding it", path,
                         type(e).__name__, e)
             return None

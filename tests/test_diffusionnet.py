@@ -467,11 +467,13 @@ def test_cache_reuses_and_recomputes(tmp_path):
     assert not list(tmp_path.rglob("*.tmp"))         # atomic writes leave nothing behind
 
 
-@pytest.mark.parametrize("damage", ["truncate", "bitflip", "checksum"])
+@pytest.mark.parametrize("damage", ["truncate", "bitflip", "zipdir", "checksum"])
 def test_cache_rebuilds_a_damaged_file_with_a_warning(tmp_path, caplog, damage):
-    """A truncated file, a flipped bit inside the eigenvector payload, or a valid archive
-    whose arrays no longer match its checksum is rebuilt with one warning naming the file;
-    the rebuilt operators equal a fresh computation and the next call reuses them."""
+    """A truncated file, a flipped bit inside the eigenvector payload, a damaged zip
+    directory (an unknown compression method: np.load raises NotImplementedError), or a
+    valid archive whose arrays no longer match its checksum is rebuilt with one warning
+    naming the file; the rebuilt operators equal a fresh computation and the next call
+    reuses them."""
     V, F = _small()
     cache = OperatorCache(tmp_path, k=16)
     good = cache.get("s", V, F)
@@ -483,6 +485,11 @@ def test_cache_rebuilds_a_damaged_file_with_a_warning(tmp_path, caplog, damage):
         at = bytes(raw).find(b"evecs.npy")         # its local header; the data follow
         assert at > 0 and good.evecs.nbytes > 4000
         raw[at + 4000] ^= 0x10
+        path.write_bytes(bytes(raw))
+    elif damage == "zipdir":
+        at = bytes(raw).find(b"PK\x01\x02")         # the first central-directory entry
+        assert at > 0
+        raw[at + 10] = 99                           # its compression method
         path.write_bytes(bytes(raw))
     else:
         with np.load(path) as z:
@@ -500,6 +507,27 @@ def test_cache_rebuilds_a_damaged_file_with_a_warning(tmp_path, caplog, damage):
     caplog.clear()
     cache.get("s", V, F)
     assert cache.reused == 1 and not caplog.records
+
+
+def test_cache_removes_the_temporaries_of_killed_writers(tmp_path):
+    """A fill killed while writing leaves ``.NAME.npz.PID.tmp``: the next cache of that
+    folder deletes those of dead processes and keeps a live writer's."""
+    import os
+    import subprocess
+    import sys
+
+    V, F = _small()
+    cache = OperatorCache(tmp_path, k=16)
+    cache.get("s", V, F)
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()                                    # a PID that no longer runs
+    dead = cache.dir / f".t.npz.{child.pid}.tmp"
+    live = cache.dir / f".u.npz.{os.getpid()}.tmp"
+    dead.write_bytes(b"half a file")
+    live.write_bytes(b"being written")
+    again = OperatorCache(tmp_path, k=16)
+    assert again.removed_temporaries == 1
+    assert not dead.exists() and live.exists() and cache.path("s").is_file()
 
 
 @pytest.mark.parametrize("points,faces,match", [
