@@ -5,12 +5,8 @@
 >>> map_xy = match(points_x, points_y, model)   # (n_x,) int64: x_i -> y_{map_xy[i]}
 >>> map_xy = match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
 
-Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``::
-
-    {"format": "canon.checkpoint", "version": 1, "config": {...Config fields...},
-     "arch": {"k", "width", "norm"}, "model": state_dict, "optimizer": state_dict or None,
-     "step": int, "best_val": float, "best_of": "val" | "train_loss",
-     "rng": {"torch": ByteTensor, "cuda": [ByteTensor]}}
+Checkpoints are plain ``torch.save`` dicts that load with ``weights_only=True``; their format,
+checks and the shipped-model lookup are :mod:`canon.checkpoint`'s (torch-free).
 """
 from __future__ import annotations
 
@@ -27,12 +23,10 @@ from .data import model_input
 from .model import PointNetSeg, max_pool
 from .nets.diffusionnet import DiffusionNet, TorchOperators, input_features
 from .neighbors import CSLS_K, SEARCHES, search as search_map
-# CheckpointError (missing, truncated, not canon's, other architecture) lives in the torch-free
-# canon.numpy_forward, so that both inference paths raise the same class.
-from .numpy_forward import CheckpointError, check_checkpoint  # noqa: F401
-
-CHECKPOINT_FORMAT = "canon.checkpoint"
-CHECKPOINT_VERSION = 1
+# CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
+# raise the same class and resolve names the same way (re-exported: canon.CheckpointError)
+from .checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,  # noqa: F401
+                         check_checkpoint, resolve_model)
 
 
 # ----------------------------------------------------------------------------- checkpoint I/O
@@ -125,23 +119,6 @@ def load_model(path, device="cpu") -> PointNetSeg:
     """
     path = resolve_model(path)
     return model_from_checkpoint(read_checkpoint(path, device), path, device)
-
-
-def resolve_model(name_or_path):
-    """A checkpoint path, or the file of a shipped model (:mod:`canon.models`) for a bare
-    name such as ``"faust_r"`` or ``"synthetic"`` that is not an existing file. Paths are
-    returned unchanged; an unknown bare name raises :class:`CheckpointError`."""
-    if not isinstance(name_or_path, str):
-        return name_or_path
-    p = Path(name_or_path)
-    if p.exists() or p.suffix or len(p.parts) != 1 or not name_or_path:
-        return name_or_path
-    from .models import UnknownModel, model_path
-
-    try:
-        return model_path(name_or_path)
-    except UnknownModel as e:
-        raise CheckpointError(f"{name_or_path}: no such checkpoint file, and {e}") from None
 
 
 def _config_of(model) -> Config:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .command import run_command
+
 
 class ReportError(ValueError):
     """A report that cannot be compared (names the file and the problem)."""
@@ -83,18 +85,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from .plots import plot_pck
+    return run_command(build_parser(), _run, argv, (ReportError,))
+
+
+def _run(args) -> int:
+    from .plots import plot_pck   # matplotlib, only when plotting
 
     reports = {}
-    try:
-        for spec in args.reports:
-            label, path = parse_report(spec)
-            reports[label] = read_summary(path)
-        check_comparable(reports)
-    except ReportError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    for spec in args.reports:
+        label, path = parse_report(spec)
+        reports[label] = read_summary(path)
+    check_comparable(reports)
     first = next(iter(reports.values()))[1]
     curves = {f"{label}, mean {s['mean']:.2f}":
               (np.asarray(s["pck"]["thresholds_fraction_of_sqrt_area"]),

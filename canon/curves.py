@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .command import run_command
+
 
 class CurveError(ValueError):
     """A log file that cannot be read as a training curve (names the file and the problem)."""
@@ -105,17 +107,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    from .plots import plot_curves
+    return run_command(build_parser(), _run, argv, (CurveError,))
+
+
+def _run(args) -> int:
+    from .plots import plot_curves   # matplotlib, only when plotting
 
     curves = {}
-    try:
-        for spec in args.runs:
-            label, parts = parse_run(spec)
-            curves[label] = chain_curves([read_curve(p) for p in parts])
-    except CurveError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    for spec in args.runs:
+        label, parts = parse_run(spec)
+        curves[label] = chain_curves([read_curve(p) for p in parts])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_curves(curves, out, title=args.title)

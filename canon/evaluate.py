@@ -42,7 +42,8 @@ from typing import Callable, Iterable, NamedTuple
 
 import numpy as np
 
-from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json
+from data_tools.cache import (CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json,
+                              file_sha256)
 from data_tools.shape import Shape, sample_ground_truth
 
 from .refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
@@ -892,15 +893,6 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
 
 
 # ----------------------------------------------------------------------------- CLI
-
-def file_sha256(path) -> str:
-    """sha256 of a file's bytes, read in chunks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
 
 def _canon_version() -> str | None:
     try:

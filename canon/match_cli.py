@@ -72,6 +72,7 @@ import numpy as np
 from data_tools.cache import atomic_write_bytes
 from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh, read_points
 
+from .command import run_command
 from .neighbors import CSLS_K, SEARCHES
 
 #: fewest points (vertices used by a face, for a mesh) a shape may have
@@ -731,18 +732,18 @@ class Matcher:
                  rescale: bool = False, refine: str = "none", schedule=None,
                  backend: str | None = None, n_shapes: int | None = None,
                  search: str = "nn"):
-        from . import numpy_forward
+        from . import checkpoint, numpy_forward
 
         self.model_spec = model_spec
-        self.model_path = numpy_forward.resolve_model(model_spec)
+        self.model_path = checkpoint.resolve_model(model_spec)
         forced = _requested_backend(backend) == "numpy"
         self.backend = choose_backend(backend, refine=refine, n_shapes=n_shapes)
         self.notes = []
         self.model = None
         if self.backend == "numpy":
             try:
-                ckpt = numpy_forward.read_checkpoint(self.model_path)
-            except numpy_forward.TorchNeeded as e:
+                ckpt = checkpoint.read_checkpoint(self.model_path)
+            except checkpoint.TorchNeeded as e:
                 if forced:
                     raise MatchError(f"--backend numpy: {e}") from None
                 self.notes.append(f"{e}; embedding with torch instead")
@@ -993,7 +994,7 @@ def run(args) -> dict:
         except ValueError as e:
             raise MatchError(str(e)) from None
     t = time.perf_counter()
-    from .numpy_forward import CheckpointError   # canon.api's, without importing torch
+    from .checkpoint import CheckpointError   # canon.api's, without importing torch
 
     n_shapes = len({p.resolve() for pair in pairs for p in pair})
     try:
@@ -1070,14 +1071,8 @@ def run(args) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    try:
-        run(args)
-    except (MatchError, ShapeFileError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    return run_command(build_parser(), lambda args: run(args) and 0, argv,
+                       (MatchError, ShapeFileError))
 
 
 if __name__ == "__main__":

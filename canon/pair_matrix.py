@@ -23,6 +23,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from .command import run_command
+
 
 class PairsError(ValueError):
     """A pairs file or grouping that cannot be read (names the file or shape and the problem)."""
@@ -135,14 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        path, rows = read_pairs(args.report)
-        group = regex_group(args.group) if args.group else str
-        labels, m = group_matrix(rows, group)
-    except PairsError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    return run_command(build_parser(), _run, argv, (PairsError,))
+
+
+def _run(args) -> int:
+    path, rows = read_pairs(args.report)
+    group = regex_group(args.group) if args.group else str
+    labels, m = group_matrix(rows, group)
     print(f"{path}: {len(rows)} pairs, {len(labels)} "
           f"{'groups' if args.group else 'shapes'}; mean pair error (x100)")
     print(format_table(labels, m))

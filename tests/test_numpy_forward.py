@@ -20,6 +20,7 @@ import torch
 import canon
 from canon import match_cli
 from canon import models as shipped
+from canon import checkpoint as ckpt_mod
 from canon import numpy_forward as nf
 from conftest import dataset_path
 from data_tools.io import read_mesh, write_mesh
@@ -71,9 +72,9 @@ def _same_tree(a, b, where="ckpt"):
 
 @pytest.mark.parametrize("spec", CHECKPOINTS)
 def test_reader_gives_what_torch_load_gives(spec):
-    path = nf.resolve_model(spec)
-    _same_tree(torch.load(path, map_location="cpu", weights_only=True), nf.load_pt(path))
-    assert nf.read_checkpoint(path)["config_obj"] == canon.api.read_checkpoint(path)["config_obj"]
+    path = ckpt_mod.resolve_model(spec)
+    _same_tree(torch.load(path, map_location="cpu", weights_only=True), ckpt_mod.load_pt(path))
+    assert ckpt_mod.read_checkpoint(path)["config_obj"] == canon.api.read_checkpoint(path)["config_obj"]
 
 
 @pytest.mark.parametrize("spec", CHECKPOINTS[:5])
@@ -143,11 +144,11 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
     assert (nf.FRAME_WIDTHS, nf.FRAME_HEAD, nf.FRAME_FORMAT) == (frame.WIDTHS, frame.HEAD,
                                                                   frame.FRAME_FORMAT)
     assert nf.EMBED_CHUNK == canon.api.EMBED_CHUNK
-    assert nf.CheckpointError is canon.api.CheckpointError
+    assert ckpt_mod.CheckpointError is canon.api.CheckpointError
     for spec in ("faust_r", "synthetic_full", "some/file.pt"):
-        assert nf.resolve_model(spec) == canon.api.resolve_model(spec)
-    with pytest.raises(nf.CheckpointError, match="no_such_model"):
-        nf.resolve_model("no_such_model")
+        assert ckpt_mod.resolve_model(spec) == canon.api.resolve_model(spec)
+    with pytest.raises(ckpt_mod.CheckpointError, match="no_such_model"):
+        ckpt_mod.resolve_model("no_such_model")
 
 
 def test_torch_free_modules_do_not_import_torch():
@@ -174,7 +175,7 @@ def test_other_norms_and_widths_agree_with_torch():
         state = {k: v.numpy() for k, v in net.state_dict().items()}
         ref = net(torch.from_numpy(p)).detach().numpy()
         np.testing.assert_allclose(nf.NumpyPointNet(arch, state)(p), ref, rtol=0, atol=2e-5)
-    with pytest.raises(nf.CheckpointError, match="do not fit the architecture"):
+    with pytest.raises(ckpt_mod.CheckpointError, match="do not fit the architecture"):
         nf.NumpyPointNet({"k": 50, "width": 1.0, "norm": "layer"}, state)
 
 
@@ -196,10 +197,10 @@ def _member_offset(path, suffix):
 @pytest.mark.parametrize("kind", ["truncated", "flipped_weight", "flipped_pickle", "garbage",
                                   "empty", "missing", "foreign", "old_format"])
 def test_damaged_files_give_a_clear_error_naming_the_file(kind, tmp_path):
-    src = Path(nf.resolve_model("faust_r"))
+    src = Path(ckpt_mod.resolve_model("faust_r"))
     raw = bytearray(src.read_bytes())
     bad = tmp_path / f"{kind}.pt"
-    expect, cls = "corrupt or truncated", nf.CheckpointError
+    expect, cls = "corrupt or truncated", ckpt_mod.CheckpointError
     if kind == "truncated":
         bad.write_bytes(raw[: len(raw) // 2])
     elif kind in ("flipped_weight", "flipped_pickle"):
@@ -217,7 +218,7 @@ def test_damaged_files_give_a_clear_error_naming_the_file(kind, tmp_path):
         expect = "not a canon checkpoint"
     elif kind == "old_format":     # torch's legacy serialisation: valid, needs torch
         torch.save(torch.load(src, weights_only=True), bad, _use_new_zipfile_serialization=False)
-        expect, cls = "legacy", nf.TorchNeeded
+        expect, cls = "legacy", ckpt_mod.TorchNeeded
     with pytest.raises(cls, match=expect) as e:
         nf.load_model(str(bad))
     assert str(bad) in str(e.value)
@@ -225,14 +226,14 @@ def test_damaged_files_give_a_clear_error_naming_the_file(kind, tmp_path):
 
 
 def test_unknown_global_needs_torch_and_cli_falls_back(tmp_path, capsys):
-    ckpt = canon.api.read_checkpoint(nf.resolve_model("faust_r"))
+    ckpt = canon.api.read_checkpoint(ckpt_mod.resolve_model("faust_r"))
     ckpt.pop("config_obj")
     for key in ("format", "version"):
         ckpt.pop(key)
     ckpt["extra"] = torch.Size([2, 3])          # reads with weights_only; not a tensor
     path = tmp_path / "odd.pt"
     canon.api.save_checkpoint(path, ckpt)
-    with pytest.raises(nf.TorchNeeded, match="torch.Size") as e:
+    with pytest.raises(ckpt_mod.TorchNeeded, match="torch.Size") as e:
         nf.load_model(str(path))
     assert str(path) in str(e.value)
     V, F = blob(0)

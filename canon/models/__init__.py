@@ -29,11 +29,12 @@ Resume checkpoints of unfinished runs (with optimiser state) live in ``checkpoin
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import sys
 from pathlib import Path
+
+from data_tools.cache import file_sha256
 
 MODELS_DIR = Path(__file__).resolve().parent
 
@@ -47,14 +48,6 @@ class UnknownModel(KeyError):
 
     def __str__(self):
         return self.args[0]
-
-
-def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _entries(models_dir=None) -> dict[str, dict]:
@@ -106,7 +99,7 @@ def info(name: str) -> dict:
     card_path = MODELS_DIR / meta["card"] if meta.get("card") else None
     text = card_path.read_text(encoding="utf-8") if card_path and card_path.is_file() else ""
     meta.update(parse_card(text), name=key, path=str(path), card_text=text,
-                size=path.stat().st_size, sha256=_sha256(path))
+                size=path.stat().st_size, sha256=file_sha256(path))
     return meta
 
 
@@ -204,7 +197,7 @@ def build_one(name: str, checkpoint, *, aliases=None, reference_radius=None,
         "aliases": list(old.get("aliases", []) if aliases is None else aliases),
         "reference_radius": old.get("reference_radius") if reference_radius is None
         else reference_radius,
-        "source_sha256": _sha256(checkpoint), "source_size": checkpoint.stat().st_size,
+        "source_sha256": file_sha256(checkpoint), "source_size": checkpoint.stat().st_size,
         "config": ckpt["config"], "arch": ckpt["arch"], "step": ckpt.get("step"),
         "best_val": ckpt.get("best_val"), "best_of": ckpt.get("best_of"),
     }
