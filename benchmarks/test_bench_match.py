@@ -12,7 +12,7 @@ the numba paths they replaced, results asserted identical.
   the numba z-buffer (import, cache load, draw) vs the NumPy one;
 - the embedding network: a whole ``python -m canon match`` of a FAUST_r pair (080 -> 081;
   two ellipsoids without the dataset) in a fresh process with ``--backend torch`` vs
-  ``--backend numpy`` (:mod:`canon.numpy_forward`, no torch import), maps asserted to agree
+  ``--backend numpy`` (:mod:`canon.nets.numpy_forward`, no torch import), maps asserted to agree
   on >= 99.9% of the vertices; and one 5000-point embedding warm (torch's forward vs the
   NumPy one, imports paid), asserted equal within 2e-5. The NumPy row's ``extra_info``
   holds ``ratio_vs_torch`` (its min over torch's, same run).
@@ -242,7 +242,7 @@ def test_match_command_in_a_fresh_process(benchmark, path, pair_dir):
 def test_embed_warm(benchmark, path, tmp_path):
     """One 5000-point FAUST_r shape embedded by a loaded model (imports paid)."""
     import canon
-    from canon import numpy_forward
+    from canon.nets import numpy_forward
     from data_tools.io import read_mesh
 
     P = read_mesh(_faust_pair(tmp_path)[0])[0].astype(np.float32)

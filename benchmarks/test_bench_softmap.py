@@ -28,7 +28,7 @@ import numba
 import pytest
 import torch
 
-from canon.softmap import softmap_apply, softmap_dense
+from canon.losses.softmap import softmap_apply, softmap_dense
 
 THREADS = 2
 #: CANON_BENCH_SMALL=1: one size only (CI-sized; the direction is still asserted)
@@ -47,7 +47,7 @@ import numba, torch
 def hwm_kb():  # peak RSS of this process image (ru_maxrss would include the forking parent's)
     with open("/proc/self/status") as f:
         return int(next(l for l in f if l.startswith("VmHWM")).split()[1])
-from canon.softmap import softmap_apply, softmap_dense
+from canon.losses.softmap import softmap_apply, softmap_dense
 torch.set_num_threads({threads}); numba.set_num_threads({threads})
 fn = softmap_apply if "{backend}" == "numba" else softmap_dense
 def run(n):

@@ -7,8 +7,8 @@ before and after the speed options, side by side in the same run.
 ``amax`` max-pool, the loss as the three separate term functions (``loss_euc``,
 ``loss_lin`` x 2, ``loss_comm``: six soft-map passes), the batch built inside the step,
 glibc's default allocator. ``tuned``: what ``canon.train`` does now: ``precision: auto``
-(bfloat16 autocast only on CPUs with native bfloat16 units), :func:`canon.model.max_pool`
-(arg-max kernel, scatter backward), :func:`canon.losses.pair_losses` (each of the three
+(bfloat16 autocast only on CPUs with native bfloat16 units), :func:`canon.nets.pointnet.max_pool`
+(arg-max kernel, scatter backward), :func:`canon.losses.terms.pair_losses` (each of the three
 soft maps applied once to every function the terms need), the batch built ahead by
 :class:`canon.train.BatchPrefetcher`, and :func:`canon.train.keep_freed_memory`. The
 baseline's two reference pieces are swapped in with ``monkeypatch`` for its cases only. The
@@ -22,13 +22,13 @@ the paper configuration (80 clouds of 3000 points per step) runs two rounds.
 import pytest
 import torch
 
-import canon.model
+import canon.nets.pointnet
 import canon.train
 from canon.config import load_config
 from canon.data import PairSampler
-from canon.losses import loss_comm, loss_euc, loss_lin, symmetry_fmap, transform_embedding
-from canon.model import PointNetSeg
-from canon.softmap import softmap_apply
+from canon.losses.terms import loss_comm, loss_euc, loss_lin, symmetry_fmap, transform_embedding
+from canon.nets.pointnet import PointNetSeg
+from canon.losses.softmap import softmap_apply
 from canon.train import BatchPrefetcher, keep_freed_memory, resolve_precision, train_step
 from data_tools.cache import PreparedDataset
 
@@ -77,7 +77,7 @@ def test_train_step(benchmark, tiny_dataset, monkeypatch, preset, rounds, varian
     cfg = load_config(preset)
     assert cfg.lam > 0 and cfg.gam > 0, "the baseline's loss assumes the full loss"
     if variant == "baseline":
-        monkeypatch.setattr(canon.model, "max_pool", lambda h: h.amax(dim=1, keepdim=True))
+        monkeypatch.setattr(canon.nets.pointnet, "max_pool", lambda h: h.amax(dim=1, keepdim=True))
         monkeypatch.setattr(canon.train, "pair_losses", _separate_terms)
     step, pre, dtype = _stepper(cfg, tiny_dataset, variant == "tuned", rounds)
     try:

@@ -32,7 +32,7 @@ _EXPORTS = {
     "embed_pair": "canon.api",
     "match": "canon.api",
     "CheckpointError": "canon.api",
-    "softmap_apply": "canon.softmap",
+    "softmap_apply": "canon.losses.softmap",
     "nearest_neighbors": "canon.neighbors",
     "csls_neighbors": "canon.neighbors",
     "zoomout": "canon.refine",

@@ -20,7 +20,7 @@ from data_tools.cache import atomic_write_bytes
 
 from .config import Config
 from .data import model_input
-from .model import PointNetSeg, max_pool
+from .nets.pointnet import PointNetSeg, max_pool
 from .nets.diffusionnet import DiffusionNet, TorchOperators, input_features
 from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
@@ -294,7 +294,7 @@ def embed_chunked(model, points, chunk: int = EMBED_CHUNK,
     the shared per-point layers chunk by chunk and keeps the running maximum of the global
     branch; pass 2 runs the head chunk by chunk with that global feature. Peak memory is
     that of one ``chunk``-point forward pass (~1.3 KB a point at width 0.5) instead of n
-    points'. For n <= chunk it is :func:`embed`. Only for :class:`~canon.model.PointNetSeg`.
+    points'. For n <= chunk it is :func:`embed`. Only for :class:`~canon.nets.pointnet.PointNetSeg`.
     """
     p = _as_points(points, "points")
     if p.shape[0] <= chunk:

@@ -90,7 +90,7 @@ class Config:
     marin_d: int = 40            # descriptor dimension (the paper: 40; k = 20)
     marin_desc_loss: str = "fro"  # MARIN_DESC_LOSSES: stage 2's loss, ||C_est - C_gt||_F^2
     #    ("fro", the paper's) or the coordinate transfer of the soft map with C_est ("transfer")
-    # -- model: BACKBONES, the paper's PointNet (canon.model.PointNetSeg) or DiffusionNet
+    # -- model: BACKBONES, the paper's PointNet (canon.nets.pointnet.PointNetSeg) or DiffusionNet
     #    (canon.nets.diffusionnet: intrinsic, on each shape's operators, data_tools.operators)
     backbone: str = "pointnet"
     k: int = 50                  # embedding dimension

@@ -1,7 +1,7 @@
 """Training pairs: symmetric-closed subsamples, augmentation and exact targets.
 
 Everything here is numpy on the host; :meth:`PairSampler.batch` returns torch tensors ready
-for :func:`canon.losses.pair_losses`. Prepared data are read only through
+for :func:`canon.losses.terms.pair_losses`. Prepared data are read only through
 :class:`data_tools.cache.PreparedDataset`.
 
 Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
@@ -10,7 +10,7 @@ target``, X by its target Y's RMS radius), then, with ``stretch_aug``,
 stretched along each of its own axes (body proportions), rotated and, with
 ``scale_aug``, scaled (augmentation), then subsampled (uniformly over the vertices or, with
 ``sampling: area``, over the surface). X_f is the mirror of the network's input cloud
-through its centroid (:func:`canon.losses.flip`); full-resolution coordinates go through the
+through its centroid (:func:`canon.losses.terms.flip`); full-resolution coordinates go through the
 same transforms, so targets P_Y[map_xy_gt[i]] and P_Xf[sym_x[i]] are exact even where the
 true image is not in the subsample.
 
@@ -297,7 +297,7 @@ class PairSampler:
                 sub = q[idx]
                 c = sub.mean(axis=0, keepdims=True)
                 qf = q - c
-                qf[:, axis] *= -1                   # == canon.losses.flip, full resolution
+                qf[:, axis] *= -1                   # == canon.losses.terms.flip, full resolution
                 sym_full = s.sym[idx]
                 out[f"p_{key}f"] = qf[idx]
                 out[f"sym_{key}"] = restrict_sym(idx, s.sym)

@@ -1,6 +1,6 @@
 """A learned canonical frame: turn a shape about its up axis so that it faces +z.
 
-The embedding network (:mod:`canon.model`) has no rotation invariance of its own; trained
+The embedding network (:mod:`canon.nets.pointnet`) has no rotation invariance of its own; trained
 with uniform turns about the vertical it learned slowly on the 2-core CPU (synthetic val
 error 23-26 after 750 steps against ~9 after 100 steps without the turns). This module
 instead learns the one angle a shape is turned by, so that shapes can be brought into the
@@ -47,7 +47,7 @@ from torch import nn
 from data_tools.cache import PreparedDataset, atomic_write_bytes
 
 from .data import symmetric_subsample, vertex_areas
-from .model import max_pool
+from .nets.pointnet import max_pool
 from .geometry import (FRAME_POINTS, face_forward, mean_facing,  # noqa: F401  (re-exported)
                        normalize_points, turn)
 from .geometry import plane_axes as _plane_axes

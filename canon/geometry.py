@@ -1,7 +1,7 @@
 """Torch-free geometry of canon's inputs: the input normalisation and turns about the up axis.
 
 NumPy only, so that both the torch code (:mod:`canon.data`, :mod:`canon.frame`) and the
-torch-free inference (:mod:`canon.numpy_forward`, ``python -m canon match``) use these same
+torch-free inference (:mod:`canon.nets.numpy_forward`, ``python -m canon match``) use these same
 functions; import nothing here that imports torch.
 
 Shapes and conventions:

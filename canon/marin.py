@@ -1,20 +1,20 @@
 """The baseline of Marin, Rakotosaona, Melzi & Ovsjanikov, "Correspondence learning via
 linearly-invariant embedding" (NeurIPS 2020), written from the paper's description.
 
-Two PointNets of canon's backbone (:class:`canon.model.PointNetSeg`), trained one after
+Two PointNets of canon's backbone (:class:`canon.nets.pointnet.PointNetSeg`), trained one after
 the other by :mod:`canon.train` (``method: marin``; preset ``marin_cpu``):
 
 1. the *basis* network maps a cloud X (n_x, 3) to Φ_X (n_x, k) (the paper: k = 20);
 2. the *descriptor* network maps it to G_X (n_x, d) (the paper: d = 40), trained with the
    basis network frozen.
 
-Direction of every transform (the convention of :func:`canon.losses.symmetry_fmap`): a
+Direction of every transform (the convention of :func:`canon.losses.terms.symmetry_fmap`): a
 (k, k) matrix C_xy acts on the rows of X's embedding and carries them into Y's,
 
     Φ_X C_xyᵀ ≈ Φ_Y[map_xy]        (map_xy: x_i -> y_{map_xy[i]}, docs/conventions.md),
 
 i.e. C_xyᵀ = Φ_X⁺ Π_XY Φ_Y is the functional map that pulls Y's basis coefficients back to
-X's. All least-squares solves are :func:`canon.losses.masked_lstsq` (normal equations in
+X's. All least-squares solves are :func:`canon.losses.terms.masked_lstsq` (normal equations in
 float64 with the config's relative ``ridge``, 1e-6: the pseudo-inverse up to that ridge).
 
 **Stage 1 (``marin_stage: basis``).** For a training pair, the ground-truth transformation
@@ -29,7 +29,7 @@ embedding Φ̂_X = Φ_X C_gtᵀ to Φ_Y, exactly canon's L_euc with Φ̂_X in pl
     L_basis = (1/n) Σ_i ‖(S²(Φ̂_X, Φ_Y) P_Y)_i − P_Y[map_xy_gt[i]]‖²,
     S²(A, B)_ij = exp(−‖A_i − B_j‖²) / Σ_l exp(−‖A_i − B_l‖²)      (squared distances).
 
-The paper's soft map uses *squared* distances; canon's (:mod:`canon.softmap`, numba
+The paper's soft map uses *squared* distances; canon's (:mod:`canon.losses.softmap`, numba
 kernels) uses plain ones, so S² is its own small dense function here (:func:`softmap_sq`,
 O(n_x n_y) memory per pair: 1 MiB at 512 points). The target P_Y[map_xy_gt] is canon's
 ``euc_target`` (full-resolution coordinates of the true images). ``gt``, the true image of
@@ -72,8 +72,8 @@ from torch import nn
 
 from data_tools.shape import Shape, ground_truth_map
 
-from .losses import _masked_sq_error, masked_lstsq, transform_embedding
-from .model import PointNetSeg
+from .losses.terms import _masked_sq_error, masked_lstsq, transform_embedding
+from .nets.pointnet import PointNetSeg
 from .neighbors import nearest_neighbors
 
 ARCH_METHOD = "marin"
@@ -144,7 +144,7 @@ def transfer_loss(phi_x: torch.Tensor, phi_y: torch.Tensor, C_xy: torch.Tensor,
 
 class MarinNet(nn.Module):
     """The basis network (k outputs) and the descriptor network (d outputs), both
-    :class:`~canon.model.PointNetSeg` of one ``width`` and ``norm``.
+    :class:`~canon.nets.pointnet.PointNetSeg` of one ``width`` and ``norm``.
 
     ``stage`` ("basis" or "desc", the config's ``marin_stage``) says which one trains: the
     other one's parameters do not require gradients (and the frozen basis stays in

@@ -21,7 +21,7 @@ through the map) and, with ``--html``, a self-contained rotatable 3D page.
 
 Runtime (``--backend``, or ``$CANON_BACKEND``; :func:`choose_backend`): a nearest-neighbour
 run of up to :data:`NUMPY_MAX_SHAPES` shapes embeds them with
-:mod:`canon.numpy_forward` (the checkpoint read and the PointNet / frame network run in
+:mod:`canon.nets.numpy_forward` (the checkpoint read and the PointNet / frame network run in
 NumPy; torch, ~5 s of CPU to import on 2 cores, is never imported), equal to torch's
 embedding to float32 rounding; ZoomOut runs, larger batches, checkpoints the torch-free reader
 cannot rebuild, and processes that have torch loaded already use torch. A checkpoint of the
@@ -62,7 +62,7 @@ from pathlib import Path
 
 if "numpy" not in sys.modules:
     # OpenBLAS's idle threads spin for 2^28 cycles by default; on the shared 2-core machine the
-    # spinning thread starves its partner, and the NumPy forward (canon.numpy_forward) took
+    # spinning thread starves its partner, and the NumPy forward (canon.nets.numpy_forward) took
     # 1.0-1.1 s a FAUST_r shape instead of 0.3-0.4 s (load 6). Only takes effect before
     # NumPy's first import (python -m canon match); a user's own setting wins.
     os.environ.setdefault("OPENBLAS_THREAD_TIMEOUT", "4")
@@ -172,7 +172,7 @@ def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
                   rescale_to: float | None = None, reference_radius: float | None = None,
                   shape=None, check_topology: bool = True) -> Input:
     """Read (or take ``shape = (V, F)``), check, drop unused vertices, rotate and scale."""
-    from .numpy_forward import normalization     # canon.data's, without its torch import
+    from .nets.numpy_forward import normalization     # canon.data's, without its torch import
 
     path = Path(path)
     V, F = read_shape(path, check_topology) if shape is None else shape
@@ -703,7 +703,7 @@ def choose_backend(backend: str | None, *, refine: str = "none", n_shapes: int |
     maps stay exactly those of ``canon.match(..., refine="zoomout")``; the eigenproblems
     dominate such a run anyway), when torch is imported already (nothing left to save), or
     for more than :data:`NUMPY_MAX_SHAPES` distinct shapes (where torch's forward, a little
-    faster, pays for its import); NumPy (:mod:`canon.numpy_forward`, no torch import)
+    faster, pays for its import); NumPy (:mod:`canon.nets.numpy_forward`, no torch import)
     otherwise."""
     backend = _requested_backend(backend)
     if backend != "auto":
@@ -720,7 +720,7 @@ class Matcher:
     basis) once, however many pairs it is in.
 
     ``backend`` (:func:`choose_backend`): ``"numpy"`` embeds with
-    :class:`canon.numpy_forward.NumpyModel` (torch is never imported; the embedding equals
+    :class:`canon.nets.numpy_forward.NumpyModel` (torch is never imported; the embedding equals
     torch's to float32 rounding), ``"torch"`` with :func:`canon.api.embed_chunked`;
     ``"auto"`` / None picks one from the run (``n_shapes``: its distinct shapes). A
     checkpoint that the torch-free reader cannot rebuild is loaded with torch under
@@ -732,7 +732,8 @@ class Matcher:
                  rescale: bool = False, refine: str = "none", schedule=None,
                  backend: str | None = None, n_shapes: int | None = None,
                  search: str = "nn"):
-        from . import checkpoint, numpy_forward
+        from . import checkpoint
+        from .nets import numpy_forward
 
         self.model_spec = model_spec
         self.model_path = checkpoint.resolve_model(model_spec)
@@ -819,7 +820,7 @@ class Matcher:
 
     def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
-        chunks of :data:`canon.numpy_forward.EMBED_CHUNK` / :data:`canon.api.EMBED_CHUNK`
+        chunks of :data:`canon.nets.numpy_forward.EMBED_CHUNK` / :data:`canon.api.EMBED_CHUNK`
         points, the max-pool exact); ``scale`` as in :func:`canon.api.embed`; ``faces``
         (m, 3) for the DiffusionNet backbone's operators (None: a point cloud)."""
         if self.backend == "numpy":
@@ -836,7 +837,7 @@ class Matcher:
         target."""
         if getattr(self.model.config, "scale_from", "self") != "target":
             return x.phi
-        from .numpy_forward import normalization
+        from .nets.numpy_forward import normalization
 
         key = (x.path, y.path)
         if key not in self._towards:

@@ -14,7 +14,7 @@ starts a new run (step 0, fresh optimizer, the new config's learning-rate schedu
 weights of another run's checkpoint, e.g. to decay the rate of a run trained at a constant
 one; the architecture must match, and the checkpoints record where they started from. A
 checkpoint an integer number of times narrower than the config's ``width`` is widened to it
-first, computing the same function (:func:`canon.model.widen`): a small model trained long
+first, computing the same function (:func:`canon.nets.pointnet.widen`): a small model trained long
 is the start of a wider one.
 
 The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the end),
@@ -71,10 +71,10 @@ from .api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_
                   shape_matcher)
 from .config import Config, ConfigError, apply_overrides, load_config
 from .data import LIST_KEYS, PairSampler
-from .losses import pair_losses
+from .losses.terms import pair_losses
 from .marin import MarinNet, forward_losses as marin_losses
 from .metrics import geodesic_errors
-from .model import PointNetSeg, widen
+from .nets.pointnet import PointNetSeg, widen
 from .nets.diffusionnet import DiffusionNet
 
 LOG_FIELDS = ("step", "loss", "euc", "lin", "comm", "pairs_per_s", "val_err", "lr")
@@ -187,7 +187,7 @@ def build_network(cfg: Config):
 
 def _init_weights(model: PointNetSeg, path) -> dict:
     """Load the weights of checkpoint ``path`` into ``model`` (the same architecture, or one
-    an integer factor narrower, widened by :func:`canon.model.widen`); returns {"path",
+    an integer factor narrower, widened by :func:`canon.nets.pointnet.widen`); returns {"path",
     "step", "config_name"} of that checkpoint (and "widened_from"), kept in the new run's."""
     src = read_checkpoint(path)
     factor = _widening_factor(src["arch"], model.arch())
@@ -207,7 +207,7 @@ def _init_weights(model: PointNetSeg, path) -> dict:
         except ValueError as e:                            # a norm or widths it cannot tile
             raise CheckpointError(f"{path}: cannot load its weights ({e})") from e
         model.load_state_dict(wide.state_dict())
-        log.info("--init %s: widened %g -> %g (the same function; canon.model.widen)",
+        log.info("--init %s: widened %g -> %g (the same function; canon.nets.pointnet.widen)",
                  path, src["arch"]["width"], model.width)
     origin = {"path": str(path), "step": int(src.get("step", -1)),
               "config_name": str(src["config_obj"].name)}
@@ -218,7 +218,7 @@ def _init_weights(model: PointNetSeg, path) -> dict:
 
 def _widening_factor(src_arch: dict, arch: dict) -> int | None:
     """1 for equal architectures, f when ``arch`` is ``src_arch`` f (integer) times as wide
-    (same k and norm; see :func:`canon.model.widen`), else None."""
+    (same k and norm; see :func:`canon.nets.pointnet.widen`), else None."""
     if src_arch == arch:
         return 1
     keys = set(src_arch) | set(arch)

@@ -293,7 +293,7 @@ def test_cli_with_a_checkpoint(ds, tmp_path):
 
     from canon import api
     from canon.config import Config
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
 
     torch.manual_seed(0)
     cfg = Config(k=8, width=0.125)
@@ -370,7 +370,7 @@ def _tiny_checkpoint(path, data_frame=None, **cfg_kw):
 
     from canon import api
     from canon.config import Config
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
 
     torch.manual_seed(0)
     cfg = Config(k=8, width=0.125, **cfg_kw)

@@ -7,7 +7,7 @@ import torch
 from canon.data import (normalization, normalize_points, symmetric_subsample, vertex_areas,
                         voxel_thinning)
 from canon.evaluate import Perturbation, evaluate
-from canon.model import PointNetSeg
+from canon.nets.pointnet import PointNetSeg
 from data_tools.cache import PreparedDataset
 from data_tools.sources.toy import icosphere
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from canon.data import restrict_sym, symmetric_subsample
-from canon.losses import (flip, loss_comm, loss_euc, loss_lin, pair_losses, symmetry_fmap,
+from canon.losses.terms import (flip, loss_comm, loss_euc, loss_lin, pair_losses, symmetry_fmap,
                           transform_embedding)
 
 SHARP = 60.0  # embedding scale at which soft maps are one-hot to ~exp(-60)

@@ -268,7 +268,7 @@ def test_checkpoint_round_trip(runs, tiny_dataset):
     assert np.array_equal(map_xy, match(x.points, y.points, again))
     assert map_xy.shape == (x.n,) and 0 <= map_xy.min() and map_xy.max() < y.n
     # canon's torch-free reader refuses it instead of running half of it
-    from canon.numpy_forward import NumpyPointNet
+    from canon.nets.numpy_forward import NumpyPointNet
     with pytest.raises(CheckpointError, match="unknown architecture"):
         NumpyPointNet(ckpt["arch"], ckpt["model"], path)
 

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from canon.model import PointNetSeg, build_model, max_pool, widen
+from canon.nets.pointnet import PointNetSeg, build_model, max_pool, widen
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""canon.numpy_forward: torch-free checkpoint reading and forward passes, against torch.
+"""canon.nets.numpy_forward: torch-free checkpoint reading and forward passes, against torch.
 
 Tolerance: the NumPy embedding of a shape equals canon.embed's (torch) within an absolute
 EMB_ATOL = 2e-5 on embeddings whose entries reach ~10 (measured: at most 6e-6 on FAUST_r
@@ -21,7 +21,7 @@ import canon
 from canon import match_cli
 from canon import models as shipped
 from canon import checkpoint as ckpt_mod
-from canon import numpy_forward as nf
+from canon.nets import numpy_forward as nf
 from conftest import dataset_path
 from data_tools.io import read_mesh, write_mesh
 
@@ -133,7 +133,8 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
     """The normalisation and the turns are canon.geometry's on both paths (one function,
     re-exported under the old names); the constants the NumPy networks restate are the
     torch modules'."""
-    from canon import data, frame, geometry, model
+    from canon import data, frame, geometry
+    from canon.nets import pointnet as model
 
     for name in ("voxel_thinning", "normalization", "normalize_points", "VOXEL_CELLS"):
         assert getattr(nf, name) is getattr(data, name) is getattr(geometry, name), name
@@ -152,7 +153,7 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
 
 
 def test_torch_free_modules_do_not_import_torch():
-    code = ("import sys\nimport canon.geometry, canon.numpy_forward\n"
+    code = ("import sys\nimport canon.geometry, canon.nets.numpy_forward\n"
             "print(sorted(m for m in ('torch', 'canon.data', 'canon.frame') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
                          check=True, env=_env())
@@ -160,7 +161,7 @@ def test_torch_free_modules_do_not_import_torch():
 
 
 def test_other_norms_and_widths_agree_with_torch():
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
 
     torch.manual_seed(0)
     p = np.random.default_rng(1).standard_normal((900, 3)).astype(np.float32)

@@ -199,7 +199,7 @@ def test_partial_measure_reads_maps_by_the_chosen_search(standin, tmp_path):
     from canon import api
     from canon.config import Config
     from canon.evaluate import main
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
     from canon.neighbors import csls_neighbors, nearest_neighbors
 
     out, _ = standin

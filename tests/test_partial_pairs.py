@@ -158,7 +158,7 @@ def test_embed_pair_divides_x_by_ys_radius_in_any_units(prepared):
     from canon.api import embed, embed_pair, target_scale
     from canon.config import Config
     from canon.data import rms_radius
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
 
     ds = PreparedDataset(prepared)
     x, y = ds.shape("cuts_cat_shape_2").points, ds.shape("null_cat").points

@@ -79,7 +79,7 @@ def test_match_with_zoomout_needs_faces(shape_pair):
     import torch
 
     from canon.api import match
-    from canon.model import PointNetSeg
+    from canon.nets.pointnet import PointNetSeg
 
     torch.manual_seed(0)
     model = PointNetSeg(k=8, width=0.25).eval()

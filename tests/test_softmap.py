@@ -1,9 +1,9 @@
-"""canon.softmap: the numba soft map against the dense torch reference."""
+"""canon.losses.softmap: the numba soft map against the dense torch reference."""
 import numpy as np
 import pytest
 import torch
 
-from canon.softmap import DIST_EPS, softmap_apply, softmap_dense
+from canon.losses.softmap import DIST_EPS, softmap_apply, softmap_dense
 
 DTYPES = [torch.float32, torch.float64]
 # (n, m, k, d): n != m both ways, single rows, single columns, one dimension.

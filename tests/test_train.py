@@ -11,7 +11,7 @@ import yaml
 from canon.api import CheckpointError, embed, load_model, match, read_checkpoint
 from canon.config import Config, ConfigError, config_from_dict, load_config, presets
 from canon.data import PairSampler
-from canon.model import PointNetSeg
+from canon.nets.pointnet import PointNetSeg
 from canon.train import main, train, val_pairs, validation_error
 from data_tools.cache import PreparedDataset
 

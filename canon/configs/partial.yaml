@@ -3,7 +3,7 @@
 name: partial
 k: 50
 width: 1.0
-norm: layer         # per-point LayerNorm (see canon/model.py)
+norm: layer         # per-point LayerNorm (see canon/nets/pointnet.py)
 n_points: 3000        # random (symmetric-closed) subsample per shape per step
 normalize: center
 rotation: up          # "random rotations": the paper does not say which; about the up axis

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-# the inputs are torch-free (the NumPy forward, canon.numpy_forward, computes them too)
+# the inputs are torch-free (the NumPy forward, canon.nets.numpy_forward, computes them too)
 from data_tools.operators import INPUTS, N_DESCRIPTORS, ShapeOperators, input_features  # noqa: F401
 
 # torch calls its CSR tensors "beta"; matrix-times-dense with autograd, all this uses, works

@@ -1,5 +1,5 @@
 """The DiffusionNet backbone (:mod:`canon.nets.diffusionnet`) in eval mode, in NumPy float32,
-for the torch-free inference path (:mod:`canon.numpy_forward`, ``canon match``).
+for the torch-free inference path (:mod:`canon.nets.numpy_forward`, ``canon match``).
 
 The same function as the torch module, layer by layer: a linear layer, blocks of spectral
 diffusion (Φ (exp(−λ t) ⊙ Φᵀ M u)), gradient features (tanh(Re(conj(w) ⊙ A w)), w = G h,
@@ -16,7 +16,7 @@ ARCH_KEYS = {"backbone", "k", "width", "blocks", "inputs", "k_eig", "dropout"}
 
 class NumpyDiffusionNet:
     """Built from a checkpoint's ``arch`` (``backbone: diffusionnet``) and a weight set
-    (``take(name, shape) -> float32 array``, ``finish()``: :class:`canon.numpy_forward.
+    (``take(name, shape) -> float32 array``, ``finish()``: :class:`canon.nets.numpy_forward.
     _WeightSet`), which checks every weight's shape.
 
     ``forward(features, ops)``: features (n, c_in) float32 (:func:`data_tools.operators.

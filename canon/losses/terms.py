@@ -4,7 +4,7 @@ Conventions are those of ``docs/conventions.md``: rows are points, Φ_X is (n_x,
 ``sym`` is an index array over X's points (``-1`` = no counterpart), and X_f has X's
 indexing (point j of X_f is the mirror of x_j), so ``sym`` is also the map X -> X_f.
 Every function takes a leading batch axis b (one row per pair) and soft maps are only ever
-applied to a few functions, through :func:`canon.softmap.softmap_apply`.
+applied to a few functions, through :func:`canon.losses.softmap.softmap_apply`.
 
 Reduction. The paper writes sums over points; here every term is the paper's sum divided
 by n, the number of points of X in the (sub)sample, then averaged over the pairs of the batch:

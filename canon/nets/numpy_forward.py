@@ -6,7 +6,7 @@ the networks are a handful of matrix products, LayerNorms, ReLUs and a max-pool.
 
 - reads the checkpoint with :mod:`canon.checkpoint`'s torch-free reader
   (:func:`~canon.checkpoint.read_checkpoint`, no torch needed to unpickle it);
-- runs :class:`NumpyPointNet` (the embedding network of :mod:`canon.model`) and
+- runs :class:`NumpyPointNet` (the embedding network of :mod:`canon.nets.pointnet`) and
   :class:`NumpyFrameNet` (the canonical-frame network of :mod:`canon.frame`, which a
   checkpoint may carry under ``"frame"``), with the input normalisation the checkpoint's
   config declares (:func:`canon.geometry.normalize_points`, the function
@@ -28,10 +28,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .checkpoint import FRAME_FORMAT, CheckpointError, read_checkpoint, resolve_model
+from ..checkpoint import FRAME_FORMAT, CheckpointError, read_checkpoint, resolve_model
 
 # the input normalisation and turns, shared with canon.data / canon.frame; re-exported
-from .geometry import (FRAME_POINTS, VOXEL_CELLS, face_forward, mean_facing,  # noqa: F401
+from ..geometry import (FRAME_POINTS, VOXEL_CELLS, face_forward, mean_facing,  # noqa: F401
                        normalization, normalize_points, turn, voxel_thinning)
 
 
@@ -128,22 +128,22 @@ class _WeightSet:
 
 # ----------------------------------------------------------------------------- networks
 
-#: hidden widths of canon.model.PointNetSeg before the width multiplier (the tests check
-#: they are canon.model's)
+#: hidden widths of canon.nets.pointnet.PointNetSeg before the width multiplier (the tests check
+#: they are canon.nets.pointnet's)
 POINTNET_LOCAL, POINTNET_GLOBAL, POINTNET_HEAD = (64, 64), (64, 128, 1024), (512, 256, 128)
 #: FrameNet's per-point and head widths before the multiplier (canon.frame.WIDTHS / HEAD)
 FRAME_WIDTHS, FRAME_HEAD = (64, 128, 256), (128, 64)
 
 
 class NumpyPointNet:
-    """:class:`canon.model.PointNetSeg` in eval mode, in NumPy float32.
+    """:class:`canon.nets.pointnet.PointNetSeg` in eval mode, in NumPy float32.
 
     Built from a checkpoint's ``arch`` (``k``, ``width``, ``norm``) and ``model`` state dict
     (NumPy arrays, :func:`read_checkpoint`); every weight is checked against the shape the
     architecture gives, and a missing or unexpected one is a :class:`CheckpointError`.
 
     ``forward(points)``: points (n, 3) float32, already normalised as the model's input ->
-    Φ (n, k) float32. Layers as in :mod:`canon.model`: local (n, 64w) -> global MLP ->
+    Φ (n, k) float32. Layers as in :mod:`canon.nets.pointnet`: local (n, 64w) -> global MLP ->
     max over the n points (1, 1024w) -> head_local(local) + head_global(global) -> norm ->
     ReLU -> head MLP -> out (linear).
     """
@@ -156,7 +156,7 @@ class NumpyPointNet:
         if norm not in ("none", "layer", "batch") or set(arch) - {"k", "width", "norm"}:
             raise CheckpointError(f"{path}: unknown architecture {arch!r}")
         self.k, self.width, self.norm_kind = k, width, norm
-        wd = lambda c: max(1, int(round(c * width)))  # noqa: E731  (canon.model._width)
+        wd = lambda c: max(1, int(round(c * width)))  # noqa: E731  (canon.nets.pointnet._width)
         loc = [wd(c) for c in POINTNET_LOCAL]
         glo = [wd(c) for c in POINTNET_GLOBAL]
         head = [wd(c) for c in POINTNET_HEAD]
@@ -302,7 +302,7 @@ class NumpyModel:
         if self.backbone == "diffusionnet":
             # here, not at the top: the DiffusionNet path needs scipy (its operators), the
             # PointNet path of `canon match` stays NumPy-only
-            from .nets.numpy_diffusionnet import NumpyDiffusionNet
+            from .numpy_diffusionnet import NumpyDiffusionNet
 
             ws = _WeightSet(ckpt["model"], path, "model")
             try:

@@ -129,8 +129,8 @@ def _threads(n):
 
 def _forward_one(A, B, F):
     """A: (n, k), B: (m, k), F: (m, d) contiguous CPU tensors -> out (n, d), lse (n,)."""
-    from ._kernels import softmap as K
-    from ._kernels._blas import single_threaded_blas
+    from .._kernels import softmap as K
+    from .._kernels._blas import single_threaded_blas
 
     An, Bn, Fn = (X.detach().numpy() for X in (A, B, F))
     n, m = An.shape[0], Bn.shape[0]
@@ -148,8 +148,8 @@ def _forward_one(A, B, F):
 
 def _backward_one(A, B, F, out, lse, G, need_a, need_b, need_f):
     """Gradients for one (unbatched) soft map; returns (dA, dB, dF), None where not needed."""
-    from ._kernels import softmap as K
-    from ._kernels._blas import single_threaded_blas
+    from .._kernels import softmap as K
+    from .._kernels._blas import single_threaded_blas
 
     An, Bn, Fn, Gn = (X.detach().numpy() for X in (A, B, F, G))
     n, m = An.shape[0], Bn.shape[0]
