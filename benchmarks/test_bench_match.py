@@ -6,7 +6,7 @@ the numba paths they replaced, results asserted identical.
 
 - nearest neighbours of two FAUST_r-sized embeddings (5000 x 5000, k = 50) in a *fresh
   process*, as one ``canon match`` run meets them: numba (import, kernel-cache load, search)
-  vs :func:`canon.match_cli.nearest_neighbors_numpy` (NumPy only); and the same searches
+  vs :func:`canon.matching.neighbors.nearest_neighbors_numpy` (NumPy only); and the same searches
   warm, in this process, where numba's kernel is the faster one;
 - match.png's rasteriser on a FAUST_r-like mesh (an ellipsoid, 10k faces) in a fresh process:
   the numba z-buffer (import, cache load, draw) vs the NumPy one;
@@ -47,8 +47,8 @@ def embeddings(tmp_path_factory):
 
 
 _NN_CODE = {
-    "numba": "from canon.neighbors import nearest_neighbors as nn",
-    "numpy": "from canon.match_cli import nearest_neighbors_numpy as nn",
+    "numba": "from canon.matching.neighbors import nearest_neighbors as nn",
+    "numpy": "from canon.matching.neighbors import nearest_neighbors_numpy as nn",
 }
 
 
@@ -73,7 +73,7 @@ def test_nn_in_a_fresh_process(benchmark, embeddings, path, tmp_path):
             f"np.load({str(root / 'B.npy')!r})))")
     _record(benchmark, NN_GROUP + ", fresh process (python + numpy start included)",
             lambda: _fresh(code), rounds=3)
-    from canon.neighbors import nearest_neighbors
+    from canon.matching.neighbors import nearest_neighbors
 
     np.testing.assert_array_equal(np.load(out), nearest_neighbors(A, B))
 
@@ -81,8 +81,8 @@ def test_nn_in_a_fresh_process(benchmark, embeddings, path, tmp_path):
 @pytest.mark.parametrize("path", ["numba", "numpy"])
 def test_nn_warm(benchmark, embeddings, path):
     """The same searches in a process that has paid the imports (numba's kernel wins)."""
-    from canon.match_cli import nearest_neighbors_numpy
-    from canon.neighbors import nearest_neighbors
+    from canon.matching.neighbors import nearest_neighbors_numpy
+    from canon.matching.neighbors import nearest_neighbors
 
     _, A, B = embeddings
     fn = nearest_neighbors if path == "numba" else nearest_neighbors_numpy
@@ -246,10 +246,10 @@ def test_embed_warm(benchmark, path, tmp_path):
     from data_tools.io import read_mesh
 
     P = read_mesh(_faust_pair(tmp_path)[0])[0].astype(np.float32)
-    ref = canon.api.embed_chunked(canon.load_model("faust_r"), P)
+    ref = canon.matching.api.embed_chunked(canon.load_model("faust_r"), P)
     if path == "torch":
         model = canon.load_model("faust_r")
-        fn = lambda: canon.api.embed_chunked(model, P)  # noqa: E731
+        fn = lambda: canon.matching.api.embed_chunked(model, P)  # noqa: E731
     else:
         model = numpy_forward.load_model("faust_r")
         fn = lambda: model.embed(P)  # noqa: E731

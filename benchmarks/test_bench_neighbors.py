@@ -17,7 +17,7 @@ import pytest
 import torch
 from scipy.spatial import cKDTree
 
-from canon.neighbors import nearest_neighbors
+from canon.matching.neighbors import nearest_neighbors
 
 THREADS = 2
 N = M = 6890
@@ -79,7 +79,7 @@ def test_scipy_ckdtree(benchmark, data):
     np.testing.assert_array_equal(got, ref)
 
 
-# The hub-corrected search (canon.neighbors.csls_neighbors, ``--search csls``) beside the
+# The hub-corrected search (canon.matching.neighbors.csls_neighbors, ``--search csls``) beside the
 # plain one and a dense torch version of the same rule, on FAUST_r-sized embeddings.
 CN = 5000
 CSLS_GROUP = f"search {CN}x{CN} d={K}: nearest neighbours vs CSLS (k = 30)"
@@ -87,7 +87,7 @@ CSLS_GROUP = f"search {CN}x{CN} d={K}: nearest neighbours vs CSLS (k = 30)"
 
 @pytest.fixture(scope="module")
 def csls_data():
-    from canon.neighbors import csls_neighbors
+    from canon.matching.neighbors import csls_neighbors
 
     A, B = _embeddings(CN, CN, 1, spread=0.9, shift=0.1)
     return A, B, csls_neighbors(A, B)
@@ -100,7 +100,7 @@ def test_search_nearest_neighbors(benchmark, csls_data):
 
 
 def test_search_csls(benchmark, csls_data):
-    from canon.neighbors import csls_neighbors
+    from canon.matching.neighbors import csls_neighbors
 
     A, B, ref = csls_data
     np.testing.assert_array_equal(_record(benchmark, lambda: csls_neighbors(A, B),
@@ -109,7 +109,7 @@ def test_search_csls(benchmark, csls_data):
 
 def test_search_csls_torch_dense(benchmark, csls_data):
     """The same rule with torch: the full squared-distance matrix, topk, argmin (float32)."""
-    from canon.neighbors import CSLS_K
+    from canon.matching.neighbors import CSLS_K
 
     A, B, ref = csls_data
     At, Bt = torch.from_numpy(A), torch.from_numpy(B)

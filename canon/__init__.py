@@ -9,7 +9,7 @@ Public API (imported lazily, so ``import canon`` is cheap)::
     map_xy = canon.match(V_x, V_y, model, refine="zoomout", faces_x=F_x, faces_y=F_y)
     canon.softmap_apply(A, B, F)                      # S(A, B) @ F, never forming S
     canon.nearest_neighbors(A, B)                     # (n,) int64
-    canon.match(points_x, points_y, model, search="csls")   # hubs penalised (canon.neighbors)
+    canon.match(points_x, points_y, model, search="csls")   # hubs penalised (canon.matching.neighbors)
     canon.csls_neighbors(A, B)                        # (n,) int64
     canon.models.names()                              # the shipped models (python -m canon models)
 
@@ -27,27 +27,30 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "load_model": "canon.api",
-    "embed": "canon.api",
-    "embed_pair": "canon.api",
-    "match": "canon.api",
-    "CheckpointError": "canon.api",
+    "load_model": "canon.matching.api",
+    "embed": "canon.matching.api",
+    "embed_pair": "canon.matching.api",
+    "match": "canon.matching.api",
+    "CheckpointError": "canon.checkpoint",
     "softmap_apply": "canon.losses.softmap",
-    "nearest_neighbors": "canon.neighbors",
-    "csls_neighbors": "canon.neighbors",
-    "zoomout": "canon.refine",
-    "spectral_basis": "canon.refine",
+    "nearest_neighbors": "canon.matching.neighbors",
+    "csls_neighbors": "canon.matching.neighbors",
+    "zoomout": "canon.matching.refine",
+    "spectral_basis": "canon.matching.refine",
 }
 
 __all__ = sorted(_EXPORTS) + ["__version__"]
 
 
-_SUBMODULES = ("models", "api", "match_cli")
+#: modules reachable as attributes of ``canon``: the shipped models, and the old flat names of
+#: the matching API and the match command
+_SUBMODULES = {"models": "canon.models", "api": "canon.matching.api",
+               "match_cli": "canon.match_cli"}
 
 
 def __getattr__(name):
     if name in _SUBMODULES:
-        value = import_module(f"canon.{name}")
+        value = import_module(_SUBMODULES[name])
         globals()[name] = value
         return value
     if name in _EXPORTS:

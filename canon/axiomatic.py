@@ -1,10 +1,10 @@
 """The axiomatic baseline: hand-crafted descriptors + functional map + orientation term + ZoomOut.
 
 The classical, training-free pipeline canon is compared with (issue 19, item 2), written on
-the project's own spectral tools (:mod:`data_tools.spectral`, :mod:`canon.refine`):
+the project's own spectral tools (:mod:`data_tools.spectral`, :mod:`canon.matching.refine`):
 
 1. **Basis and descriptors** per shape: the first ``k_basis`` Laplace-Beltrami eigenpairs
-   (cotangent Laplacian, Voronoi mass; :func:`canon.refine.spectral_basis`) and the wave (or
+   (cotangent Laplacian, Voronoi mass; :func:`canon.matching.refine.spectral_basis`) and the wave (or
    heat) kernel signature from the first ``k_descr`` of them
    (:func:`data_tools.spectral.wks` / :func:`~data_tools.spectral.hks`), every ``descr_step``-th
    energy kept, each descriptor scaled to unit L2(M) norm on its shape (:func:`descriptors`).
@@ -31,8 +31,8 @@ the project's own spectral tools (:mod:`data_tools.spectral`, :mod:`canon.refine
    exactly, through its normal equations (:func:`solve_fmap`: a k^2 x k^2 positive-definite
    system, Cholesky; per row when only the descriptor and Laplacian terms are on).
 3. **Pointwise map**: ``map_xy[i] = argmin_j |Phi_X[i, :k] C - Phi_Y[j, :k]|`` (exact
-   nearest neighbours, :func:`canon.neighbors.nearest_neighbors`), the "fmap" map.
-4. **ZoomOut** from it (:func:`canon.refine.zoomout`), the "zoomout" map.
+   nearest neighbours, :func:`canon.matching.neighbors.nearest_neighbors`), the "fmap" map.
+4. **ZoomOut** from it (:func:`canon.matching.refine.zoomout`), the "zoomout" map.
 
 Faces are oriented outward first (:func:`outward_faces`): the orientation term compares
 ``<n, .>`` on both shapes, so both need the same convention.
@@ -263,7 +263,7 @@ def shape_features(points, faces, params: AxiomaticParams, name: str = "",
     to unit area when ``params.unit_area``)."""
     from data_tools.shape import mesh_area
 
-    from .refine import spectral_basis
+    from .matching.refine import spectral_basis
 
     t0 = time.perf_counter()
     V = np.asarray(points, np.float64)
@@ -404,7 +404,7 @@ def solve_fmap(fx: ShapeFeatures, fy: ShapeFeatures, params: AxiomaticParams,
 def fmap_to_map(C: np.ndarray, basis_x: SpectralBasis, basis_y: SpectralBasis) -> np.ndarray:
     """Pointwise map of a functional map: (n_x,) int64,
     ``map_xy[i] = argmin_j |Phi_X[i, :k] C - Phi_Y[j, :k]|`` (k = C's size)."""
-    from .neighbors import nearest_neighbors
+    from .matching.neighbors import nearest_neighbors
 
     k = C.shape[0]
     return nearest_neighbors(basis_x.evecs[:, :k] @ C, basis_y.evecs[:, :k])
@@ -439,7 +439,7 @@ class AxiomaticMatcher:
         return self._features[shape.name]
 
     def match(self, x, y) -> dict:
-        from .refine import zoomout
+        from .matching.refine import zoomout
 
         fx, fy = self.features(x), self.features(y)
         t0 = time.perf_counter()
@@ -491,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _params_from_args(args) -> AxiomaticParams:
-    from .refine import parse_schedule
+    from .matching.refine import parse_schedule
 
     zo = None if args.zoomout.lower() == "none" else parse_schedule(args.zoomout)
     return AxiomaticParams(k=args.k, k_basis=args.k_basis, descriptor=args.descriptor,

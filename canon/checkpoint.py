@@ -51,7 +51,7 @@ class CheckpointError(RuntimeError):
 class TorchNeeded(CheckpointError):
     """A checkpoint that is not damaged but holds something this torch-free reader does not
     rebuild (a legacy non-zip torch file, an unknown global in its pickle): load it with
-    torch (:func:`canon.api.load_model`). The message says what and names the file."""
+    torch (:func:`canon.matching.api.load_model`). The message says what and names the file."""
 
 
 # ----------------------------------------------------------------------------- reading .pt
@@ -209,7 +209,7 @@ def check_checkpoint(ckpt, path) -> dict:
     """The checks every reader of a canon checkpoint makes once the file is loaded (format
     tag, version, required keys, a valid stored config); adds ``config_obj`` and returns
     ``ckpt``. Raises :class:`CheckpointError` naming ``path``. Used by this module's
-    :func:`read_checkpoint` and by :func:`canon.api.read_checkpoint` (torch)."""
+    :func:`read_checkpoint` and by :func:`canon.matching.api.read_checkpoint` (torch)."""
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a canon checkpoint (no format tag "
                               f"{CHECKPOINT_FORMAT!r}; a bare state_dict or another project's file?)")
@@ -227,7 +227,7 @@ def check_checkpoint(ckpt, path) -> dict:
 
 
 def read_checkpoint(path) -> dict:
-    """:func:`canon.api.read_checkpoint` without torch: the checked checkpoint dict, tensors
+    """:func:`canon.matching.api.read_checkpoint` without torch: the checked checkpoint dict, tensors
     as NumPy arrays, ``config_obj`` the stored :class:`~canon.config.Config`. The same
     checks and messages (:func:`check_checkpoint`)."""
     path = Path(path)

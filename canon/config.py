@@ -18,7 +18,7 @@ Choices the paper leaves open:
   rotations; X_f is the mirror of the rotated X (any mirror plane gives the same ground
   truth, sym, since every reflection reverses orientation).
 - ``normalize``: ``"center"`` subtracts the mean of a shape's points, in training and in
-  :func:`canon.api.embed`, and leaves the units as they are (the partial preset: a scale
+  :func:`canon.matching.api.embed`, and leaves the units as they are (the partial preset: a scale
   computed from the visible points would differ between a partial shape and the full one).
   ``"unit"`` (the full-shape presets) removes position and units: it subtracts a centroid and
   divides by an RMS radius that are both measured on a voxel thinning of the points (one
@@ -34,7 +34,7 @@ Choices the paper leaves open:
   ``"self"`` enlarges every part to the size of a body; ``"target"`` keeps a partial shape
   and its full shape at one scale, assuming both are in the same units (the contest's
   shapes are). Training needs pairing ``"target"``; at test time
-  :func:`canon.api.embed_pair` applies it.
+  :func:`canon.matching.api.embed_pair` applies it.
 - ``sampling``: which points a training step sees. ``"vertex"`` draws vertices uniformly;
   ``"area"`` draws them with probability proportional to their area (a third of the
   adjacent faces'), i.e. uniformly over the surface, whatever the mesh's density (the anny

@@ -4,7 +4,7 @@ Everything here is numpy on the host; :meth:`PairSampler.batch` returns torch te
 for :func:`canon.losses.terms.pair_losses`. Prepared data are read only through
 :class:`data_tools.cache.PreparedDataset`.
 
-Frames. A shape's points are first normalised exactly as :func:`canon.api.embed` does at
+Frames. A shape's points are first normalised exactly as :func:`canon.matching.api.embed` does at
 test time (:func:`normalize_points`, on the full-resolution points; with ``scale_from:
 target``, X by its target Y's RMS radius), then, with ``stretch_aug``,
 stretched along each of its own axes (body proportions), rotated and, with
@@ -29,61 +29,10 @@ from data_tools.shape import Shape, ground_truth_map
 
 from .nets.diffusionnet import TorchOperators, input_features
 
-# the input normalisation is torch-free (canon.match uses it without torch); re-exported
-from .geometry import VOXEL_CELLS, normalization, normalize_points, voxel_thinning  # noqa: F401
-
-
-def model_input(points: np.ndarray, cfg, scale: float | None = None) -> np.ndarray:
-    """What a model of config ``cfg`` is fed for these points: (n, 3) -> (n, 3) float32,
-    :func:`normalize_points` with the config's ``normalize`` and ``unit_radius``; ``scale``
-    (in the points' units) replaces their own RMS radius (``scale_from: target``)."""
-    return normalize_points(points, cfg.normalize, getattr(cfg, "unit_radius", 1.0), scale)
-
-
-def rms_radius(points: np.ndarray) -> float:
-    """The RMS radius ``normalize: unit`` divides a shape by (of a voxel thinning of its
-    points, in their units): what ``scale_from: target`` passes from Y to X."""
-    return normalization(points, "unit")[1]
-
-
-def vertex_areas(points: np.ndarray, faces: np.ndarray | None) -> np.ndarray | None:
-    """Lumped vertex areas: a third of each adjacent triangle's area. (n,) float64, or None
-    without faces."""
-    if faces is None or len(faces) == 0:
-        return None
-    p = np.asarray(points, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    a = 0.5 * np.linalg.norm(np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1)
-    out = np.zeros(p.shape[0])
-    for j in range(3):
-        np.add.at(out, f[:, j], a / 3.0)
-    return out
-
-
-def random_rotation(rng: np.random.Generator, mode: str, up_axis: int = 1,
-                    max_deg: float = 180.0) -> np.ndarray:
-    """A (3, 3) float32 rotation: identity (``"none"``), uniform about the up axis
-    (``"up"``, angle uniform in [-max_deg, max_deg] degrees; 180: any turn), or uniform on
-    SO(3) (``"so3"``, QR of a Gaussian matrix, sign-fixed)."""
-    if mode == "none":
-        return np.eye(3, dtype=np.float32)
-    if mode == "up":
-        if max_deg >= 180.0:
-            t = rng.uniform(0.0, 2.0 * np.pi)
-        else:
-            t = np.deg2rad(rng.uniform(-max_deg, max_deg))
-        c, s = np.cos(t), np.sin(t)
-        a, b = [ax for ax in range(3) if ax != up_axis]
-        R = np.eye(3)
-        R[a, a], R[a, b], R[b, a], R[b, b] = c, -s, s, c
-        return R.astype(np.float32)
-    if mode == "so3":
-        Q, Rr = np.linalg.qr(rng.standard_normal((3, 3)))
-        Q = Q * np.sign(np.diag(Rr))
-        if np.linalg.det(Q) < 0:
-            Q[:, 0] = -Q[:, 0]
-        return Q.astype(np.float32)
-    raise ValueError(f"unknown rotation {mode!r} (none, up, so3)")
+# the input normalisation, rotations and vertex areas are torch-free (canon match uses them
+# without torch): canon.geometry's, re-exported under the names the training code has used
+from .geometry import (VOXEL_CELLS, model_input, normalization, normalize_points,  # noqa: F401
+                       random_rotation, rms_radius, vertex_areas, voxel_thinning)
 
 
 def _weighted_order(rng: np.random.Generator, weights: np.ndarray | None, n: int) -> np.ndarray:

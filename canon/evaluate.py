@@ -46,8 +46,8 @@ from data_tools.cache import (CacheError, PreparedDataset, atomic_write_bytes, a
                               file_sha256)
 from data_tools.shape import Shape, sample_ground_truth
 
-from .refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
-from .neighbors import CSLS_K, SEARCHES
+from .matching.refine import DEFAULT_SCHEDULE, ZoomOutRefiner, parse_schedule
+from .matching.neighbors import CSLS_K, SEARCHES
 from .metrics import flip_rate, flip_score, geodesic_errors, largest_finite, pck_curve
 from .pair_matrix import group_matrix
 
@@ -336,7 +336,7 @@ class Perturbation:
         """(R (3, 3), s) of shape ``name``: it is embedded as s (P - c) Rᵀ + c."""
         import zlib
 
-        from .data import random_rotation
+        from .geometry import random_rotation
 
         rng = np.random.default_rng([self.seed, zlib.crc32(name.encode())])
         R = random_rotation(rng, self.rotation, self.up_axis).astype(np.float64)
@@ -586,14 +586,14 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
 
     - ``embed_fn(points (n, 3) float32) -> (n, k)``: each shape is embedded once and
       ``map_xy = nearest_neighbors(Phi_X, Phi_Y)`` (exact, full resolution), or with
-      ``search="csls"`` :func:`canon.neighbors.csls_neighbors` (hubs penalised, ``csls_k``);
+      ``search="csls"`` :func:`canon.matching.neighbors.csls_neighbors` (hubs penalised, ``csls_k``);
     - ``map_fn(shape_x, shape_y) -> map_xy`` (n_x,) int X -> Y, for any other matcher.
 
     pairs: ordered ``(source, target)`` names (default ``dataset.pairs(split)``), of which
     ``max_pairs`` keeps an evenly spaced subset (:func:`select_pairs`). keep_maps: keep every
     map (True), none (False) or that many evenly spaced ones, in ``Report.maps`` keyed by
     ``(source, target)``. refine: ``refine(shape_x, shape_y, map_xy) -> map_xy``, applied to
-    every map before it is scored (e.g. :class:`canon.refine.ZoomOutRefiner`; its
+    every map before it is scored (e.g. :class:`canon.matching.refine.ZoomOutRefiner`; its
     ``describe()`` is added to the report's map method). Raises
     :class:`~data_tools.cache.CacheError` naming the command to run when a target has no
     geodesic matrix, before anything is embedded. perturb: a :class:`Perturbation` of every
@@ -632,7 +632,7 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     if perturb is not None and perturb.active and embed_fn is None:
         raise ValueError("perturb needs embed_fn (a map_fn sees the shapes unmoved)")
     if embed_fn is not None:
-        from .neighbors import describe_search, search as search_map
+        from .matching.neighbors import describe_search, search as search_map
 
         embedding = _embedder(embed_fn, perturb)
         default_method = ("nearest neighbours in the learned embedding, full resolution: "
@@ -909,7 +909,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Mean geodesic error, PCK and symmetric flips of a model (or of saved "
                     "maps) on a prepared dataset.")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", type=Path, help="trained model (canon.api.load_model)")
+    src.add_argument("--checkpoint", type=Path, help="trained model (canon.matching.api.load_model)")
     src.add_argument("--maps", type=Path, help="re-score maps saved with --save-maps")
     p.add_argument("--data", type=Path, required=True, help="prepared dataset folder")
     p.add_argument("--out", type=Path, default=Path("runs/eval"), help="report folder")
@@ -931,13 +931,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "training up axis, else y; FAUST_r: y, TOSCA_r: z)")
     p.add_argument("--refine", choices=("none", "zoomout"), default="none",
                    help="refine every map before scoring (zoomout: spectral upsampling, "
-                        "full shapes, meshes or point clouds; see canon.refine)")
+                        "full shapes, meshes or point clouds; see canon.matching.refine)")
     p.add_argument("--zoomout", default="%d:%d:%d" % DEFAULT_SCHEDULE, metavar="K0:K1:STEP",
                    help="ZoomOut spectral sizes (default %(default)s)")
     p.add_argument("--search", choices=SEARCHES, default="nn",
                    help="how maps are read from the embeddings: nn, nearest neighbours (the "
                         "paper's); csls, nearest neighbours with hubs penalised "
-                        "(canon.neighbors.csls_neighbors; full shapes)")
+                        "(canon.matching.neighbors.csls_neighbors; full shapes)")
     p.add_argument("--csls-k", type=int, default=CSLS_K, metavar="K",
                    help="--search csls: neighbours of each target point in its hub score "
                         "(default %(default)s)")
@@ -1062,8 +1062,8 @@ def matcher_args(model, search: str = "nn", k: int = CSLS_K) -> dict:
             raise ValueError(f"--search {search}: the Marin baseline makes its own maps "
                              "(canon.marin.match)")
         return {"map_fn": model.matcher(), "map_method": model.describe()}
-    from .api import embed, shape_matcher
-    from .neighbors import describe_search
+    from .matching.api import embed, shape_matcher
+    from .matching.neighbors import describe_search
 
     if getattr(getattr(model, "config", None), "scale_from", "self") == "target":
         # X's embedding depends on its target: maps need both shapes
@@ -1120,7 +1120,7 @@ def main(argv=None) -> int:
             meta = {"maps_file": str(args.maps.resolve()),
                     "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, load_model, resolve_model
+            from .matching.api import CheckpointError, load_model, resolve_model
 
             errors += (CheckpointError,)
             args.checkpoint = Path(resolve_model(str(args.checkpoint)))  # a name: its file

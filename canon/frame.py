@@ -16,7 +16,7 @@ frame the embedding was trained in (y up, facing +z: FAUST's and the synthetic h
   back and the unit vectors averaged), which removes most of what the small network has
   not learned of the rotation.
 - :func:`canonicalize`: points turned about the up axis through their centroid by minus
-  that angle: the shape then faces +z. :func:`canon.api.embed` calls it when a model
+  that angle: the shape then faces +z. :func:`canon.matching.api.embed` calls it when a model
   carries a frame network (``model.frame``, stored in the checkpoint under ``"frame"``).
 
 Angles: θ is measured in the horizontal plane from +z towards +x (for ``up_axis`` = 1; in
@@ -46,7 +46,8 @@ from torch import nn
 
 from data_tools.cache import PreparedDataset, atomic_write_bytes
 
-from .data import symmetric_subsample, vertex_areas
+from .data import symmetric_subsample
+from .geometry import vertex_areas
 from .nets.pointnet import max_pool
 from .geometry import (FRAME_POINTS, face_forward, mean_facing,  # noqa: F401  (re-exported)
                        normalize_points, turn)
@@ -391,9 +392,9 @@ def average_frames(paths, out) -> FrameNet:
 
 def attach(model_path, frame_path, out_path) -> None:
     """Write a copy of model checkpoint ``model_path`` carrying the frame network of
-    ``frame_path`` (weights only) under ``"frame"``; :func:`canon.api.load_model` then turns
+    ``frame_path`` (weights only) under ``"frame"``; :func:`canon.matching.api.load_model` then turns
     every input into the canonical frame before embedding it."""
-    from .api import read_checkpoint, save_checkpoint
+    from .matching.api import read_checkpoint, save_checkpoint
 
     ckpt = read_checkpoint(model_path)
     frame = load_frame(frame_path)

@@ -54,10 +54,10 @@ paper's: measured here because the Frobenius loss on the ill-conditioned C_gt of
 budget's bases did not learn; docs/results.md).
 
 **Test (:func:`match`).** Φ and G at full resolution, C_est as above, then
-``map_xy[i] = argmin_j ‖(Φ_X C_estᵀ)_i − Φ_Y[j]‖`` (:func:`canon.neighbors.nearest_neighbors`).
+``map_xy[i] = argmin_j ‖(Φ_X C_estᵀ)_i − Φ_Y[j]‖`` (:func:`canon.matching.neighbors.nearest_neighbors`).
 
-Checkpoints are canon's (:func:`canon.api.save_checkpoint`), with ``arch`` =
-``{"method": "marin", "k", "d", "width", "norm"}``; :func:`canon.api.load_model` returns a
+Checkpoints are canon's (:func:`canon.matching.api.save_checkpoint`), with ``arch`` =
+``{"method": "marin", "k", "d", "width", "norm"}``; :func:`canon.matching.api.load_model` returns a
 :class:`MarinNet`, and ``python -m canon.evaluate --checkpoint`` scores it through
 :meth:`MarinNet.matcher`. Logged terms: ``loss``; ``euc`` = the transfer error above with
 C_gt (stage 1, = ``loss``) or with C_est (stage 2, a diagnostic without gradient).
@@ -74,7 +74,7 @@ from data_tools.shape import Shape, ground_truth_map
 
 from .losses.terms import _masked_sq_error, masked_lstsq, transform_embedding
 from .nets.pointnet import PointNetSeg
-from .neighbors import nearest_neighbors
+from .matching.neighbors import nearest_neighbors
 
 ARCH_METHOD = "marin"
 
@@ -153,7 +153,7 @@ class MarinNet(nn.Module):
     :meth:`matcher`, :func:`match`.
     """
 
-    pairwise = True   # a map needs both shapes (canon.api.embed refuses this model)
+    pairwise = True   # a map needs both shapes (canon.matching.api.embed refuses this model)
 
     def __init__(self, k: int = 20, d: int = 40, width: float = 1.0, norm: str = "layer",
                  stage: str = "desc"):
@@ -193,8 +193,8 @@ class MarinNet(nn.Module):
     @torch.no_grad()
     def embed(self, points) -> tuple[np.ndarray, np.ndarray]:
         """(Φ (n, k), G (n, d)) float32 of a cloud (n, 3) at full resolution, after the input
-        normalisation of the training config (as :func:`canon.api.embed`)."""
-        from .api import _as_points, model_points
+        normalisation of the training config (as :func:`canon.matching.api.embed`)."""
+        from .matching.api import _as_points, model_points
 
         p = model_points(self, _as_points(points, "points"))
         param = next(self.parameters())

@@ -11,8 +11,8 @@
 
 Inputs: any mesh (OFF, PLY, OBJ) or point cloud (PLY without faces, XYZ/TXT/PTS) that
 :mod:`data_tools.io` reads. The map is nearest neighbours in the model's embedding space
-(:func:`canon.api.embed` + the exact search of :func:`canon.neighbors.nearest_neighbors`,
-by :func:`nearest_neighbors_numpy` for small runs so that numba is not imported), X -> Y
+(:func:`canon.matching.api.embed` + the exact search of :func:`canon.matching.neighbors.nearest_neighbors`,
+by :func:`canon.matching.neighbors.nearest_neighbors_numpy` for small runs so that numba is not imported), X -> Y
 (docs/conventions.md), optionally refined by ZoomOut (meshes: cotangent Laplacian; point
 clouds: :func:`data_tools.spectral.cloud_basis`). Written per pair: ``map.txt``
 (one 0-based target vertex index per source vertex, line i = vertex i), ``map.npy`` (int64),
@@ -41,8 +41,8 @@ What is done to the inputs before embedding (and undone on the map):
   :func:`canon.data.normalization`) matches the training shapes'; without it a size more
   than 1.5x off is reported. Models with ``normalize: unit`` need neither.
 
-Very large inputs: the embedding runs in chunks of :data:`canon.api.EMBED_CHUNK` points with
-the exact max-pool (:func:`canon.api.embed_chunked`), and the nearest-neighbour search keeps
+Very large inputs: the embedding runs in chunks of :data:`canon.matching.api.EMBED_CHUNK` points with
+the exact max-pool (:func:`canon.matching.api.embed_chunked`), and the nearest-neighbour search keeps
 tens of MiB of scratch, so memory stays O(n) (about 1.3 KB a point); time grows as n_x * n_y.
 Nothing is subsampled for the map; pictures draw at most :data:`PICTURE_MAX` points.
 See docs/matching.md.
@@ -73,7 +73,7 @@ from data_tools.cache import atomic_write_bytes
 from data_tools.io import CLOUD_FORMATS, MESH_FORMATS, ShapeFileError, read_mesh, read_points
 
 from .command import run_command
-from .neighbors import CSLS_K, SEARCHES
+from .matching.neighbors import CSLS_K, SEARCHES, nearest_neighbors_numpy
 
 #: fewest points (vertices used by a face, for a mesh) a shape may have
 MIN_POINTS = 16
@@ -226,65 +226,6 @@ def lift_map(map_kept: np.ndarray, x: Input, y: Input) -> np.ndarray:
         dropped = np.setdiff1d(np.arange(x.n), x.keep)
         near = nearest_neighbors_numpy(x.V[dropped], x.V[x.keep])
         out[dropped] = out[x.keep[near]]
-    return out
-
-
-def nearest_neighbors_numpy(A, B, block_elements: int = 1 << 22) -> np.ndarray:
-    """Index of the nearest row of B for every row of A: exactly
-    :func:`canon.neighbors.nearest_neighbors` (the float64 argmin, ties to the lowest index
-    of B), by NumPy alone, so that a command-line run does not pay numba's import and
-    kernel-cache load (~1.5-4 s, more than the search itself; benchmarks/test_bench_match.py).
-
-    The same method: both sets centred on B's mean, scaled by a power of two and rounded to
-    float32; a float32 BLAS product ranks the candidates of row i (v_j = |b_j|^2 - 2 a.b_j
-    within the rounding bound 2 E_i of the smallest), which are re-ranked by their float64
-    squared distance on the original coordinates, summed in index order (most rows have
-    one candidate: those whose runner-up is within the bound are searched in full). A (n, k), B (m, k)
-    numpy arrays or torch tensors -> (n,) int64. Scratch: about ``block_elements`` float32
-    values (16 MiB) plus the candidates.
-    """
-    from .neighbors import _as_points, _float32_ranking
-
-    A = _as_points(A, "A")
-    B = _as_points(B, "B")
-    if A.shape[1] != B.shape[1]:
-        raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
-    n, m, k = A.shape[0], B.shape[0], A.shape[1]
-    A32, B32, b2, tol = _float32_ranking(A, B)
-    A64, B64 = A.astype(np.float64, copy=False), B.astype(np.float64, copy=False)
-    BT = np.ascontiguousarray(B32.T)
-    r = max(64, block_elements // m)
-    rows, cols = [], []
-    for s in range(0, n, r):
-        v = A32[s:s + r] @ BT
-        v *= -2.0                      # exact; v = |b|^2 - 2 a.b (= b2 - (P + P) bit for bit)
-        v += b2
-        ii = np.arange(v.shape[0])
-        jmin = v.argmin(axis=1)
-        vmin = v[ii, jmin]
-        thr = vmin + tol[s:s + r]
-        v[ii, jmin] = np.inf           # the runner-up decides whether a row has other candidates
-        multi = np.flatnonzero(v.min(axis=1) <= thr)
-        v[ii, jmin] = vmin
-        single = np.ones(v.shape[0], bool)
-        single[multi] = False
-        rows.append(ii[single] + s)
-        cols.append(jmin[single])
-        if multi.size:
-            i, j = np.nonzero(v[multi] <= thr[multi, None])
-            rows.append(multi[i] + s)
-            cols.append(j)
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    d = np.zeros(rows.size)
-    for j in range(k):                 # |a - b|^2 in float64, summed in index order
-        t = A64[rows, j] - B64[cols, j]
-        d += t * t
-    order = np.lexsort((cols, d, rows))
-    rows, cols = rows[order], cols[order]
-    first = np.ones(rows.size, bool)
-    first[1:] = rows[1:] != rows[:-1]
-    out = np.empty(n, np.int64)
-    out[rows[first]] = cols[first]
     return out
 
 
@@ -721,7 +662,7 @@ class Matcher:
 
     ``backend`` (:func:`choose_backend`): ``"numpy"`` embeds with
     :class:`canon.nets.numpy_forward.NumpyModel` (torch is never imported; the embedding equals
-    torch's to float32 rounding), ``"torch"`` with :func:`canon.api.embed_chunked`;
+    torch's to float32 rounding), ``"torch"`` with :func:`canon.matching.api.embed_chunked`;
     ``"auto"`` / None picks one from the run (``n_shapes``: its distinct shapes). A
     checkpoint that the torch-free reader cannot rebuild is loaded with torch under
     ``auto`` (with a note, :attr:`notes`) and is an error under ``numpy``, as is a Marin
@@ -762,7 +703,7 @@ class Matcher:
                 else:
                     self.model = numpy_forward.NumpyModel(ckpt, self.model_path)
         if self.model is None:
-            from .api import load_model
+            from .matching.api import load_model
 
             self.model = load_model(self.model_path)
         #: the Marin baseline (canon.marin.MarinNet): no per-shape embedding, a map per pair
@@ -789,11 +730,11 @@ class Matcher:
         if search != "nn" and self.pairwise:
             raise MatchError(f"--search {search}: {self.model_path} is a Marin et al. 2020 "
                              "baseline, whose maps canon.marin.match makes")
-        #: how a map is read from the two embeddings (canon.neighbors.search)
+        #: how a map is read from the two embeddings (canon.matching.neighbors.search)
         self.search = search
-        self.schedule = None            # (k0, k1, step) of ZoomOut; canon.refine only if used
+        self.schedule = None            # (k0, k1, step) of ZoomOut; canon.matching.refine only if used
         if refine == "zoomout" or schedule is not None:
-            from .refine import DEFAULT_SCHEDULE, _check_schedule
+            from .matching.refine import DEFAULT_SCHEDULE, _check_schedule
 
             self.schedule = _check_schedule(schedule or DEFAULT_SCHEDULE)
         self.shapes: dict[Path, Input] = {}
@@ -820,12 +761,12 @@ class Matcher:
 
     def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
-        chunks of :data:`canon.nets.numpy_forward.EMBED_CHUNK` / :data:`canon.api.EMBED_CHUNK`
-        points, the max-pool exact); ``scale`` as in :func:`canon.api.embed`; ``faces``
+        chunks of :data:`canon.nets.numpy_forward.EMBED_CHUNK` / :data:`canon.matching.api.EMBED_CHUNK`
+        points, the max-pool exact); ``scale`` as in :func:`canon.matching.api.embed`; ``faces``
         (m, 3) for the DiffusionNet backbone's operators (None: a point cloud)."""
         if self.backend == "numpy":
             return self.model.embed(points, scale=scale, faces=faces)
-        from .api import embed, embed_chunked, is_diffusionnet
+        from .matching.api import embed, embed_chunked, is_diffusionnet
 
         if is_diffusionnet(self.model):
             return embed(self.model, points, scale, faces)
@@ -833,7 +774,7 @@ class Matcher:
 
     def _phi_towards(self, x: Input, y: Input) -> np.ndarray:
         """X's embedding for matching X -> Y: ``x.phi``, or for a model with ``scale_from:
-        target`` X divided by Y's RMS radius (:func:`canon.api.embed_pair`), computed per
+        target`` X divided by Y's RMS radius (:func:`canon.matching.api.embed_pair`), computed per
         target."""
         if getattr(self.model.config, "scale_from", "self") != "target":
             return x.phi
@@ -866,7 +807,7 @@ class Matcher:
 
     def _basis(self, s: Input):
         if s.basis is None:       # a mesh's cotangent basis, or a point cloud's (no faces)
-            from .refine import spectral_basis
+            from .matching.refine import spectral_basis
 
             try:
                 s.basis = spectral_basis(s.V[s.keep].astype(np.float32), s.Fk, self.schedule[1])
@@ -880,17 +821,17 @@ class Matcher:
         (its import and cache load, ~1.5-4 s, then pay off) or if numba is loaded already."""
         self._nn_work += A.shape[0] * B.shape[0]
         if self._nn_work > NUMPY_NN_WORK or "numba" in sys.modules:
-            from .neighbors import nearest_neighbors
+            from .matching.neighbors import nearest_neighbors
 
             return nearest_neighbors(A, B)
         return nearest_neighbors_numpy(A, B)
 
     def _search(self, A, B) -> np.ndarray:
         """map (n,) int64 from the rows of A to those of B by :attr:`search`: nearest
-        neighbours (:meth:`_nearest`), or CSLS (:func:`canon.neighbors.csls_neighbors`,
+        neighbours (:meth:`_nearest`), or CSLS (:func:`canon.matching.neighbors.csls_neighbors`,
         whose inner search is :meth:`_nearest`)."""
         if self.search == "csls":
-            from .neighbors import csls_neighbors
+            from .matching.neighbors import csls_neighbors
 
             return csls_neighbors(A, B, nearest=self._nearest)
         return self._nearest(A, B)
@@ -910,7 +851,7 @@ class Matcher:
         self.times["match"] += time.perf_counter() - t
         if self.refine == "zoomout":
             t = time.perf_counter()
-            from .refine import zoomout
+            from .matching.refine import zoomout
 
             m = zoomout(m, self._basis(x), self._basis(y), self.schedule)
             self.times["refine"] += time.perf_counter() - t
@@ -960,7 +901,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--search", choices=SEARCHES, default="nn",
                     help="how the map is read from the embeddings: nn, nearest neighbours "
                          "(default, the paper's); csls, nearest neighbours with hubs "
-                         "penalised (canon.neighbors.csls_neighbors; full shapes; "
+                         "penalised (canon.matching.neighbors.csls_neighbors; full shapes; "
                          "docs/matching.md)")
     ap.add_argument("--up", choices=tuple(AXES), default=None,
                     help="the inputs' up axis (default: the model's, y); rotated onto the model's")
@@ -988,14 +929,14 @@ def run(args) -> dict:
     pairs = collect_pairs(args.inputs, args.pairs, args.root)
     schedule = None
     if args.schedule:
-        from .refine import parse_schedule
+        from .matching.refine import parse_schedule
 
         try:
             schedule = parse_schedule(args.schedule)
         except ValueError as e:
             raise MatchError(str(e)) from None
     t = time.perf_counter()
-    from .checkpoint import CheckpointError   # canon.api's, without importing torch
+    from .checkpoint import CheckpointError   # canon.matching.api's, without importing torch
 
     n_shapes = len({p.resolve() for pair in pairs for p in pair})
     try:

@@ -58,7 +58,7 @@ import numpy as np
 
 from data_tools.cache import CacheError, PreparedDataset, atomic_write_bytes, atomic_write_json
 
-from .neighbors import CSLS_K, SEARCHES
+from .matching.neighbors import CSLS_K, SEARCHES
 
 #: PCK thresholds, fractions of sqrt(area(N)) (errors / 100), as canon.evaluate
 PCK_THRESHOLDS = np.linspace(0.0, 0.25, 51)
@@ -279,7 +279,7 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
     dataset: a prepared dataset (or its folder) with pairing ``"target"`` and side arrays
     (``OUT/baryc``, :func:`data_tools.sources.shrec16.load_baryc`). Give ``embed_fn(points)
     -> (n, k)`` (maps by nearest neighbours in the embedding, or by
-    :func:`canon.neighbors.csls_neighbors` with ``search="csls"``) or ``map_fn(shape_x,
+    :func:`canon.matching.neighbors.csls_neighbors` with ``search="csls"``) or ``map_fn(shape_x,
     shape_n) -> map_xn``. solver_factory(V, F) overrides the ``geodesics`` method (tests).
     """
     from tqdm.auto import tqdm
@@ -307,7 +307,7 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
     else:
         keep = set()
     if embed_fn is not None:
-        from .neighbors import describe_search, search as search_map
+        from .matching.neighbors import describe_search, search as search_map
 
         embedding = _embedder(embed_fn)
         map_method = map_method or ("nearest neighbours in the learned embedding, full "
@@ -471,7 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SHREC'16 partial measure (partial -> null, exact barycentric ground "
                     "truth): cuts and holes, per class, against the area removed, PCK, flips.")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", type=Path, help="trained model (canon.api.load_model)")
+    src.add_argument("--checkpoint", type=Path, help="trained model (canon.matching.api.load_model)")
     src.add_argument("--maps", type=Path, help="re-score maps saved with --save-maps")
     p.add_argument("--data", type=Path, required=True, help="prepared dataset (prepare shrec16)")
     p.add_argument("--out", type=Path, default=Path("runs/eval_partial"), help="report folder")
@@ -525,7 +525,7 @@ def main(argv=None, command: str | None = None) -> int:
                                       map_method=f"maps saved in {args.maps}")
             meta = {"maps_file": str(args.maps.resolve()), "maps_sha256": file_sha256(args.maps)}
         else:
-            from .api import CheckpointError, load_model, resolve_model
+            from .matching.api import CheckpointError, load_model, resolve_model
             from .evaluate import matcher_args
 
             errors += (CheckpointError,)

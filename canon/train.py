@@ -22,7 +22,7 @@ The run folder ``RUN`` gets ``last.pt`` (every ``ckpt_every`` steps and at the e
 is > 0 (to choose a checkpoint on data the run does not validate on), ``log.csv`` (every term every ``log_every`` steps, and
 ``val_err`` at validation steps), ``train.log`` and, when ``torch.utils.tensorboard``
 imports, TensorBoard events. Checkpoints are written atomically and load with
-``torch.load(weights_only=True)`` (:func:`canon.api.load_model`).
+``torch.load(weights_only=True)`` (:func:`canon.matching.api.load_model`).
 
 Killed runs (SIGKILL, out of memory): ``--resume`` continues from the last ``last.pt``, so
 at most the ``ckpt_every`` steps after it are lost and redone; ``log.csv`` drops its rows
@@ -67,7 +67,7 @@ from tqdm import tqdm
 from data_tools.cache import PreparedDataset, atomic_write_bytes, remove_stale_temporaries
 from data_tools.shape import sample_ground_truth
 
-from .api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_checkpoint,
+from .matching.api import (CheckpointError, model_from_checkpoint, read_checkpoint, save_checkpoint,
                   shape_matcher)
 from .config import Config, ConfigError, apply_overrides, load_config
 from .data import LIST_KEYS, PairSampler

@@ -1,6 +1,6 @@
 """Spectral geometry of triangle meshes and point clouds: the Laplace-Beltrami basis, heat and
 wave kernel signatures, and ZoomOut, shared by the intrinsic symmetry
-(:mod:`data_tools.symmetry.intrinsic`) and the test-time refinement (:mod:`canon.refine`).
+(:mod:`data_tools.symmetry.intrinsic`) and the test-time refinement (:mod:`canon.matching.refine`).
 
 - :func:`laplace_beltrami`: the first k eigenpairs of the cotangent Laplacian (libigl
   cotmatrix / Voronoi massmatrix, scipy ``eigsh`` shift-invert); :func:`mesh_basis` wraps them
@@ -89,7 +89,7 @@ def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
 
 def mesh_basis(V: np.ndarray, F: np.ndarray, k: int) -> SpectralBasis:
     """:func:`laplace_beltrami` of a mesh as a :class:`SpectralBasis` (no input checks: see
-    :func:`canon.refine.spectral_basis` for the checked, user-facing version)."""
+    :func:`canon.matching.refine.spectral_basis` for the checked, user-facing version)."""
     evals, evecs, M = laplace_beltrami(V, F, k)
     return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
 
@@ -108,7 +108,7 @@ def cloud_laplacian(P: np.ndarray, n_neighbors: int = CLOUD_NEIGHBORS):
 
 def cloud_basis(P: np.ndarray, k: int, n_neighbors: int = CLOUD_NEIGHBORS) -> SpectralBasis:
     """First k eigenpairs of :func:`cloud_laplacian` as a :class:`SpectralBasis` (no input
-    checks: see :func:`canon.refine.spectral_basis`)."""
+    checks: see :func:`canon.matching.refine.spectral_basis`)."""
     L, M = cloud_laplacian(P, n_neighbors)
     evals, evecs = _eigenpairs(L, M, k)
     return SpectralBasis(evals=evals, evecs=evecs, mass=np.asarray(M.diagonal(), np.float64))
@@ -174,7 +174,7 @@ def zoomout(map_xy: np.ndarray, basis_x: SpectralBasis, basis_y: SpectralBasis, 
     map: on 20 FAUST_r test pairs from the faust_r_full.pt maps it refined 4.39 to 3.68, this
     form to 1.90.) nearest(A, B) -> (len(A),) int64, the nearest row of B for each row of A
     (default :func:`nearest_rows`; canon passes its exact
-    :func:`canon.neighbors.nearest_neighbors`). Returns the refined map_xy.
+    :func:`canon.matching.neighbors.nearest_neighbors`). Returns the refined map_xy.
     """
     nn = nearest_rows if nearest is None else nearest
     m = np.asarray(map_xy, np.int64)

@@ -11,7 +11,7 @@ from canon.axiomatic import (AxiomaticMatcher, AxiomaticParams, ShapeFeatures, _
                              descriptors, face_geometry, face_gradients, fmap_energy,
                              fmap_to_map, main, orientation_matrix, orientation_operators,
                              outward_faces, shape_features, solve_fmap)
-from canon.refine import spectral_basis, zoomout
+from canon.matching.refine import spectral_basis, zoomout
 from data_tools.spectral import SpectralBasis
 
 

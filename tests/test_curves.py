@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from canon.__main__ import main as canon_main
-from canon.api import read_checkpoint
+from canon.matching.api import read_checkpoint
 from canon.curves import CurveError, chain_curves, parse_run, read_curve
 from canon.train import LOG_FIELDS
 from canon.train import main as train_main
@@ -26,7 +26,7 @@ def write_log(path, rows):
 
 def _val_error(ckpt, data, n_pairs):
     """Mean over n evenly spaced val pairs of each pair's mean error x100 / sqrt(area_Y)."""
-    from canon.api import embed, load_model
+    from canon.matching.api import embed, load_model
     from data_tools.cache import PreparedDataset
 
     model, ds = load_model(ckpt), PreparedDataset(data)

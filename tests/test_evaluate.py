@@ -291,7 +291,7 @@ def test_targets_without_symmetry_report_flips_unavailable(ds, tmp_path):
 def test_cli_with_a_checkpoint(ds, tmp_path):
     import torch
 
-    from canon import api
+    from canon.matching import api
     from canon.config import Config
     from canon.nets.pointnet import PointNetSeg
 
@@ -368,7 +368,7 @@ def _framed_copy(ds, tmp_path, frame):
 def _tiny_checkpoint(path, data_frame=None, **cfg_kw):
     import torch
 
-    from canon import api
+    from canon.matching import api
     from canon.config import Config
     from canon.nets.pointnet import PointNetSeg
 
@@ -386,7 +386,7 @@ def test_a_dataset_in_another_up_axis_is_refused(ds, tmp_path, capsys):
     """A y-up model on a z-up dataset (manifest 'frame') fails with the reason, unless
     --allow-frame-mismatch, which scores it with a warning; units other than the training
     data's are a warning for a model that keeps units (normalize: center)."""
-    from canon.api import load_model
+    from canon.matching.api import load_model
     from canon.evaluate import check_frame
 
     ckpt = _tiny_checkpoint(tmp_path / "m.pt", data_frame={"up": "y", "units": "metres"})
@@ -649,7 +649,7 @@ def test_csls_search_reads_the_maps_by_the_dense_definition(ds, tmp_path):
     """evaluate(search="csls") and --search csls: each map is argmin_j 2|a_i - b_j|^2 - r_j
     (r_j: mean squared distance of b_j to its k nearest source embeddings), computed densely
     here; it differs from the nearest-neighbour map, and the report says how it was read."""
-    from canon import api
+    from canon.matching import api
 
     ckpt = _tiny_checkpoint(tmp_path / "model.pt")
     model = api.load_model(ckpt)
@@ -686,9 +686,9 @@ def test_csls_search_of_a_scale_from_target_model_and_the_marin_refusal(ds, tmp_
     """A ``scale_from: target`` model's maps need both shapes (X at Y's size): matcher_args
     gives shape_matcher with the search, so each map is csls_neighbors of embed_pair. A
     pairwise (Marin) model makes its own maps and refuses another search."""
-    from canon import api
+    from canon.matching import api
     from canon.evaluate import matcher_args
-    from canon.neighbors import csls_neighbors
+    from canon.matching.neighbors import csls_neighbors
 
     model = api.load_model(_tiny_checkpoint(tmp_path / "t.pt", normalize="unit",
                                             scale_from="target"))

@@ -92,7 +92,7 @@ def test_angle_loss_is_one_minus_cosine():
 
 
 def test_attached_frame_turns_inputs_before_embedding(checkpoint_path, tmp_path):
-    from canon.api import embed, load_model
+    from canon.matching.api import embed, load_model
 
     torch.manual_seed(1)
     frame = FrameNet(width=0.25)

@@ -118,7 +118,7 @@ def test_evaluate_rotation_reaches_the_model_and_a_unit_model_ignores_scale(tiny
 
 
 def test_model_with_unit_normalisation_embeds_any_units_alike(tiny_dataset):
-    from canon.api import embed
+    from canon.matching.api import embed
     from canon.config import Config
 
     torch.manual_seed(0)
@@ -146,9 +146,9 @@ def test_unit_free_copy_sees_every_input_at_the_training_size(tiny_dataset, tmp_
     """canon.units: the copy feeds the original's network a shape in any units centred on its
     voxel centroid and rescaled to the training shapes' mean RMS radius."""
     import dataclasses
-    from canon.api import embed, load_model
+    from canon.matching.api import embed, load_model
     from canon.train import main
-    from canon.units import training_radius, unit_free
+    from canon.matching.units import training_radius, unit_free
 
     cfg = tmp_path / "c.yaml"
     cfg.write_text("name: c\nk: 8\nwidth: 0.25\nn_points: 64\nbatch_size: 2\nsteps: 1\n"

@@ -17,6 +17,7 @@ import pytest
 import canon
 from canon import match_cli
 from canon import models as shipped
+from canon.matching.neighbors import nearest_neighbors_numpy
 from data_tools.io import write_mesh, write_points
 
 REPO = Path(__file__).resolve().parents[1]
@@ -116,7 +117,7 @@ def test_point_cloud_input_and_zoomout(pair, tmp_path, model, capsys):
     rc, _, err = run([a, tmp_path / "b.xyz", "--out", tmp_path / "pcz", "--refine", "zoomout",
                       "--schedule", "5:30:5", "--no-picture"], capsys)
     assert rc == 0, err
-    from canon.refine import spectral_basis, zoomout
+    from canon.matching.refine import spectral_basis, zoomout
 
     ref = zoomout(canon.match(Vx, Vy, model), spectral_basis(Vx, Fx, 30),
                   spectral_basis(Vy, None, 30), (5, 30, 5))
@@ -141,7 +142,7 @@ def test_point_cloud_input_and_zoomout(pair, tmp_path, model, capsys):
 def test_numpy_nearest_neighbors_is_canon_nearest_neighbors():
     import torch
 
-    from canon.neighbors import nearest_neighbors
+    from canon.matching.neighbors import nearest_neighbors
 
     rng = np.random.default_rng(0)
     for n, m, k, dt in [(1500, 1200, 50, np.float32), (400, 700, 3, np.float64),
@@ -151,16 +152,16 @@ def test_numpy_nearest_neighbors_is_canon_nearest_neighbors():
         B[10] = B[3]                         # duplicate rows of B: ties go to the lower index
         A[:5] = B[3]
         A[5:10] = 1e6 + 1e-6 * A[5:10]       # far away, nearly equal distances
-        got = match_cli.nearest_neighbors_numpy(A, B, block_elements=1 << 16)  # several blocks
+        got = nearest_neighbors_numpy(A, B, block_elements=1 << 16)  # several blocks
         np.testing.assert_array_equal(got, nearest_neighbors(A, B))
         assert (got[:5] == 3).all() and got.dtype == np.int64
     A = rng.integers(0, 3, (800, 4)).astype(np.float32)   # a grid: many exact ties
     B = rng.integers(0, 3, (600, 4)).astype(np.float32)
-    np.testing.assert_array_equal(match_cli.nearest_neighbors_numpy(A, B), nearest_neighbors(A, B))
-    np.testing.assert_array_equal(match_cli.nearest_neighbors_numpy(torch.from_numpy(A), B),
+    np.testing.assert_array_equal(nearest_neighbors_numpy(A, B), nearest_neighbors(A, B))
+    np.testing.assert_array_equal(nearest_neighbors_numpy(torch.from_numpy(A), B),
                                   nearest_neighbors(A, B))
     with pytest.raises(ValueError, match="differ in dimension"):
-        match_cli.nearest_neighbors_numpy(A, B[:, :3])
+        nearest_neighbors_numpy(A, B[:, :3])
 
 
 def test_rasteriser_depth_order_and_coverage():
@@ -231,9 +232,9 @@ def test_backends_give_the_same_map(pair, tmp_path, model, capsys):
 
 def test_csls_search_is_canon_match_with_search_csls(pair, tmp_path, model, capsys):
     """--search csls: the map of canon.match(..., search="csls"), which is
-    canon.neighbors.csls_neighbors of the two embeddings, on both backends; not the plain
+    canon.matching.neighbors.csls_neighbors of the two embeddings, on both backends; not the plain
     nearest-neighbour map."""
-    from canon.neighbors import csls_neighbors
+    from canon.matching.neighbors import csls_neighbors
 
     a, b, (Vx, Fx), (Vy, Fy) = pair
     ref = canon.match(Vx, Vy, model, search="csls")
@@ -281,8 +282,8 @@ def test_pairs_list_and_folders_embed_each_shape_once(tmp_path, model, capsys, m
         shapes[f"s{i}"] = V
     (tmp_path / "pairs.txt").write_text("# source target\ns0 s1\ns1 s2\ns2 s0.off\n")
     calls = []
-    real = canon.api.embed_chunked
-    monkeypatch.setattr(canon.api, "embed_chunked", lambda m, p, *a, **k: calls.append(len(p)) or real(m, p))
+    real = canon.matching.api.embed_chunked
+    monkeypatch.setattr(canon.matching.api, "embed_chunked", lambda m, p, *a, **k: calls.append(len(p)) or real(m, p))
     rc, out, _ = run(["--pairs", tmp_path / "pairs.txt", "--root", tmp_path / "in", "--out",
                       tmp_path / "L"], capsys)
     assert rc == 0 and len(calls) == 3          # 3 shapes, 3 pairs, each embedded once
@@ -333,7 +334,7 @@ def test_units_warning_and_rescale(pair, tmp_path, capsys):
 
 def test_embed_chunked_is_embed(model):
     p = np.random.default_rng(0).random((5000, 3))
-    np.testing.assert_allclose(canon.api.embed_chunked(model, p, chunk=700),
+    np.testing.assert_allclose(canon.matching.api.embed_chunked(model, p, chunk=700),
                                canon.embed(model, p), rtol=0, atol=1e-5)
 
 
@@ -353,7 +354,7 @@ def marin_ckpt(tmp_path_factory):
     torch.manual_seed(0)
     net = MarinNet.from_config(cfg)
     path = tmp_path_factory.mktemp("marin_ckpt") / "marin_tiny.pt"
-    canon.api.save_checkpoint(path, {"config": cfg.to_dict(), "arch": net.arch(),
+    canon.matching.api.save_checkpoint(path, {"config": cfg.to_dict(), "arch": net.arch(),
                                      "model": net.state_dict()})
     return path
 
@@ -361,7 +362,7 @@ def marin_ckpt(tmp_path_factory):
 def test_marin_checkpoint_maps_are_canon_marin_match(pair, tmp_path, marin_ckpt, capsys,
                                                      monkeypatch):
     from canon.marin import match as marin_match
-    from canon.neighbors import nearest_neighbors
+    from canon.matching.neighbors import nearest_neighbors
 
     a, b, (Vx, Fx), (Vy, Fy) = pair              # no unreferenced vertices: P = V
     model = canon.load_model(str(marin_ckpt))
@@ -393,7 +394,7 @@ def test_marin_checkpoint_maps_are_canon_marin_match(pair, tmp_path, marin_ckpt,
         assert rc == 0, err
         np.testing.assert_array_equal(np.load(tmp_path / "t" / "map.npy"), ref)
     # ZoomOut refines the Marin map as any other
-    from canon.refine import spectral_basis, zoomout
+    from canon.matching.refine import spectral_basis, zoomout
 
     rc, out, err = run([a, b, "--out", tmp_path / "z", "--model", marin_ckpt, "--refine",
                         "zoomout", "--schedule", "5:30:5", "--no-picture"], capsys)
@@ -504,7 +505,7 @@ def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
     sha256, and a build without a card is refused."""
     import torch
 
-    from canon.api import CheckpointError, save_checkpoint
+    from canon.matching.api import CheckpointError, save_checkpoint
 
     src = torch.load(shipped.model_path("synthetic"), weights_only=True)
     train_state = {**src, "optimizer": {"state": {}, "param_groups": []}, "rng": {"seed": 0},
@@ -608,7 +609,7 @@ def test_a_scale_from_target_model_embeds_the_source_at_the_targets_size(pair, t
     of the same weights with X at its own size."""
     import torch
 
-    from canon.api import load_model, save_checkpoint
+    from canon.matching.api import load_model, save_checkpoint
 
     _, b, (Vx, Fx), (Vy, Fy) = pair
     upper = Vx[:, 1] > 0.5                                   # the top half of X, as a cloud

@@ -1,10 +1,10 @@
-"""canon.neighbors: exact nearest neighbours against scipy's cKDTree and brute force."""
+"""canon.matching.neighbors: exact nearest neighbours against scipy's cKDTree and brute force."""
 import numpy as np
 import pytest
 import torch
 from scipy.spatial import cKDTree
 
-from canon.neighbors import nearest_neighbors
+from canon.matching.neighbors import nearest_neighbors
 
 
 def _brute_lowest(A, B):
@@ -107,7 +107,7 @@ def _dense_csls(A, B, k):
 @pytest.mark.parametrize("n,m,d,k", [(300, 400, 50, 30), (500, 200, 8, 10), (40, 900, 3, 100),
                                      (1, 5, 2, 3)])
 def test_csls_matches_the_dense_definition(n, m, d, k):
-    from canon.neighbors import csls_neighbors, hub_scores
+    from canon.matching.neighbors import csls_neighbors, hub_scores
 
     rng = np.random.default_rng(n + m + d)
     A = rng.standard_normal((n, d))
@@ -128,7 +128,7 @@ def test_csls_turns_points_away_from_a_hub():
     2 d^2 - r is 2 against 1.44 (k = 1) and 1.5 against -0.26 (k = 2): it moves to 3.2.
     Source 0 keeps the hub (2 / 1.5 against 19.04 / 17.34), and so does source 1 (0 / -0.5
     against 8.24 / 6.54)."""
-    from canon.neighbors import csls_neighbors, hub_scores
+    from canon.matching.neighbors import csls_neighbors, hub_scores
 
     A = np.array([[0.0], [1.0], [2.0]])
     B = np.array([[1.0], [3.2]])
@@ -145,7 +145,7 @@ def test_csls_offsets_and_scales(offset, spread):
     """Far from the origin, tiny and huge coordinates (float32 hub scores would over- or
     underflow unscaled, and squared distances of 1e160 overflow float64): the same map as at
     unit scale (CSLS is invariant to translating and scaling both sets)."""
-    from canon.neighbors import csls_neighbors
+    from canon.matching.neighbors import csls_neighbors
 
     rng = np.random.default_rng(2)
     A = rng.standard_normal((300, 6))
@@ -157,8 +157,8 @@ def test_csls_offsets_and_scales(offset, spread):
 def test_csls_in_blocks_and_with_the_numpy_search(monkeypatch):
     """Distance blocks of a few rows, and the torch- and numba-free inner search of the
     match command: the same map."""
-    import canon.neighbors as nb
-    from canon.match_cli import nearest_neighbors_numpy
+    import canon.matching.neighbors as nb
+    from canon.matching.neighbors import nearest_neighbors_numpy
 
     rng = np.random.default_rng(3)
     A = rng.standard_normal((700, 20)).astype(np.float32)
@@ -171,7 +171,7 @@ def test_csls_in_blocks_and_with_the_numpy_search(monkeypatch):
 
 
 def test_search_by_name_and_bad_inputs():
-    from canon.neighbors import csls_neighbors, search
+    from canon.matching.neighbors import csls_neighbors, search
 
     rng = np.random.default_rng(4)
     A, B = rng.standard_normal((50, 4)), rng.standard_normal((60, 4))

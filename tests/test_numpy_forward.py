@@ -20,6 +20,7 @@ import torch
 import canon
 from canon import match_cli
 from canon import models as shipped
+from canon.matching.neighbors import nearest_neighbors_numpy
 from canon import checkpoint as ckpt_mod
 from canon.nets import numpy_forward as nf
 from conftest import dataset_path
@@ -74,7 +75,7 @@ def _same_tree(a, b, where="ckpt"):
 def test_reader_gives_what_torch_load_gives(spec):
     path = ckpt_mod.resolve_model(spec)
     _same_tree(torch.load(path, map_location="cpu", weights_only=True), ckpt_mod.load_pt(path))
-    assert ckpt_mod.read_checkpoint(path)["config_obj"] == canon.api.read_checkpoint(path)["config_obj"]
+    assert ckpt_mod.read_checkpoint(path)["config_obj"] == canon.matching.api.read_checkpoint(path)["config_obj"]
 
 
 @pytest.mark.parametrize("spec", CHECKPOINTS[:5])
@@ -89,7 +90,7 @@ def test_embedding_and_map_agree_with_torch(spec, shapes):
     # the synthetic model on the generated blob, whose frame turn amplifies them to 1.4e-4)
     for got, ref in ((nx_, ex), (ny_, ey)):
         np.testing.assert_allclose(got, ref, rtol=0, atol=EMB_ATOL * max(1.0, np.abs(ref).max()) * 5)
-    nn = match_cli.nearest_neighbors_numpy
+    nn = nearest_neighbors_numpy
     for a, b, c, d in ((ex, ey, nx_, ny_), (ey, ex, ny_, nx_)):
         m_torch, m_np = nn(a, b), nn(c, d)
         assert (m_torch == m_np).mean() >= MAP_AGREEMENT
@@ -115,7 +116,7 @@ def test_frame_angle_and_canonical_points_agree_with_torch(shapes):
                                    tm.frame(torch.from_numpy(batch)).detach().numpy(),
                                    rtol=0, atol=1e-5)
     np.testing.assert_allclose(npm.model_points(X.astype(np.float32)),
-                               canon.api.model_points(tm, X.astype(np.float32)), rtol=0, atol=1e-5)
+                               canon.matching.api.model_points(tm, X.astype(np.float32)), rtol=0, atol=1e-5)
 
 
 def test_chunked_forward_is_the_whole_forward(shapes):
@@ -144,10 +145,10 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
     assert (nf.POINTNET_LOCAL, nf.POINTNET_GLOBAL, nf.POINTNET_HEAD) == (model.LOCAL, model.GLOBAL, model.HEAD)
     assert (nf.FRAME_WIDTHS, nf.FRAME_HEAD, nf.FRAME_FORMAT) == (frame.WIDTHS, frame.HEAD,
                                                                   frame.FRAME_FORMAT)
-    assert nf.EMBED_CHUNK == canon.api.EMBED_CHUNK
-    assert ckpt_mod.CheckpointError is canon.api.CheckpointError
+    assert nf.EMBED_CHUNK == canon.matching.api.EMBED_CHUNK
+    assert ckpt_mod.CheckpointError is canon.matching.api.CheckpointError
     for spec in ("faust_r", "synthetic_full", "some/file.pt"):
-        assert ckpt_mod.resolve_model(spec) == canon.api.resolve_model(spec)
+        assert ckpt_mod.resolve_model(spec) == canon.matching.api.resolve_model(spec)
     with pytest.raises(ckpt_mod.CheckpointError, match="no_such_model"):
         ckpt_mod.resolve_model("no_such_model")
 
@@ -223,17 +224,17 @@ def test_damaged_files_give_a_clear_error_naming_the_file(kind, tmp_path):
     with pytest.raises(cls, match=expect) as e:
         nf.load_model(str(bad))
     assert str(bad) in str(e.value)
-    assert isinstance(e.value, canon.api.CheckpointError)
+    assert isinstance(e.value, canon.matching.api.CheckpointError)
 
 
 def test_unknown_global_needs_torch_and_cli_falls_back(tmp_path, capsys):
-    ckpt = canon.api.read_checkpoint(ckpt_mod.resolve_model("faust_r"))
+    ckpt = canon.matching.api.read_checkpoint(ckpt_mod.resolve_model("faust_r"))
     ckpt.pop("config_obj")
     for key in ("format", "version"):
         ckpt.pop(key)
     ckpt["extra"] = torch.Size([2, 3])          # reads with weights_only; not a tensor
     path = tmp_path / "odd.pt"
-    canon.api.save_checkpoint(path, ckpt)
+    canon.matching.api.save_checkpoint(path, ckpt)
     with pytest.raises(ckpt_mod.TorchNeeded, match="torch.Size") as e:
         nf.load_model(str(path))
     assert str(path) in str(e.value)

@@ -192,15 +192,15 @@ def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
 
 def test_partial_measure_reads_maps_by_the_chosen_search(standin, tmp_path):
     """canon.evaluate --search csls on a partial dataset: the partial measure scores
-    canon.neighbors.csls_neighbors of the two embeddings, which differ from the
+    canon.matching.neighbors.csls_neighbors of the two embeddings, which differ from the
     nearest-neighbour maps, and the report says so."""
     import torch
 
-    from canon import api
+    from canon.matching import api
     from canon.config import Config
     from canon.evaluate import main
     from canon.nets.pointnet import PointNetSeg
-    from canon.neighbors import csls_neighbors, nearest_neighbors
+    from canon.matching.neighbors import csls_neighbors, nearest_neighbors
 
     out, _ = standin
     torch.manual_seed(0)
@@ -228,7 +228,7 @@ def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path
     canon.marin.match's maps scored by evaluate_partial."""
     import yaml
 
-    from canon.api import load_model
+    from canon.matching.api import load_model
     from canon.evaluate import main
     from canon.marin import match
     from canon.partial_eval import evaluate_partial

@@ -155,7 +155,7 @@ def test_scale_from_target_is_refused_where_it_has_no_meaning(prepared, tmp_path
 def test_embed_pair_divides_x_by_ys_radius_in_any_units(prepared):
     """canon.embed_pair for a scale_from "target" model: X's embedding is that of X in Y's
     scale, the same whatever the units of the pair, and not X's embedding at its own size."""
-    from canon.api import embed, embed_pair, target_scale
+    from canon.matching.api import embed, embed_pair, target_scale
     from canon.config import Config
     from canon.data import rms_radius
     from canon.nets.pointnet import PointNetSeg

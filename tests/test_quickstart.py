@@ -11,7 +11,7 @@ def _mean_error(ckpt, data):
     """Mean error x100 over the test pairs of ``data`` of the model in ``ckpt``, from the
     definitions: map_xy[i] = argmin_j |phi_x[i] - phi_y[j]|, error at sample i =
     D_Y[map_xy[corr_x[i]], corr_y[i]] / sqrt(area_Y) * 100."""
-    from canon.api import embed, load_model
+    from canon.matching.api import embed, load_model
     from data_tools.cache import PreparedDataset
 
     model, ds = load_model(ckpt), PreparedDataset(data)
@@ -41,7 +41,7 @@ def test_quickstart_tiny_runs_end_to_end(tmp_path, capsys):
     assert (tmp_path / "report_synthetic" / "pck.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a rerun resumes: nothing is prepared or trained again, the report is rewritten
     assert main(["--tiny", "--out", str(tmp_path), "--no-progress"]) == 0
-    from canon.api import read_checkpoint
+    from canon.matching.api import read_checkpoint
 
     ck = read_checkpoint(tmp_path / "run" / "last.pt")
     assert ck["step"] == 6 and ck["config"]["name"] == "cpu_small"

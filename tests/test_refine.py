@@ -1,8 +1,8 @@
-"""ZoomOut refinement (canon.refine): fixes local errors, keeps a correct map, checks input."""
+"""ZoomOut refinement (canon.matching.refine): fixes local errors, keeps a correct map, checks input."""
 import numpy as np
 import pytest
 
-from canon.refine import ZoomOutRefiner, parse_schedule, spectral_basis, zoomout
+from canon.matching.refine import ZoomOutRefiner, parse_schedule, spectral_basis, zoomout
 from data_tools.spectral import cloud_basis, mesh_basis, shape_basis
 
 
@@ -78,7 +78,7 @@ def test_bad_input():
 def test_match_with_zoomout_needs_faces(shape_pair):
     import torch
 
-    from canon.api import match
+    from canon.matching.api import match
     from canon.nets.pointnet import PointNetSeg
 
     torch.manual_seed(0)

@@ -8,7 +8,7 @@ import pytest
 import torch
 import yaml
 
-from canon.api import CheckpointError, embed, load_model, match, read_checkpoint
+from canon.matching.api import CheckpointError, embed, load_model, match, read_checkpoint
 from canon.config import Config, ConfigError, config_from_dict, load_config, presets
 from canon.data import PairSampler
 from canon.nets.pointnet import PointNetSeg
@@ -286,7 +286,7 @@ def test_init_starts_a_new_run_from_weights(tiny_dataset, tmp_path):
 
 def test_init_widens_a_narrower_checkpoint(tiny_dataset, tmp_path):
     """--init from a model half as wide: the new run starts from the same function."""
-    from canon.api import embed, load_model
+    from canon.matching.api import embed, load_model
 
     data = str(tiny_dataset)
     src = tmp_path / "src"

@@ -3,7 +3,7 @@
 - :mod:`canon._kernels.softmap` — streamed soft maps S(A, B) @ F and their gradients
   (wrapper: :func:`canon.losses.softmap.softmap_apply`).
 - :mod:`canon._kernels.neighbors` — exact nearest neighbours by blocked brute force
-  (wrapper: :func:`canon.neighbors.nearest_neighbors`).
+  (wrapper: :func:`canon.matching.neighbors.nearest_neighbors`).
 - :mod:`canon._kernels.maxpool` — the arg-max over the points of per-point features, for
   the max-pool's backward (wrapper: :func:`canon.nets.pointnet.max_pool`).
 

@@ -1,6 +1,6 @@
 """Numba kernels for exact nearest neighbours by blocked brute force.
 
-The driver (:mod:`canon.neighbors`) centres and scales both point sets and rounds them to
+The driver (:mod:`canon.matching.neighbors`) centres and scales both point sets and rounds them to
 float32; each of numba's threads then takes a share of the rows of A and walks it in blocks,
 P = A_blk @ B.T by BLAS (``np.dot``, single-threaded inside the thread). For row i, v_j = |b_j|^2 - 2 P_ij equals
 |a_i - b_j|^2 - |a_i|^2 up to an error bounded by E_i (a dot-product error bound), so every

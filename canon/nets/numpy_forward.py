@@ -11,7 +11,7 @@ the networks are a handful of matrix products, LayerNorms, ReLUs and a max-pool.
   checkpoint may carry under ``"frame"``), with the input normalisation the checkpoint's
   config declares (:func:`canon.geometry.normalize_points`, the function
   :mod:`canon.data` uses too); :class:`NumpyModel` puts them together as
-  :func:`canon.api.embed` does.
+  :func:`canon.matching.api.embed` does.
 
 The embeddings agree with torch's to float32 rounding (BLAS differences: about 1e-6 of the
 embedding's scale; tests/test_numpy_forward.py states the tolerance it asserts), so the
@@ -35,7 +35,7 @@ from ..geometry import (FRAME_POINTS, VOXEL_CELLS, face_forward, mean_facing,  #
                        normalization, normalize_points, turn, voxel_thinning)
 
 
-#: points per forward pass of :meth:`NumpyPointNet.forward` (as :data:`canon.api.EMBED_CHUNK`)
+#: points per forward pass of :meth:`NumpyPointNet.forward` (as :data:`canon.matching.api.EMBED_CHUNK`)
 EMBED_CHUNK = 65536
 #: LayerNorm's / BatchNorm's epsilon (torch's default, which canon's networks use)
 NORM_EPS = 1e-5
@@ -197,7 +197,7 @@ class NumpyPointNet:
 
     def forward(self, points: np.ndarray, chunk: int = EMBED_CHUNK) -> np.ndarray:
         """points (n, 3) float32 (the network's input) -> Φ (n, k) float32. Runs ``chunk``
-        points at a time with the exact max-pool (as :func:`canon.api.embed_chunked`):
+        points at a time with the exact max-pool (as :func:`canon.matching.api.embed_chunked`):
         memory is that of one chunk (~1.3 KB a point at width 0.5)."""
         p = np.asarray(points, np.float32)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
@@ -287,7 +287,7 @@ def canonicalize(frame: NumpyFrameNet, points: np.ndarray, views: int = 8) -> np
 
 class NumpyModel:
     """A canon checkpoint's embedding, torch-free: ``embed(points)`` is
-    :func:`canon.api.embed` (canonical frame when the checkpoint carries one, the config's
+    :func:`canon.matching.api.embed` (canonical frame when the checkpoint carries one, the config's
     input normalisation, the PointNet) up to float32 rounding.
 
     Attributes: ``config`` (:class:`~canon.config.Config`), ``net``
@@ -317,7 +317,7 @@ class NumpyModel:
             self.frame = NumpyFrameNet(ckpt["frame"], f"{path} (frame)")
 
     def model_points(self, points: np.ndarray, scale: float | None = None) -> np.ndarray:
-        """:func:`canon.api.model_points`: what the network is fed (``scale``: the RMS radius
+        """:func:`canon.matching.api.model_points`: what the network is fed (``scale``: the RMS radius
         to divide by instead of the points' own). (n, 3) -> (n, 3) float32."""
         if self.frame is not None:
             points = canonicalize(self.frame, points)
@@ -331,8 +331,8 @@ class NumpyModel:
     def embed(self, points, chunk: int = EMBED_CHUNK, scale: float | None = None,
               faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) (any float dtype; cast to float32 first, as
-        :func:`canon.api.embed` does), computed ``chunk`` points at a time; ``scale`` as in
-        :func:`canon.api.embed`. The DiffusionNet backbone runs on the shape's operators
+        :func:`canon.matching.api.embed` does), computed ``chunk`` points at a time; ``scale`` as in
+        :func:`canon.matching.api.embed`. The DiffusionNet backbone runs on the shape's operators
         (from ``faces`` (m, 3), or as a point cloud without them), all n points at once."""
         p = np.asarray(points)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
@@ -351,7 +351,7 @@ class NumpyModel:
 
 def load_model(path) -> NumpyModel:
     """A :class:`NumpyModel` from a checkpoint file, or a shipped model's name (as
-    :func:`canon.api.load_model`, without torch). Raises :class:`CheckpointError` naming the
+    :func:`canon.matching.api.load_model`, without torch). Raises :class:`CheckpointError` naming the
     file (missing, damaged, not canon's, weights of another architecture) or
     :class:`~canon.checkpoint.TorchNeeded` (valid, but needs torch to read)."""
     path = resolve_model(path)

@@ -18,14 +18,14 @@ import torch
 
 from data_tools.cache import atomic_write_bytes
 
-from .config import Config
-from .data import model_input
-from .nets.pointnet import PointNetSeg, max_pool
-from .nets.diffusionnet import DiffusionNet, TorchOperators, input_features
+from ..config import Config
+from ..geometry import model_input, rms_radius
+from ..nets.pointnet import PointNetSeg, max_pool
+from ..nets.diffusionnet import DiffusionNet, TorchOperators, input_features
 from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
 # raise the same class and resolve names the same way (re-exported: canon.CheckpointError)
-from .checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,  # noqa: F401
+from ..checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,  # noqa: F401
                          check_checkpoint, resolve_model)
 
 
@@ -60,7 +60,7 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
     arch = ckpt["arch"]
     try:
         if isinstance(arch, dict) and arch.get("method") == "marin":
-            from .marin import MarinNet
+            from ..marin import MarinNet
 
             model = MarinNet(**{k: v for k, v in arch.items() if k != "method"},
                              stage=ckpt["config_obj"].marin_stage)
@@ -82,7 +82,7 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
     model.data_frame = dict(ckpt.get("data_frame") or {})  # the training data's frame record
     model.frame = None
     if ckpt.get("frame") is not None:
-        from .frame import frame_from_payload
+        from ..frame import frame_from_payload
 
         try:
             model.frame = frame_from_payload(ckpt["frame"], f"{path} (frame)").to(device)
@@ -98,7 +98,7 @@ def model_points(model, points: np.ndarray, scale: float | None = None) -> np.nd
     points' units, replaces their own RMS radius). (n, 3) float32."""
     frame = getattr(model, "frame", None) or getattr(getattr(model, "module", None), "frame", None)
     if frame is not None:
-        from .frame import canonicalize
+        from ..frame import canonicalize
 
         points = canonicalize(frame, points)
     return model_input(points, _config_of(model), scale)
@@ -210,8 +210,6 @@ def target_scale(model, points_y) -> float | None:
     (X a part of Y, in Y's units), None (X's own) otherwise."""
     if getattr(_config_of(model), "scale_from", "self") != "target":
         return None
-    from .data import rms_radius
-
     return rms_radius(_as_points(points_y, "points_y"))
 
 
@@ -227,7 +225,7 @@ def embed_pair(model, points_x, points_y, faces_x=None, faces_y=None
 def shape_matcher(model, search: str = "nn", k: int = CSLS_K):
     """map_fn(x, y) -> map_xy (n_x,) int64 for named shapes (objects with ``.name`` and
     ``.points``, e.g. :class:`data_tools.shape.Shape`): the ``search``
-    (:func:`canon.neighbors.search`: ``"nn"`` nearest neighbours, ``"csls"`` hub-corrected
+    (:func:`canon.matching.neighbors.search`: ``"nn"`` nearest neighbours, ``"csls"`` hub-corrected
     with ``k``) on :func:`embed_pair`, each shape embedded once per scale it is needed at and
     each target's :func:`target_scale` computed once (caches keyed by name)."""
     phis: dict[tuple, np.ndarray] = {}
@@ -256,13 +254,13 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     ``map_xy[i] = argmin_j ‖Φ_X[i] − Φ_Y[j]‖``, i.e. x_i -> y_{map_xy[i]}, with Φ_X, Φ_Y from
     :func:`embed_pair` (X at Y's scale for a ``scale_from: target`` model).
     ``search="csls"`` reads the map with hubs penalised instead
-    (:func:`canon.neighbors.csls_neighbors`, k = :data:`canon.neighbors.CSLS_K`; full shapes;
+    (:func:`canon.matching.neighbors.csls_neighbors`, k = :data:`canon.matching.neighbors.CSLS_K`; full shapes;
     docs/matching.md).
 
     ``refine="zoomout"`` then refines the map by spectral upsampling
-    (:func:`canon.refine.zoomout`, full meshes only): it needs ``faces_x`` (m_x, 3) and
+    (:func:`canon.matching.refine.zoomout`, full meshes only): it needs ``faces_x`` (m_x, 3) and
     ``faces_y`` (m_y, 3); ``schedule`` (k0, k1, step) defaults to
-    :data:`canon.refine.DEFAULT_SCHEDULE`.
+    :data:`canon.matching.refine.DEFAULT_SCHEDULE`.
     """
     if search not in SEARCHES:
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")

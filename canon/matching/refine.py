@@ -1,6 +1,6 @@
 """Optional test-time refinement of a pointwise map between two full shapes: ZoomOut.
 
-The paper's map is the nearest neighbour in the learned embedding (:func:`canon.api.match`).
+The paper's map is the nearest neighbour in the learned embedding (:func:`canon.matching.api.match`).
 Users of learned matchers usually also want it refined; ZoomOut (Melzi, Ren, Rodolà, Sharma,
 Wonka, Ovsjanikov, "ZoomOut: spectral upsampling for efficient shape correspondence",
 SIGGRAPH Asia 2019) is the standard, training-free step. Starting from ``map_xy`` it
@@ -10,7 +10,7 @@ alternates, for a growing spectral size k:
    ``C = Phi_X[:, :k]^T M_X Phi_Y[map_xy, :k]`` (k, k): it takes the coefficients of a
    function on Y to those of its pull-back ``f_Y[map_xy]`` on X;
 2. the pointwise map it induces, ``map_xy[i] = argmin_j |Phi_X[i, :k] C - Phi_Y[j, :k]|``
-   (exact nearest neighbours, :func:`canon.neighbors.nearest_neighbors`).
+   (exact nearest neighbours, :func:`canon.matching.neighbors.nearest_neighbors`).
 
 Map direction throughout: ``map_xy`` (n_x,) int64, x_i -> y_{map_xy[i]} (docs/conventions.md).
 

@@ -6,7 +6,8 @@ Blocked brute force: a float32 BLAS product ranks the candidates, a float64 re-c
 original coordinates picks the winner (see :mod:`canon._kernels.neighbors`), so the result
 is the float64 argmin — what ``scipy.spatial.cKDTree(B).query(A)[1]`` returns, except that
 exact ties (equal float64 distances, e.g. duplicate rows of B) go to the lowest index here,
-while cKDTree picks any of them.
+while cKDTree picks any of them. :func:`nearest_neighbors_numpy` is the same search by NumPy
+alone (no numba import: the command line's small runs).
 
 :func:`csls_neighbors` is the same search with hubs penalised (the test-time option
 ``search="csls"``): a row of B that lies near many rows of A attracts fewer of them.
@@ -46,8 +47,8 @@ def nearest_neighbors(A, B):
         raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
     import numba
 
-    from ._kernels._blas import single_threaded_blas
-    from ._kernels.neighbors import CHUNK, nearest
+    from .._kernels._blas import single_threaded_blas
+    from .._kernels.neighbors import CHUNK, nearest
 
     n, m = A.shape[0], B.shape[0]
     A32, B32, b2, tol = _float32_ranking(A, B)
@@ -58,6 +59,63 @@ def nearest_neighbors(A, B):
     cmin = np.empty((nt, -(-m // CHUNK)), dtype=np.float32)
     with single_threaded_blas():
         nearest(A32, np.ascontiguousarray(B32.T), b2, tol, A, B, Pbuf, cmin, out)
+    return out
+
+
+def nearest_neighbors_numpy(A, B, block_elements: int = 1 << 22) -> np.ndarray:
+    """Index of the nearest row of B for every row of A: exactly
+    :func:`nearest_neighbors` (the float64 argmin, ties to the lowest index
+    of B), by NumPy alone, so that a command-line run does not pay numba's import and
+    kernel-cache load (~1.5-4 s, more than the search itself; benchmarks/test_bench_match.py).
+
+    The same method: both sets centred on B's mean, scaled by a power of two and rounded to
+    float32; a float32 BLAS product ranks the candidates of row i (v_j = |b_j|^2 - 2 a.b_j
+    within the rounding bound 2 E_i of the smallest), which are re-ranked by their float64
+    squared distance on the original coordinates, summed in index order (most rows have
+    one candidate: those whose runner-up is within the bound are searched in full). A (n, k), B (m, k)
+    numpy arrays or torch tensors -> (n,) int64. Scratch: about ``block_elements`` float32
+    values (16 MiB) plus the candidates.
+    """
+    A = _as_points(A, "A")
+    B = _as_points(B, "B")
+    if A.shape[1] != B.shape[1]:
+        raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
+    n, m, k = A.shape[0], B.shape[0], A.shape[1]
+    A32, B32, b2, tol = _float32_ranking(A, B)
+    A64, B64 = A.astype(np.float64, copy=False), B.astype(np.float64, copy=False)
+    BT = np.ascontiguousarray(B32.T)
+    r = max(64, block_elements // m)
+    rows, cols = [], []
+    for s in range(0, n, r):
+        v = A32[s:s + r] @ BT
+        v *= -2.0                      # exact; v = |b|^2 - 2 a.b (= b2 - (P + P) bit for bit)
+        v += b2
+        ii = np.arange(v.shape[0])
+        jmin = v.argmin(axis=1)
+        vmin = v[ii, jmin]
+        thr = vmin + tol[s:s + r]
+        v[ii, jmin] = np.inf           # the runner-up decides whether a row has other candidates
+        multi = np.flatnonzero(v.min(axis=1) <= thr)
+        v[ii, jmin] = vmin
+        single = np.ones(v.shape[0], bool)
+        single[multi] = False
+        rows.append(ii[single] + s)
+        cols.append(jmin[single])
+        if multi.size:
+            i, j = np.nonzero(v[multi] <= thr[multi, None])
+            rows.append(multi[i] + s)
+            cols.append(j)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    d = np.zeros(rows.size)
+    for j in range(k):                 # |a - b|^2 in float64, summed in index order
+        t = A64[rows, j] - B64[cols, j]
+        d += t * t
+    order = np.lexsort((cols, d, rows))
+    rows, cols = rows[order], cols[order]
+    first = np.ones(rows.size, bool)
+    first[1:] = rows[1:] != rows[:-1]
+    out = np.empty(n, np.int64)
+    out[rows[first]] = cols[first]
     return out
 
 
@@ -78,7 +136,7 @@ def _centred_scaled(A, B):
 
 def _float32_ranking(A, B):
     """The float32 inputs of the candidate ranking shared by :func:`nearest_neighbors` and
-    :func:`canon.match_cli.nearest_neighbors_numpy`. A (n, k), B (m, k) float arrays ->
+    :func:`nearest_neighbors_numpy`. A (n, k), B (m, k) float arrays ->
     (A32 (n, k), B32 (m, k), b2 (m,) = |B32_j|^2, tol (n,) float32): both sets centred on B's
     mean and scaled by a power of two (neither changes the ranking, and the float64 re-check
     uses the original coordinates), so the float32 products neither lose digits to a common
