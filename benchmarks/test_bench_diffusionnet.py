@@ -25,8 +25,8 @@ import pytest
 import torch
 
 from canon.config import load_config
-from canon.data import PairSampler
-from canon.train import build_network, train_step
+from canon.training.data import PairSampler
+from canon.training.loop import build_network, train_step
 from data_tools.cache import PreparedDataset
 from data_tools.operators import _mesh_laplacian, shape_operators
 from data_tools.spectral import _eigenpairs

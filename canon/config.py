@@ -23,7 +23,7 @@ Choices the paper leaves open:
   ``"unit"`` (the full-shape presets) removes position and units: it subtracts a centroid and
   divides by an RMS radius that are both measured on a voxel thinning of the points (one
   point per occupied cell), so they depend neither on the units nor on how densely each
-  region is sampled (:func:`canon.data.normalize_points`), and multiplies by
+  region is sampled (:func:`canon.training.data.normalize_points`), and multiplies by
   ``unit_radius`` (1 by default). A model trained with ``"center"`` on shapes of one size
   (FAUST_r's are normalised per shape) can be given ``"unit"`` with ``unit_radius`` = the
   training shapes' mean RMS radius: it then sees its training scale whatever the units.

@@ -4,7 +4,7 @@
 training loop logs (``val_err`` in ``log.csv``, every ``val_every`` steps) against the step,
 one line per run, and prints each run's best. A RUN is a run folder (its ``log.csv``) or a
 ``log.csv`` path, optionally ``=LABEL``; ``A+B+C`` chains stages that started from each
-other's ``best.pt`` (``canon.train --init A/best.pt``): stage B's steps are shifted by the
+other's ``best.pt`` (``canon.training.loop --init A/best.pt``): stage B's steps are shifted by the
 step at which A's validation error was lowest, so the line follows the weights that were
 carried on (A's tail after its best is drawn too, though B did not start from it).
 
@@ -51,7 +51,7 @@ def read_curve(path) -> tuple[np.ndarray, np.ndarray]:
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         if not reader.fieldnames or not {"step", "val_err"} <= set(reader.fieldnames):
-            raise CurveError(f"{path}: not a canon.train log (needs the columns step and "
+            raise CurveError(f"{path}: not a canon.training.loop log (needs the columns step and "
                              f"val_err, found {reader.fieldnames})")
         by_step = {}
         for line, row in enumerate(reader, start=2):

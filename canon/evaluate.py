@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import io
 import sys
 import time
@@ -82,7 +81,7 @@ def select_pairs(pairs: list, max_pairs: int | None) -> tuple[list, str]:
 
     With P pairs and ``max_pairs = N < P``, keeps pairs ``round(i * (P - 1) / (N - 1))``,
     i = 0..N-1 (``numpy.linspace``, first and last included; the rule of
-    :func:`canon.train.val_pairs`): evenly spaced through the pair order, which lists pairs
+    :func:`canon.training.loop.val_pairs`): evenly spaced through the pair order, which lists pairs
     by source, so every part of the split is represented and the same N gives the same pairs.
     """
     P = len(pairs)

@@ -1,6 +1,6 @@
 """Torch-free geometry of canon's inputs: normalisation, rotations, vertex areas, turns about the up axis.
 
-NumPy only, so that both the torch code (:mod:`canon.data`, :mod:`canon.frame`) and the
+NumPy only, so that both the torch code (:mod:`canon.training.data`, :mod:`canon.nets.frame`) and the
 torch-free inference (:mod:`canon.nets.numpy_forward`, ``python -m canon match``) use these same
 functions; import nothing here that imports torch.
 

@@ -2,7 +2,7 @@
 linearly-invariant embedding" (NeurIPS 2020), written from the paper's description.
 
 Two PointNets of canon's backbone (:class:`canon.nets.pointnet.PointNetSeg`), trained one after
-the other by :mod:`canon.train` (``method: marin``; preset ``marin_cpu``):
+the other by :mod:`canon.training.loop` (``method: marin``; preset ``marin_cpu``):
 
 1. the *basis* network maps a cloud X (n_x, 3) to Φ_X (n_x, k) (the paper: k = 20);
 2. the *descriptor* network maps it to G_X (n_x, d) (the paper: d = 40), trained with the
@@ -35,7 +35,7 @@ O(n_x n_y) memory per pair: 1 MiB at 512 points). The target P_Y[map_xy_gt] is c
 ``euc_target`` (full-resolution coordinates of the true images). ``gt``, the true image of
 each point of X's subsample *within Y's subsample*, is the subsample point of Y nearest (in
 3D, in Y's training frame) to the true image (:func:`subsample_ground_truth`): X and Y are
-subsampled independently by :class:`canon.data.PairSampler`, so the true image is often
+subsampled independently by :class:`canon.training.data.PairSampler`, so the true image is often
 not drawn.
 
 **Stage 2 (``marin_stage: desc``).** The descriptors projected on each basis,
@@ -269,9 +269,9 @@ def match(points_x, points_y, model: MarinNet) -> np.ndarray:
 # ----------------------------------------------------------------------------- training
 
 def forward_losses(model, batch: dict, cfg, device, dtype: torch.dtype = torch.float32) -> dict:
-    """The stage's loss for a batch of :class:`canon.data.PairSampler` (``p_x``, ``p_y``
+    """The stage's loss for a batch of :class:`canon.training.data.PairSampler` (``p_x``, ``p_y``
     (b, n, 3), ``euc_target`` (b, n, 3), ``euc_mask`` (b, n)), as
-    :func:`canon.train.forward_losses` returns canon's: {"loss", "euc", "lin", "comm"}
+    :func:`canon.training.loop.forward_losses` returns canon's: {"loss", "euc", "lin", "comm"}
     (lin = comm = 0). X and Y go through ``model`` (a :class:`MarinNet`, maybe
     DDP-wrapped) in one (2b, n, 3) call; ``dtype`` bfloat16 runs it under autocast.
     """

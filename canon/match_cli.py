@@ -38,7 +38,7 @@ What is done to the inputs before embedding (and undone on the map):
   onto the model's (``config.up_axis``, y for every shipped model);
 - ``--rescale``: for models with ``normalize: center`` (which keep the units they were
   trained in), each shape is scaled so that its size (RMS radius of a voxel thinning,
-  :func:`canon.data.normalization`) matches the training shapes'; without it a size more
+  :func:`canon.training.data.normalization`) matches the training shapes'; without it a size more
   than 1.5x off is reported. Models with ``normalize: unit`` need neither.
 
 Very large inputs: the embedding runs in chunks of :data:`canon.matching.api.EMBED_CHUNK` points with
@@ -172,7 +172,7 @@ def prepare_input(path, *, name=None, up: int = 1, model_up: int = 1,
                   rescale_to: float | None = None, reference_radius: float | None = None,
                   shape=None, check_topology: bool = True) -> Input:
     """Read (or take ``shape = (V, F)``), check, drop unused vertices, rotate and scale."""
-    from .nets.numpy_forward import normalization     # canon.data's, without its torch import
+    from .nets.numpy_forward import normalization     # canon.training.data's, without its torch import
 
     path = Path(path)
     V, F = read_shape(path, check_topology) if shape is None else shape

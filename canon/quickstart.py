@@ -2,7 +2,7 @@
 
 1. prepares a small synthetic-human set with anny (``data_tools.prepare anny``; val and test
    shapes remeshed independently, heat geodesics for them);
-2. trains the CPU preset on it (``canon.train``; at its constant learning rate: a cosine decay
+2. trains the CPU preset on it (``canon.training.loop``; at its constant learning rate: a cosine decay
    over the 1000 steps measured no better, validation 14.80 vs 14.76);
 3. evaluates the best checkpoint on the synthetic test split and, with ``--faust-r PATH``, on
    FAUST_r 080-099 (prepared with heat geodesics unless ``--geodesics exact``);
@@ -74,7 +74,7 @@ def _run(args) -> int:
     """The three steps (see the module docstring)."""
     from data_tools.prepare import main as prepare
     from canon.evaluate import main as evaluate
-    from canon.train import main as train
+    from canon.training.loop import main as train
 
     out: Path = args.out
     quiet = ["--no-progress"] if args.no_progress else []

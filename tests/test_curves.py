@@ -1,4 +1,4 @@
-"""Validation curves: reading canon.train's log.csv, chaining stages, the CLI and its errors."""
+"""Validation curves: reading canon.training.loop's log.csv, chaining stages, the CLI and its errors."""
 import csv
 
 import numpy as np
@@ -8,8 +8,8 @@ import yaml
 from canon.__main__ import main as canon_main
 from canon.matching.api import read_checkpoint
 from canon.curves import CurveError, chain_curves, parse_run, read_curve
-from canon.train import LOG_FIELDS
-from canon.train import main as train_main
+from canon.training.loop import LOG_FIELDS
+from canon.training.loop import main as train_main
 
 QUICK = {"name": "quick", "n_points": 96, "batch_size": 2, "width": 0.25, "k": 16,
          "lr": 1e-3, "rotation": "none", "log_every": 1, "val_every": 2, "val_pairs": 3,
@@ -88,7 +88,7 @@ def test_bad_logs_name_the_file(tmp_path):
     with pytest.raises(CurveError, match="no such training log"):
         read_curve(tmp_path / "missing")
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
-    with pytest.raises(CurveError, match="other.csv: not a canon.train log"):
+    with pytest.raises(CurveError, match="other.csv: not a canon.training.loop log"):
         read_curve(tmp_path / "other.csv")
     write_log(tmp_path / "early.csv", [{"step": 1, "loss": 1.0}])
     with pytest.raises(CurveError, match="early.csv: no validation error"):

@@ -1,4 +1,4 @@
-"""canon.data.PairSampler: training targets checked against an independent dense computation.
+"""canon.training.data.PairSampler: training targets checked against an independent dense computation.
 
 The toy shapes store their vertices in orders of their own, so the ground-truth map between
 two of them is a permutation that is not the identity: a target built from ``map_yx``
@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from canon.config import config_from_dict
-from canon.data import PairSampler
+from canon.training.data import PairSampler
 from data_tools.cache import PreparedDataset
 
 QUICK = {"n_points": 96, "batch_size": 4, "width": 0.25, "k": 16, "lr": 1e-3,

@@ -603,7 +603,7 @@ def toy_data(tmp_path_factory):
 @pytest.fixture(scope="module")
 def dn_run(toy_data, tmp_path_factory):
     """A 30-step faust_r_dn run on the toy data: (run folder, returned model)."""
-    from canon.train import train
+    from canon.training.loop import train
 
     run = tmp_path_factory.mktemp("dn_run")
     with one_thread():
@@ -641,8 +641,8 @@ def test_checkpoint_loads_and_embed_reproduces_the_training_network(dn_run, toy_
     entries: the dataset's cached operators, read at the subsample), for a train shape."""
     import canon
     from canon.config import apply_overrides, load_config
-    from canon.data import PairSampler
-    from canon.train import diffusionnet_embeddings
+    from canon.training.data import PairSampler
+    from canon.training.loop import diffusionnet_embeddings
     from data_tools.cache import PreparedDataset
 
     run, trained = dn_run
@@ -676,7 +676,7 @@ def test_checkpoint_loads_and_embed_reproduces_the_training_network(dn_run, toy_
 def test_resume_is_bit_for_bit(toy_data, tmp_path):
     """Guards resuming: 4 steps straight through and 2 steps + --resume to 4 give
     identical weights, Adam state and logged losses."""
-    from canon.train import main
+    from canon.training.loop import main
 
     args = ["--config", "faust_r_dn", "--data", str(toy_data), "--no-progress",
             "--device", "cpu"]

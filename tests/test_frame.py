@@ -1,4 +1,4 @@
-"""The learned canonical frame (canon.frame): turns, the view-averaged angle, bundling."""
+"""The learned canonical frame (canon.nets.frame, canon.training.frame): turns, the view-averaged angle, bundling."""
 import math
 
 import numpy as np
@@ -6,8 +6,9 @@ import pytest
 import torch
 from torch import nn
 
-from canon.frame import (FrameNet, angle_loss, attach, canonicalize, facing_angle, load_frame,
-                         save_frame, train_frame, turn)
+from canon.geometry import turn
+from canon.nets.frame import FrameNet, canonicalize, facing_angle, load_frame, save_frame
+from canon.training.frame import angle_loss, attach, train_frame
 
 
 def _body_with_nose(rng, n=600):
@@ -77,7 +78,7 @@ def test_frame_training_resumes_exactly(tiny_dataset, tmp_path):
     # the kept best network is a validated one: val error recorded, no optimizer
     best = torch.load(tmp_path / "a.best.pt", weights_only=True)
     assert best["optimizer"] is None
-    from canon.frame import angle_errors
+    from canon.training.frame import angle_errors
     from data_tools.cache import PreparedDataset
 
     again = angle_errors(load_frame(tmp_path / "a.best.pt"), PreparedDataset(tiny_dataset),
@@ -113,7 +114,7 @@ def test_attached_frame_turns_inputs_before_embedding(checkpoint_path, tmp_path)
 
 @pytest.fixture(scope="module")
 def checkpoint_path(tiny_dataset, tmp_path_factory):
-    from canon.train import main
+    from canon.training.loop import main
 
     tmp = tmp_path_factory.mktemp("frame_ckpt")
     cfg = tmp / "c.yaml"
@@ -125,7 +126,7 @@ def checkpoint_path(tiny_dataset, tmp_path_factory):
 
 
 def test_yaw_from_correspondence_recovers_a_known_turn():
-    from canon.frame import yaw_from_correspondence
+    from canon.training.frame import yaw_from_correspondence
     from data_tools.shape import Shape
 
     rng = np.random.default_rng(5)
@@ -143,7 +144,7 @@ def test_augmented_batches_keep_the_facing_of_each_cloud():
     face the target direction: the exact nose frame reads the target back from every cloud,
     and about half the clouds are mirror images (the nose does not tell, a marked left arm
     does)."""
-    from canon.frame import _training_batch
+    from canon.training.frame import _training_batch
 
     rng = np.random.default_rng(3)
     body = _body_with_nose(rng, 900)
@@ -180,7 +181,7 @@ def test_average_frames_is_the_mean_of_the_weights(tmp_path):
     a, b = FrameNet(width=0.25), FrameNet(width=0.25)
     save_frame(tmp_path / "a.pt", a)
     save_frame(tmp_path / "b.pt", b)
-    from canon.frame import average_frames, main
+    from canon.training.frame import average_frames, main
 
     assert main(["average", str(tmp_path / "a.pt"), str(tmp_path / "b.pt"),
                  "--out", str(tmp_path / "ab.pt")]) == 0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from canon.data import (normalization, normalize_points, symmetric_subsample, vertex_areas,
+from canon.training.data import (normalization, normalize_points, symmetric_subsample, vertex_areas,
                         voxel_thinning)
 from canon.evaluate import Perturbation, evaluate
 from canon.nets.pointnet import PointNetSeg
@@ -130,7 +130,7 @@ def test_model_with_unit_normalisation_embeds_any_units_alike(tiny_dataset):
 
 def test_unit_radius_sets_the_size_the_network_sees():
     from canon.config import Config
-    from canon.data import model_input
+    from canon.training.data import model_input
 
     rng = np.random.default_rng(3)
     p = _body(rng)
@@ -147,7 +147,7 @@ def test_unit_free_copy_sees_every_input_at_the_training_size(tiny_dataset, tmp_
     voxel centroid and rescaled to the training shapes' mean RMS radius."""
     import dataclasses
     from canon.matching.api import embed, load_model
-    from canon.train import main
+    from canon.training.loop import main
     from canon.matching.units import training_radius, unit_free
 
     cfg = tmp_path / "c.yaml"

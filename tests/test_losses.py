@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from canon.data import restrict_sym, symmetric_subsample
+from canon.training.data import restrict_sym, symmetric_subsample
 from canon.losses.terms import (flip, loss_comm, loss_euc, loss_lin, pair_losses, symmetry_fmap,
                           transform_embedding)
 

@@ -10,13 +10,13 @@ import yaml
 
 from canon.matching.api import CheckpointError, embed, load_model, read_checkpoint
 from canon.config import ConfigError, config_from_dict, load_config
-from canon.data import PairSampler
+from canon.training.data import PairSampler
 from canon.evaluate import main as evaluate_main
 from canon.marin import (MarinNet, desc_transform, gt_transform, match, softmap_sq,
                          subsample_ground_truth, transfer_loss)
 from canon.marin import forward_losses as marin_losses
 from canon.matching.neighbors import nearest_neighbors
-from canon.train import main as train_main
+from canon.training.loop import main as train_main
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
 

@@ -342,7 +342,7 @@ def test_embed_chunked_is_embed(model):
 
 @pytest.fixture(scope="module")
 def marin_ckpt(tmp_path_factory):
-    """A tiny untrained Marin et al. 2020 checkpoint (stage 'desc'), saved as canon.train
+    """A tiny untrained Marin et al. 2020 checkpoint (stage 'desc'), saved as canon.training.loop
     saves one (tests/test_marin.py trains such models; the weights do not matter here)."""
     import torch
 

@@ -101,7 +101,7 @@ def test_embedding_and_map_agree_with_torch(spec, shapes):
 
 
 def test_frame_angle_and_canonical_points_agree_with_torch(shapes):
-    from canon import frame as tframe
+    from canon.nets import frame as tframe
 
     tm = canon.load_model(str(shipped.model_path("synthetic")))
     npm = nf.load_model(str(shipped.model_path("synthetic")))
@@ -134,7 +134,9 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
     """The normalisation and the turns are canon.geometry's on both paths (one function,
     re-exported under the old names); the constants the NumPy networks restate are the
     torch modules'."""
-    from canon import data, frame, geometry
+    from canon.training import data
+    from canon.nets import frame
+    from canon import geometry
     from canon.nets import pointnet as model
 
     for name in ("voxel_thinning", "normalization", "normalize_points", "VOXEL_CELLS"):
@@ -155,7 +157,7 @@ def test_inputs_are_canon_geometrys_and_constants_are_canons():
 
 def test_torch_free_modules_do_not_import_torch():
     code = ("import sys\nimport canon.geometry, canon.nets.numpy_forward\n"
-            "print(sorted(m for m in ('torch', 'canon.data', 'canon.frame') if m in sys.modules))")
+            "print(sorted(m for m in ('torch', 'canon.training.data', 'canon.training.frame') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
                          check=True, env=_env())
     assert res.stdout.strip() == "[]", res.stdout + res.stderr

@@ -232,7 +232,7 @@ def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path
     from canon.evaluate import main
     from canon.marin import match
     from canon.partial_eval import evaluate_partial
-    from canon.train import main as train_main
+    from canon.training.loop import main as train_main
 
     out, _ = standin
     cfg = tmp_path / "marin.yaml"

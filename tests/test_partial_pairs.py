@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from canon.config import config_from_dict
-from canon.data import PairSampler
+from canon.training.data import PairSampler
 from data_tools import prepare
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
@@ -114,7 +114,7 @@ def test_scale_from_target_keeps_a_partial_shape_at_its_targets_size(prepared):
     """scale_from "target": X is divided by Y's RMS radius, not its own. The same draw under
     "self" and "target" (rotation none, so the same subsample) must differ by exactly the
     ratio of the two shapes' radii, and Y's input must not change."""
-    from canon.data import rms_radius
+    from canon.training.data import rms_radius
 
     ds = PreparedDataset(prepared)
     x, y = ds.shape("cuts_cat_shape_2"), ds.shape("null_cat")
@@ -157,7 +157,7 @@ def test_embed_pair_divides_x_by_ys_radius_in_any_units(prepared):
     scale, the same whatever the units of the pair, and not X's embedding at its own size."""
     from canon.matching.api import embed, embed_pair, target_scale
     from canon.config import Config
-    from canon.data import rms_radius
+    from canon.training.data import rms_radius
     from canon.nets.pointnet import PointNetSeg
 
     ds = PreparedDataset(prepared)

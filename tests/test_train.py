@@ -10,9 +10,9 @@ import yaml
 
 from canon.matching.api import CheckpointError, embed, load_model, match, read_checkpoint
 from canon.config import Config, ConfigError, config_from_dict, load_config, presets
-from canon.data import PairSampler
+from canon.training.data import PairSampler
 from canon.nets.pointnet import PointNetSeg
-from canon.train import main, train, val_pairs, validation_error
+from canon.training.loop import main, train, val_pairs, validation_error
 from data_tools.cache import PreparedDataset
 
 # Small enough for a CPU test: every run below takes seconds.
@@ -465,7 +465,7 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
     """One step's loss and gradients under bfloat16 autocast agree with float32 within the
     format's precision (8 bits of mantissa: ~1 % on the loss, ~5 % on the gradient as a
     whole), and the losses themselves stay float32."""
-    from canon.train import forward_losses
+    from canon.training.loop import forward_losses
 
     cfg = load_config(write_config(tmp_path, n_points=128, k=16))
     batch = PairSampler(PreparedDataset(tiny_dataset), cfg).batch(1)
@@ -486,7 +486,7 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
 
 
 def test_precision_auto_follows_the_cpu(monkeypatch):
-    import canon.train as tr
+    import canon.training.loop as tr
 
     cpu = torch.device("cpu")
     assert tr.resolve_precision("float32", cpu) == torch.float32
@@ -501,7 +501,7 @@ def test_precision_auto_follows_the_cpu(monkeypatch):
 
 def test_prefetcher_hands_out_exactly_the_serial_batches(tiny_dataset, tmp_path):
     """The background thread builds, in order, the very batches sampler.batch(step) builds."""
-    from canon.train import BatchPrefetcher
+    from canon.training.loop import BatchPrefetcher
 
     cfg = load_config(write_config(tmp_path, n_points=64))
     sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)
@@ -519,7 +519,7 @@ def test_prefetcher_hands_out_exactly_the_serial_batches(tiny_dataset, tmp_path)
 
 
 def test_prefetcher_raises_the_samplers_error_in_the_training_thread(tiny_dataset, tmp_path):
-    from canon.train import BatchPrefetcher
+    from canon.training.loop import BatchPrefetcher
 
     cfg = load_config(write_config(tmp_path, n_points=64))
     sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)
@@ -554,7 +554,7 @@ def test_sigterm_stops_after_the_step_saves_last_and_resumes_exactly(tiny_datase
     6 steps it ends with the weights of a straight 6-step run."""
     import signal
 
-    import canon.train as tr
+    import canon.training.loop as tr
 
     cfg = write_config(tmp_path, steps=6, ckpt_every=100)
     straight = tmp_path / "straight"

@@ -1,5 +1,5 @@
 # The shipped synthetic-human model's CPU recipe (2 cores): cpu_small's network and step size,
-# trained in the canonical frame (facing +z, y up; turned there by canon.frame at test time)
+# trained in the canonical frame (facing +z, y up; turned there by canon.training.frame at test time)
 # with a +-15 degree jitter, in any units, on samples spread uniformly
 # over the surface. Train it on `prepare anny` data (generator v3 poses, --pose-scale 1.0).
 name: synthetic_cpu
@@ -9,7 +9,7 @@ norm: layer
 n_points: 512
 normalize: unit      # centroid and RMS radius of a voxel thinning: no units, no density bias
 sampling: area       # training points uniform over the surface (anny's hands/face are dense)
-rotation: up         # a jitter about the vertical: shapes arrive turned to face +z (canon.frame)
+rotation: up         # a jitter about the vertical: shapes arrive turned to face +z (canon.training.frame)
 rotation_deg: 15.0
 up_axis: 1
 flip_axis: 0

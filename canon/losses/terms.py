@@ -166,7 +166,7 @@ def pair_losses(phi_x, phi_xf, phi_y, phi_yf, batch: dict, lam: float, gam: floa
     """All terms for a batch of pairs, each soft map computed once.
 
     phi_x, phi_y (b, n, k): embeddings of X and Y; phi_xf, phi_yf (b, n, k) of X_f, Y_f
-    (may be None when lam = gam = 0). ``batch`` holds (see :class:`canon.data.PairBatch`):
+    (may be None when lam = gam = 0). ``batch`` holds (see :class:`canon.training.data.PairBatch`):
     ``p_y`` (b, n, 3); ``euc_target`` (b, n, 3), ``euc_mask`` (b, n); for each shape s in
     x, y: ``p_{s}f`` (b, n, 3), ``sym_{s}`` (b, n) int64 (within the subsample, −1 = none),
     ``lin_target_{s}`` (b, n, 3), ``lin_mask_{s}`` (b, n).

@@ -22,6 +22,7 @@ from ..config import Config
 from ..geometry import model_input, rms_radius
 from ..nets.pointnet import PointNetSeg, max_pool
 from ..nets.diffusionnet import DiffusionNet, TorchOperators, input_features
+from ..nets.frame import canonicalize, frame_from_payload
 from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
 # raise the same class and resolve names the same way (re-exported: canon.CheckpointError)
@@ -82,8 +83,6 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
     model.data_frame = dict(ckpt.get("data_frame") or {})  # the training data's frame record
     model.frame = None
     if ckpt.get("frame") is not None:
-        from ..frame import frame_from_payload
-
         try:
             model.frame = frame_from_payload(ckpt["frame"], f"{path} (frame)").to(device)
         except ValueError as e:
@@ -93,13 +92,11 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
 
 def model_points(model, points: np.ndarray, scale: float | None = None) -> np.ndarray:
     """What the network is fed for ``points`` (n, 3): turned into the canonical frame first
-    when the model carries a frame network (``model.frame``, :mod:`canon.frame`), then
-    normalised as the model's config says (:func:`canon.data.model_input`; ``scale``, in the
+    when the model carries a frame network (``model.frame``, :mod:`canon.nets.frame`), then
+    normalised as the model's config says (:func:`canon.training.data.model_input`; ``scale``, in the
     points' units, replaces their own RMS radius). (n, 3) float32."""
     frame = getattr(model, "frame", None) or getattr(getattr(model, "module", None), "frame", None)
     if frame is not None:
-        from ..frame import canonicalize
-
         points = canonicalize(frame, points)
     return model_input(points, _config_of(model), scale)
 
@@ -206,7 +203,7 @@ def _embed_diffusionnet(model, raw: np.ndarray, p: np.ndarray, faces, param) -> 
 
 def target_scale(model, points_y) -> float | None:
     """The ``scale`` to embed a shape X with when it is matched to ``points_y`` (n_y, 3):
-    Y's RMS radius (:func:`canon.data.rms_radius`) for a model with ``scale_from: target``
+    Y's RMS radius (:func:`canon.training.data.rms_radius`) for a model with ``scale_from: target``
     (X a part of Y, in Y's units), None (X's own) otherwise."""
     if getattr(_config_of(model), "scale_from", "self") != "target":
         return None

@@ -6,7 +6,7 @@ metres (1.6-1.8x larger) or scaled by any factor is off its training distributio
 training shapes all have about the same size, feeding it every input rescaled to that size
 is what it was trained on: :func:`unit_free` writes a copy of the checkpoint whose config
 says ``normalize: unit`` with ``unit_radius`` = the mean RMS radius (of a voxel thinning,
-:func:`canon.data.normalization`) of the training split's shapes. The weights are unchanged;
+:func:`canon.training.data.normalization`) of the training split's shapes. The weights are unchanged;
 only the input normalisation is: the scale, and the centre (the mean of the voxel thinning
 instead of the mean of the vertices: the same on uniformly sampled meshes such as FAUST_r's,
 and steadier on unevenly sampled ones).

@@ -39,7 +39,7 @@ from data_tools.cache import file_sha256
 MODELS_DIR = Path(__file__).resolve().parent
 
 #: checkpoint keys a shipped model keeps (the rest, optimiser and RNG state, is training state)
-KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "best_of", "frame",  # frame: canon.frame
+KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "best_of", "frame",  # frame: canon.nets.frame
              "data_frame")  # the training data's recorded frame (up axis, units)
 
 

@@ -7,10 +7,10 @@ the networks are a handful of matrix products, LayerNorms, ReLUs and a max-pool.
 - reads the checkpoint with :mod:`canon.checkpoint`'s torch-free reader
   (:func:`~canon.checkpoint.read_checkpoint`, no torch needed to unpickle it);
 - runs :class:`NumpyPointNet` (the embedding network of :mod:`canon.nets.pointnet`) and
-  :class:`NumpyFrameNet` (the canonical-frame network of :mod:`canon.frame`, which a
+  :class:`NumpyFrameNet` (the canonical-frame network of :mod:`canon.nets.frame`, which a
   checkpoint may carry under ``"frame"``), with the input normalisation the checkpoint's
   config declares (:func:`canon.geometry.normalize_points`, the function
-  :mod:`canon.data` uses too); :class:`NumpyModel` puts them together as
+  :mod:`canon.training.data` uses too); :class:`NumpyModel` puts them together as
   :func:`canon.matching.api.embed` does.
 
 The embeddings agree with torch's to float32 rounding (BLAS differences: about 1e-6 of the
@@ -21,8 +21,8 @@ that close. ``canon match`` uses this path for nearest-neighbour matching
 :func:`canon.load_model` / :func:`canon.embed` stay on torch.
 
 The input normalisation, the turns about the up axis and the view-averaged facing angle
-are :mod:`canon.geometry`'s (torch-free), the same functions :mod:`canon.data` and
-:mod:`canon.frame` use; they are re-exported here (``normalization``, ``turn``, ...).
+are :mod:`canon.geometry`'s (torch-free), the same functions :mod:`canon.training.data` and
+:mod:`canon.nets.frame` use; they are re-exported here (``normalization``, ``turn``, ...).
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ import numpy as np
 
 from ..checkpoint import FRAME_FORMAT, CheckpointError, read_checkpoint, resolve_model
 
-# the input normalisation and turns, shared with canon.data / canon.frame; re-exported
+# the input normalisation and turns, shared with canon.training.data / canon.nets.frame; re-exported
 from ..geometry import (FRAME_POINTS, VOXEL_CELLS, face_forward, mean_facing,  # noqa: F401
                        normalization, normalize_points, turn, voxel_thinning)
 
@@ -131,7 +131,7 @@ class _WeightSet:
 #: hidden widths of canon.nets.pointnet.PointNetSeg before the width multiplier (the tests check
 #: they are canon.nets.pointnet's)
 POINTNET_LOCAL, POINTNET_GLOBAL, POINTNET_HEAD = (64, 64), (64, 128, 1024), (512, 256, 128)
-#: FrameNet's per-point and head widths before the multiplier (canon.frame.WIDTHS / HEAD)
+#: FrameNet's per-point and head widths before the multiplier (canon.nets.frame.WIDTHS / HEAD)
 FRAME_WIDTHS, FRAME_HEAD = (64, 128, 256), (128, 64)
 
 
@@ -221,7 +221,7 @@ class NumpyPointNet:
 
 
 class NumpyFrameNet:
-    """:class:`canon.frame.FrameNet` in NumPy float32: clouds (b, n, 3), normalised
+    """:class:`canon.nets.frame.FrameNet` in NumPy float32: clouds (b, n, 3), normalised
     (``"unit"``) -> facing vectors (b, 2) in the horizontal plane's (a, b) coordinates.
     Per-point Linear -> LayerNorm -> ReLU layers, max over the n points, then the head's
     Linear -> LayerNorm -> ReLU layers and a final Linear to 2. Built from a frame payload
@@ -237,7 +237,7 @@ class NumpyFrameNet:
             state = payload["model"]
         except (TypeError, KeyError, ValueError, AttributeError) as e:
             raise CheckpointError(f"{source}: frame weights do not load ({e})") from None
-        wd = lambda c: max(4, int(round(c * self.width)))  # noqa: E731  (canon.frame.FrameNet)
+        wd = lambda c: max(4, int(round(c * self.width)))  # noqa: E731  (canon.nets.frame.FrameNet)
         w, h = [wd(c) for c in FRAME_WIDTHS], [wd(c) for c in FRAME_HEAD]
         ws = _WeightSet(state, source, "frame")
 
@@ -270,14 +270,14 @@ class NumpyFrameNet:
 # ----------------------------------------------------------------------------- inputs
 
 def facing_angle(frame: NumpyFrameNet, points: np.ndarray, views: int = 8, seed: int = 0) -> float:
-    """:func:`canon.frame.facing_angle` with a :class:`NumpyFrameNet`: the angle (radians,
+    """:func:`canon.nets.frame.facing_angle` with a :class:`NumpyFrameNet`: the angle (radians,
     in (-π, π]) the shape faces, averaged over ``views`` turned copies of (at most
     :data:`FRAME_POINTS` seeded random) points (n, 3) (:func:`canon.geometry.mean_facing`)."""
     return mean_facing(frame, points, frame.up_axis, views, seed)
 
 
 def canonicalize(frame: NumpyFrameNet, points: np.ndarray, views: int = 8) -> np.ndarray:
-    """:func:`canon.frame.canonicalize`: points (n, 3) turned about the up axis through
+    """:func:`canon.nets.frame.canonicalize`: points (n, 3) turned about the up axis through
     their mean so that the shape faces the frame's +b axis (:func:`canon.geometry.face_forward`).
     (n, 3) float32."""
     return face_forward(frame, points, frame.up_axis, views)

@@ -27,11 +27,11 @@ from data_tools.cache import PreparedDataset
 from data_tools.operators import OperatorCache
 from data_tools.shape import Shape, ground_truth_map
 
-from .nets.diffusionnet import TorchOperators, input_features
+from ..nets.diffusionnet import TorchOperators, input_features
 
 # the input normalisation, rotations and vertex areas are torch-free (canon match uses them
 # without torch): canon.geometry's, re-exported under the names the training code has used
-from .geometry import (VOXEL_CELLS, model_input, normalization, normalize_points,  # noqa: F401
+from ..geometry import (VOXEL_CELLS, model_input, normalization, normalize_points,  # noqa: F401
                        random_rotation, rms_radius, vertex_areas, voxel_thinning)
 
 
