@@ -1,4 +1,4 @@
-"""Single-level heat (HeatSolver(extrapolate=False), as canon.partial_eval uses it) vs exact MMP
+"""Single-level heat (HeatSolver(extrapolate=False), as canon.evaluation.partial uses it) vs exact MMP
 on prepared SHREC'16 null shapes, 4 random sources each (docs/partial.md).
 
     python benchmarks/shrec16_heat_vs_exact.py DATA null_david null_cat null_horse null_wolf

@@ -11,10 +11,10 @@ def main(argv=None) -> int:
     """Dispatch ``python -m canon COMMAND [...]``."""
     argv = sys.argv[1:] if argv is None else list(argv)
     commands = {"quickstart": "canon.quickstart", "train": "canon.train",
-                "evaluate": "canon.evaluate", "curves": "canon.curves",
-                "compare": "canon.compare", "pairs": "canon.pair_matrix",
+                "evaluate": "canon.evaluate", "curves": "canon.evaluation.curves",
+                "compare": "canon.evaluation.compare", "pairs": "canon.evaluation.pair_matrix",
                 "match": "canon.match_cli", "models": "canon.models",
-                "tables": "canon.tables"}
+                "tables": "canon.evaluation.tables"}
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         print("usage: python -m canon {quickstart,train,evaluate,curves,compare,pairs,match,models,tables} [--help]\n\n"
               "  quickstart  prepare synthetic humans, train the CPU preset, evaluate, report\n"

@@ -83,7 +83,7 @@ class Config:
 
     name: str = "paper_full"
     # -- method: "canon" (this paper) or "marin" (the baseline of Marin et al. 2020, trained
-    #    in two stages; canon.marin): a basis network of k outputs, then a descriptor network
+    #    in two stages; canon.baselines.marin): a basis network of k outputs, then a descriptor network
     #    of marin_d outputs on the frozen basis
     method: str = "canon"
     marin_stage: str = "basis"   # MARIN_STAGES; "desc" starts from a basis run (--init)

@@ -25,8 +25,8 @@ run of up to :data:`NUMPY_MAX_SHAPES` shapes embeds them with
 NumPy; torch, ~5 s of CPU to import on 2 cores, is never imported), equal to torch's
 embedding to float32 rounding; ZoomOut runs, larger batches, checkpoints the torch-free reader
 cannot rebuild, and processes that have torch loaded already use torch. A checkpoint of the
-Marin et al. 2020 baseline (:mod:`canon.marin`, whose maps need both shapes) runs on torch,
-its map X -> Y :func:`canon.marin.match` of the prepared shapes (``--backend numpy``
+Marin et al. 2020 baseline (:mod:`canon.baselines.marin`, whose maps need both shapes) runs on torch,
+its map X -> Y :func:`canon.baselines.marin.match` of the prepared shapes (``--backend numpy``
 refuses it).
 
 What is done to the inputs before embedding (and undone on the map):
@@ -162,7 +162,7 @@ class Input:
 def shape_input(name: str, V, F=None) -> Input:
     """An :class:`Input` of arrays as they are (all points kept, no rotation or scaling): for
     drawing a map between shapes that did not come through :func:`prepare_input`, e.g.
-    :func:`write_html` for the shapes of a prepared dataset (:mod:`canon.evaluate`)."""
+    :func:`write_html` for the shapes of a prepared dataset (:mod:`canon.evaluation.evaluate`)."""
     V = np.asarray(V, np.float64)
     F = None if F is None or len(F) == 0 else np.asarray(F, np.int64)
     return Input(Path(name), name, V, F, np.arange(V.shape[0]), F, V.astype(np.float32))
@@ -444,8 +444,8 @@ def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=Non
     """One shape as an (h, w, 3) uint8 image: orthographic view, z-buffered triangles with
     the vertex colours interpolated and Lambert shading from a light near the camera, or
     dots for a point cloud. The camera looks across the shape's thinner horizontal extent
-    (``azim`` None) as :func:`canon.plots.render_pairs` does."""
-    from .plots import _display
+    (``azim`` None) as :func:`canon.pictures.plots.render_pairs` does."""
+    from .pictures.plots import _display
 
     q = _display(points, up)
     ext = q.max(0) - q.min(0)
@@ -481,9 +481,9 @@ def render_panel(points, faces, colors, up: str = "y", size=(420, 560), azim=Non
 def write_picture(path, x: Input, y: Input, map_xy: np.ndarray, caption: str, up: str) -> Path:
     """match.png: the source (left) coloured by the colours pulled back through the map from
     the target (right), which is coloured by its coordinates
-    (:func:`canon.plots.coordinate_colors`); a good map gives corresponding parts the same
+    (:func:`canon.pictures.plots.coordinate_colors`); a good map gives corresponding parts the same
     colour. At most :data:`PICTURE_MAX` faces / points a shape are drawn."""
-    from .plots import coordinate_colors
+    from .pictures.plots import coordinate_colors
 
     rng = np.random.default_rng(0)
     colors_y = coordinate_colors(y.V)
@@ -593,7 +593,7 @@ def write_html(path, x: Input, y: Input, map_xy: np.ndarray, title: str, up: str
     colours pulled back through ``map_xy``, rotated together by dragging, zoomed by the
     wheel. Meshes are drawn as shaded triangles (painter's order), point clouds as dots;
     at most :data:`PICTURE_MAX` faces / points a shape."""
-    from .plots import _TO_DISPLAY, coordinate_colors
+    from .pictures.plots import _TO_DISPLAY, coordinate_colors
 
     # display frame: the page's vertical is its y; plots' display frame has z up, so turn
     # the world's up onto z and then z onto the page's y.
@@ -666,7 +666,7 @@ class Matcher:
     ``"auto"`` / None picks one from the run (``n_shapes``: its distinct shapes). A
     checkpoint that the torch-free reader cannot rebuild is loaded with torch under
     ``auto`` (with a note, :attr:`notes`) and is an error under ``numpy``, as is a Marin
-    baseline checkpoint (:attr:`pairwise`: :func:`canon.marin.match` maps each pair). The
+    baseline checkpoint (:attr:`pairwise`: :func:`canon.baselines.marin.match` maps each pair). The
     chosen one is :attr:`backend`."""
 
     def __init__(self, model_spec: str = "faust_r", *, up: str | None = None,
@@ -692,9 +692,9 @@ class Matcher:
                 self.backend = "torch"
             else:
                 arch = ckpt["arch"]
-                if isinstance(arch, dict) and arch.get("method") == "marin":   # canon.marin
+                if isinstance(arch, dict) and arch.get("method") == "marin":   # canon.baselines.marin
                     why = (f"{self.model_path}: a Marin et al. 2020 baseline checkpoint (its "
-                           "maps need both shapes, canon.marin.match), which the NumPy forward "
+                           "maps need both shapes, canon.baselines.marin.match), which the NumPy forward "
                            "does not run")
                     if forced:
                         raise MatchError(f"--backend numpy: {why}; use --backend torch")
@@ -706,7 +706,7 @@ class Matcher:
             from .matching.api import load_model
 
             self.model = load_model(self.model_path)
-        #: the Marin baseline (canon.marin.MarinNet): no per-shape embedding, a map per pair
+        #: the Marin baseline (canon.nets.marin.MarinNet): no per-shape embedding, a map per pair
         self.pairwise = bool(getattr(self.model, "pairwise", False))
         if self.pairwise and self.model.stage == "basis":
             self.notes.append(f"{self.model_path}: a stage-'basis' Marin checkpoint: its "
@@ -729,7 +729,7 @@ class Matcher:
             raise MatchError(f"--search must be one of {', '.join(SEARCHES)}, got {search!r}")
         if search != "nn" and self.pairwise:
             raise MatchError(f"--search {search}: {self.model_path} is a Marin et al. 2020 "
-                             "baseline, whose maps canon.marin.match makes")
+                             "baseline, whose maps canon.baselines.marin.match makes")
         #: how a map is read from the two embeddings (canon.matching.neighbors.search)
         self.search = search
         self.schedule = None            # (k0, k1, step) of ZoomOut; canon.matching.refine only if used
@@ -841,9 +841,9 @@ class Matcher:
         t = time.perf_counter()
         if self.pairwise:
             # the Marin baseline: C_est is solved from both shapes' bases and descriptors, and
-            # canon.marin.match embeds X and Y anew for every pair (the per-shape cache of
+            # canon.baselines.marin.match embeds X and Y anew for every pair (the per-shape cache of
             # the embedding does not apply; its time counts as "match")
-            from .marin import match as marin_match
+            from .baselines.marin import match as marin_match
 
             m = marin_match(x.P, y.P, self.model)
         else:

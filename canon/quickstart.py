@@ -73,7 +73,7 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     """The three steps (see the module docstring)."""
     from data_tools.prepare import main as prepare
-    from canon.evaluate import main as evaluate
+    from canon.evaluation.evaluate import main as evaluate
     from canon.training.loop import main as train
 
     out: Path = args.out

@@ -1,16 +1,18 @@
-"""The axiomatic baseline (canon.axiomatic): mesh calculus against closed forms and libigl,
+"""The axiomatic baseline (canon.baselines.axiomatic): mesh calculus against closed forms and libigl,
 descriptors' invariances, the least-squares solve against an explicitly stacked system, exact
 recovery of a permuted and turned copy, the orientation term against a mirror symmetry, and
-the CLI's maps through canon.evaluate."""
+the CLI's maps through canon.evaluation.evaluate."""
 import json
 
 import numpy as np
 import pytest
 
-from canon.axiomatic import (AxiomaticMatcher, AxiomaticParams, ShapeFeatures, _FmapProblem,
-                             descriptors, face_geometry, face_gradients, fmap_energy,
-                             fmap_to_map, main, orientation_matrix, orientation_operators,
-                             outward_faces, shape_features, solve_fmap)
+from canon.baselines.axiomatic import (AxiomaticMatcher, AxiomaticParams, ShapeFeatures,
+                                       _FmapProblem, descriptors, face_geometry, face_gradients,
+                                       fmap_energy, fmap_to_map, orientation_matrix,
+                                       orientation_operators, outward_faces, shape_features,
+                                       solve_fmap)
+from canon.cli.axiomatic import main
 from canon.matching.refine import spectral_basis, zoomout
 from data_tools.spectral import SpectralBasis
 
@@ -247,7 +249,8 @@ def test_params_are_checked():
 # ----------------------------------------------------------------------------- CLI
 
 def test_cli_maps_are_scored_by_evaluate(tiny_dataset, tmp_path):
-    from canon.evaluate import evaluate, pair_key, rescore_maps
+    from canon.evaluation.evaluate import evaluate, rescore_maps
+    from canon.evaluation.protocol import pair_key
     from data_tools.cache import PreparedDataset
 
     out = tmp_path / "ax"
@@ -265,7 +268,7 @@ def test_cli_maps_are_scored_by_evaluate(tiny_dataset, tmp_path):
             m = z[pair_key(x, y)]
             assert m.dtype == np.int64 and m.shape == (ds.shape(x).n,)
             assert 0 <= m.min() and m.max() < ds.shape(y).n
-    # the CLI's reports are canon.evaluate's, and equal scoring the matcher in process
+    # the CLI's reports are canon.evaluation.evaluate's, and equal scoring the matcher in process
     summary = json.loads((out / "report_fmap" / "summary.json").read_text())
     assert summary["n_pairs"] == 6 and summary["command"].startswith("python -m canon.evaluate --maps")
     matcher = AxiomaticMatcher(AxiomaticParams(k=12, k_basis=40, k_descr=40, zoomout=(12, 40, 4),

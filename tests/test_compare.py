@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from canon.__main__ import main as canon_main
-from canon.compare import ReportError, parse_report, read_summary
-from canon.evaluate import evaluate, write_report
+from canon.evaluation.compare import ReportError, parse_report, read_summary
+from canon.evaluation.evaluate import evaluate
+from canon.evaluation.report import write_report
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
 

@@ -7,7 +7,7 @@ import yaml
 
 from canon.__main__ import main as canon_main
 from canon.matching.api import read_checkpoint
-from canon.curves import CurveError, chain_curves, parse_run, read_curve
+from canon.evaluation.curves import CurveError, chain_curves, parse_run, read_curve
 from canon.training.loop import LOG_FIELDS
 from canon.training.loop import main as train_main
 
@@ -88,7 +88,7 @@ def test_bad_logs_name_the_file(tmp_path):
     with pytest.raises(CurveError, match="no such training log"):
         read_curve(tmp_path / "missing")
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
-    with pytest.raises(CurveError, match="other.csv: not a canon.training.loop log"):
+    with pytest.raises(CurveError, match="other.csv: not a canon.train log"):
         read_curve(tmp_path / "other.csv")
     write_log(tmp_path / "early.csv", [{"step": 1, "loss": 1.0}])
     with pytest.raises(CurveError, match="early.csv: no validation error"):

@@ -8,8 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from canon.evaluate import (evaluate, main, pair_key, rescore_maps, save_maps,
-                            select_pairs)
+from canon.evaluation.evaluate import evaluate, main, rescore_maps
+from canon.evaluation.protocol import pair_key, save_maps, select_pairs
 from data_tools.cache import CacheError, PreparedDataset, atomic_write_json, write_shape
 from data_tools.shape import ground_truth_map, sample_ground_truth
 
@@ -345,7 +345,7 @@ def test_zoomout_refinement_improves_noisy_maps_and_is_reported(ds, saved, tmp_p
 
 
 def test_pair_matrix_plot_refuses_a_matrix_of_the_wrong_size(tmp_path):
-    from canon import plots
+    from canon.pictures import plots
 
     with pytest.raises(ValueError, match=r"\(3, 3\) for 3 names"):
         plots.plot_pair_matrix(["a", "b", "c"], np.zeros((2, 2)), tmp_path / "m.png")
@@ -387,7 +387,7 @@ def test_a_dataset_in_another_up_axis_is_refused(ds, tmp_path, capsys):
     --allow-frame-mismatch, which scores it with a warning; units other than the training
     data's are a warning for a model that keeps units (normalize: center)."""
     from canon.matching.api import load_model
-    from canon.evaluate import check_frame
+    from canon.evaluation.evaluate import check_frame
 
     ckpt = _tiny_checkpoint(tmp_path / "m.pt", data_frame={"up": "y", "units": "metres"})
     zup = _framed_copy(ds, tmp_path, {"up": "z", "units": "metres"})
@@ -432,7 +432,7 @@ def test_resampled_maps_are_scored_at_the_cloud_against_their_floor(ds):
     to the target sample geodesically nearest its true image scores exactly the sampling
     floor (> 0), at the source samples; with m >= n the cloud is the whole shape, and the
     ground truth read on the clouds' re-indexed samples scores 0."""
-    from canon.evaluate import Resampling
+    from canon.evaluation.perturb import Resampling
 
     res = Resampling(12, seed=3)
 
@@ -462,7 +462,7 @@ def test_resampled_embedding_sees_the_cloud_and_extends_by_nearest_sample(ds):
     sample in the embedding, every other vertex to its nearest source sample's image."""
     from scipy.spatial import cKDTree
 
-    from canon.evaluate import Resampling
+    from canon.evaluation.perturb import Resampling
 
     calls = []
 
@@ -487,7 +487,7 @@ def test_resampled_embedding_sees_the_cloud_and_extends_by_nearest_sample(ds):
 @pytest.fixture(scope="module")
 def remeshed(ds):
     """A Remeshing of the test shapes (642 -> ~1000 vertices) and each shape's view."""
-    from canon.evaluate import Remeshing
+    from canon.evaluation.perturb import Remeshing
 
     rm = Remeshing(1000, seed=1)
     return rm, {n: rm.view(ds.shape(n)) for n in ds.names("test")}
@@ -522,7 +522,8 @@ def test_remeshed_truth_scores_the_floor_at_every_sample_its_source_keeps(ds, re
     if they matched) scores far higher. Errors stay at the reference samples."""
     from scipy.spatial.distance import cdist
 
-    from canon.evaluate import EVAL_POINTS, Remeshing
+    from canon.evaluation.perturb import Remeshing
+    from canon.evaluation.report import EVAL_POINTS
 
     rm, views = remeshed
     r = evaluate(ds, "test", map_fn=ground_truth_map, remesh=rm, keep_maps=True,
@@ -558,7 +559,7 @@ def test_a_remeshing_that_keeps_the_vertices_has_floor_zero(ds, monkeypatch):
     remeshed once however many pairs it is in."""
     from data_tools import remesh
 
-    from canon.evaluate import Remeshing
+    from canon.evaluation.perturb import Remeshing
 
     calls = []
 
@@ -580,7 +581,7 @@ def test_a_remeshing_that_keeps_the_vertices_has_floor_zero(ds, monkeypatch):
 def test_remeshed_embedding_sees_the_moved_remeshing_only(ds, remeshed):
     """embed_fn gets each remeshed shape once, after the shape's perturbation (the draw of
     its name), and the map is nearest neighbours there, composed back."""
-    from canon.evaluate import Perturbation
+    from canon.evaluation.perturb import Perturbation
 
     rm, views = remeshed
     perturb = Perturbation("up", (1.6, 1.8), seed=4)
@@ -607,7 +608,8 @@ def test_remeshed_embedding_sees_the_moved_remeshing_only(ds, remeshed):
 
 
 def test_cli_remesh_writes_the_floor_and_refuses_a_second_view(ds, tmp_path, capsys):
-    from canon.evaluate import Remeshing, Resampling, _partial_argv, build_parser
+    from canon.evaluation.evaluate import _partial_argv, build_parser
+    from canon.evaluation.perturb import Remeshing, Resampling
     from data_tools.shape import Shape
 
     ckpt = _tiny_checkpoint(tmp_path / "m.pt")
@@ -687,7 +689,7 @@ def test_csls_search_of_a_scale_from_target_model_and_the_marin_refusal(ds, tmp_
     gives shape_matcher with the search, so each map is csls_neighbors of embed_pair. A
     pairwise (Marin) model makes its own maps and refuses another search."""
     from canon.matching import api
-    from canon.evaluate import matcher_args
+    from canon.evaluation.protocol import matcher_args
     from canon.matching.neighbors import csls_neighbors
 
     model = api.load_model(_tiny_checkpoint(tmp_path / "t.pt", normalize="unit",

@@ -6,7 +6,8 @@ import torch
 
 from canon.training.data import (normalization, normalize_points, symmetric_subsample, vertex_areas,
                         voxel_thinning)
-from canon.evaluate import Perturbation, evaluate
+from canon.evaluation.evaluate import evaluate
+from canon.evaluation.perturb import Perturbation
 from canon.nets.pointnet import PointNetSeg
 from data_tools.cache import PreparedDataset
 from data_tools.sources.toy import icosphere

@@ -1,5 +1,5 @@
 """The rotatable HTML view (canon.match_cli.write_html) in evaluation reports
-(``canon.evaluate --html N``), and in a real headless browser: the page's script runs to its
+(``canon.evaluation.evaluate --html N``), and in a real headless browser: the page's script runs to its
 end without a JavaScript error and both canvases (source left, target right) are drawn."""
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from canon.evaluate import evaluate, html_pairs, main, write_report
+from canon.evaluation.evaluate import evaluate, main
+from canon.evaluation.report import html_pairs, write_report
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
 
@@ -104,7 +105,7 @@ def test_report_views_are_the_best_median_and_worst_pairs(report, tmp_path):
 def test_evaluate_cli_html_option(tiny_dataset, tmp_path, capsys):
     import json
 
-    from canon.evaluate import save_maps
+    from canon.evaluation.protocol import save_maps
 
     ds = PreparedDataset(tiny_dataset)
     maps = {(x, y): ground_truth_map(ds.shape(x), ds.shape(y)) for x, y in ds.pairs("test")}

@@ -1,4 +1,4 @@
-"""The Marin et al. 2020 baseline (canon.marin): its solves against known answers and dense
+"""The Marin et al. 2020 baseline (canon.baselines.marin): its solves against known answers and dense
 NumPy references, its two training stages on the tiny dataset, checkpoints, evaluation."""
 import csv
 import json
@@ -11,10 +11,11 @@ import yaml
 from canon.matching.api import CheckpointError, embed, load_model, read_checkpoint
 from canon.config import ConfigError, config_from_dict, load_config
 from canon.training.data import PairSampler
-from canon.evaluate import main as evaluate_main
-from canon.marin import (MarinNet, desc_transform, gt_transform, match, softmap_sq,
-                         subsample_ground_truth, transfer_loss)
-from canon.marin import forward_losses as marin_losses
+from canon.evaluation.evaluate import main as evaluate_main
+from canon.baselines.marin import (desc_transform, gt_transform, match, matcher, softmap_sq,
+                                   subsample_ground_truth, transfer_loss)
+from canon.nets.marin import MarinNet
+from canon.baselines.marin import forward_losses as marin_losses
 from canon.matching.neighbors import nearest_neighbors
 from canon.training.loop import main as train_main
 from data_tools.cache import PreparedDataset
@@ -150,7 +151,7 @@ def test_match_with_descriptors_equal_to_the_basis_is_basis_nearest_neighbours(s
     assert map_xy.shape == (x.n,) and map_xy.dtype == np.int64
     assert map_xy.min() >= 0 and map_xy.max() < y.n
     assert np.mean(map_xy == nearest_neighbors(phi_x, phi_y)) > 0.99
-    with pytest.raises(TypeError, match="canon.marin.match"):
+    with pytest.raises(TypeError, match="canon.baselines.marin.match"):
         embed(model, x.points)
 
 
@@ -167,7 +168,7 @@ def test_oracle_matcher_uses_the_ground_truth_the_right_way_round(shape_pair):
            for s in (x, y)}
     model = MarinNet(k=8, d=8, width=0.25, stage="basis")
     model.embed = lambda p: (phi[np.asarray(p).tobytes()],) * 2
-    map_xy = model.matcher(oracle=True)(x, y)
+    map_xy = matcher(model, oracle=True)(x, y)
     assert np.array_equal(map_xy, gt)
 
 

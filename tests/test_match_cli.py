@@ -347,7 +347,7 @@ def marin_ckpt(tmp_path_factory):
     import torch
 
     from canon.config import config_from_dict
-    from canon.marin import MarinNet
+    from canon.nets.marin import MarinNet
 
     cfg = config_from_dict({"method": "marin", "lam": 0.0, "gam": 0.0, "k": 8, "marin_d": 12,
                             "width": 0.25, "marin_stage": "desc"})
@@ -361,7 +361,7 @@ def marin_ckpt(tmp_path_factory):
 
 def test_marin_checkpoint_maps_are_canon_marin_match(pair, tmp_path, marin_ckpt, capsys,
                                                      monkeypatch):
-    from canon.marin import match as marin_match
+    from canon.baselines.marin import match as marin_match
     from canon.matching.neighbors import nearest_neighbors
 
     a, b, (Vx, Fx), (Vy, Fy) = pair              # no unreferenced vertices: P = V
@@ -405,7 +405,7 @@ def test_marin_checkpoint_maps_are_canon_marin_match(pair, tmp_path, marin_ckpt,
 
 
 def test_marin_checkpoint_folder_of_pairs(tmp_path, marin_ckpt, capsys):
-    from canon.marin import match as marin_match
+    from canon.baselines.marin import match as marin_match
 
     model = canon.load_model(str(marin_ckpt))
     shapes = {}

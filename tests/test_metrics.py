@@ -1,8 +1,8 @@
-"""canon.metrics on hand-made cases whose answers can be worked out on paper."""
+"""canon.evaluation.metrics on hand-made cases whose answers can be worked out on paper."""
 import numpy as np
 import pytest
 
-from canon.metrics import (flip_rate, flip_score, geodesic_errors, largest_finite,
+from canon.evaluation.metrics import (flip_rate, flip_score, geodesic_errors, largest_finite,
                            pck_curve)
 
 # Y: five vertices on a line at -2..2 (a mirror-symmetric "shape"); geodesics = |p_a - p_b|.

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from canon.__main__ import main as canon_main
-from canon.evaluate import evaluate, write_report
-from canon.pair_matrix import PairsError, group_matrix, read_pairs, regex_group
+from canon.evaluation.evaluate import evaluate
+from canon.evaluation.report import write_report
+from canon.evaluation.pair_matrix import PairsError, group_matrix, read_pairs, regex_group
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
 

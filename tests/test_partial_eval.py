@@ -1,4 +1,4 @@
-"""The SHREC'16 partial measure (canon.partial_eval) against independent references.
+"""The SHREC'16 partial measure (canon.evaluation.partial) against independent references.
 
 - a flat, convex grid: geodesics are Euclidean distances in closed form, so the interpolation
   rule d(p, g) = sum_k w_k d(p, v_k) is checked exactly (exact MMP solver), and the exact
@@ -15,7 +15,7 @@ import igl
 import numpy as np
 import pytest
 
-from canon import partial_eval as pe
+from canon.evaluation import partial as pe
 from data_tools import prepare
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
@@ -169,7 +169,8 @@ def test_true_map_error_is_the_vertex_to_point_offset_and_mirror_flips(standin):
 
 
 def test_evaluate_cli_dispatches_to_the_partial_measure(standin, tmp_path):
-    from canon.evaluate import main, save_maps
+    from canon.evaluation.evaluate import main
+    from canon.evaluation.protocol import save_maps
 
     out, truth = standin
     ds = PreparedDataset(out)
@@ -198,7 +199,7 @@ def test_partial_measure_reads_maps_by_the_chosen_search(standin, tmp_path):
 
     from canon.matching import api
     from canon.config import Config
-    from canon.evaluate import main
+    from canon.evaluation.evaluate import main
     from canon.nets.pointnet import PointNetSeg
     from canon.matching.neighbors import csls_neighbors, nearest_neighbors
 
@@ -223,15 +224,15 @@ def test_partial_measure_reads_maps_by_the_chosen_search(standin, tmp_path):
 
 
 def test_a_marin_checkpoint_is_scored_with_the_partial_measure(standin, tmp_path):
-    """The Marin baseline's maps need both shapes: canon.evaluate on a partial dataset runs
+    """The Marin baseline's maps need both shapes: canon.evaluation.evaluate on a partial dataset runs
     its pairwise matcher (once a TypeError), and the report holds exactly the errors of
-    canon.marin.match's maps scored by evaluate_partial."""
+    canon.baselines.marin.match's maps scored by evaluate_partial."""
     import yaml
 
     from canon.matching.api import load_model
-    from canon.evaluate import main
-    from canon.marin import match
-    from canon.partial_eval import evaluate_partial
+    from canon.evaluation.evaluate import main
+    from canon.baselines.marin import match
+    from canon.evaluation.partial import evaluate_partial
     from canon.training.loop import main as train_main
 
     out, _ = standin

@@ -523,7 +523,7 @@ def test_faust_r_standin(tmp_path, faust_r_standin):
                   "--no-progress"])
     ds = PreparedDataset(out)
     check_faust_r(ds, len(faust_r_standin.samples[""]))
-    assert ds.manifest["frame"]["up"] == "y"        # recorded, checked by canon.evaluate
+    assert ds.manifest["frame"]["up"] == "y"        # recorded, checked by canon.evaluation.evaluate
     _check_against_truth(ds, faust_r_standin, [("tr_reg_000", "tr_reg_099"),
                                               ("tr_reg_081", "tr_reg_080")])
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from canon import models as shipped
-from canon.evaluate import main as evaluate
+from canon.evaluation.evaluate import main as evaluate
 
 REPO = Path(__file__).resolve().parents[1]
 TOLERANCE = 0.10

@@ -196,7 +196,7 @@ def test_splits_and_pairing(standin):
 
 
 def test_evaluate_scores_the_true_map_zero(standin):
-    from canon.evaluate import evaluate
+    from canon.evaluation.evaluate import evaluate
 
     root, out, truth = standin
     rep = evaluate(out, "test", map_fn=lambda x, y: ground_truth_map(x, y), progress=False)

@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from canon.evaluate import evaluate, save_maps, write_report
-from canon.tables import TableError, format_value, load_spec, main, update_files
+from canon.evaluation.evaluate import evaluate
+from canon.evaluation.protocol import save_maps
+from canon.evaluation.report import write_report
+from canon.evaluation.tables import TableError, format_value, load_spec, main, update_files
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
 

@@ -1,4 +1,4 @@
-# The Marin et al. 2020 baseline (canon.marin) at cpu_small's size: 512 points, batch 4, half
+# The Marin et al. 2020 baseline (canon.baselines.marin) at cpu_small's size: 512 points, batch 4, half
 # width, Adam 1e-3, no augmentation. Two stages, each a run of its own (docs/training.md):
 #   stage 1 (this file):   the basis network, k = 20 (the paper's)
 #   stage 2 (--set marin_stage=desc --init STAGE1/best.pt): the descriptor network,

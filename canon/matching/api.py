@@ -19,10 +19,12 @@ import torch
 from data_tools.cache import atomic_write_bytes
 
 from ..config import Config
-from ..geometry import model_input, rms_radius
+from ..geometry import rms_radius
 from ..nets.pointnet import PointNetSeg, max_pool
 from ..nets.diffusionnet import DiffusionNet, TorchOperators, input_features
-from ..nets.frame import canonicalize, frame_from_payload
+from ..nets.frame import frame_from_payload
+from ..nets.marin import MarinNet
+from ..nets.inputs import as_points as _as_points, config_of as _config_of, model_points
 from .neighbors import CSLS_K, SEARCHES, search as search_map
 # CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
 # raise the same class and resolve names the same way (re-exported: canon.CheckpointError)
@@ -56,13 +58,11 @@ def read_checkpoint(path, device="cpu") -> dict:
 
 def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> PointNetSeg:
     """Rebuild the network a checkpoint dict describes and load its weights: a
-    :class:`PointNetSeg`, or a :class:`canon.marin.MarinNet` where ``arch["method"]`` is
+    :class:`PointNetSeg`, or a :class:`canon.nets.marin.MarinNet` where ``arch["method"]`` is
     ``"marin"`` (the baseline of Marin et al. 2020)."""
     arch = ckpt["arch"]
     try:
         if isinstance(arch, dict) and arch.get("method") == "marin":
-            from ..marin import MarinNet
-
             model = MarinNet(**{k: v for k, v in arch.items() if k != "method"},
                              stage=ckpt["config_obj"].marin_stage)
         elif isinstance(arch, dict) and arch.get("backbone") == "diffusionnet":
@@ -90,17 +90,6 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
     return model.to(device).eval()
 
 
-def model_points(model, points: np.ndarray, scale: float | None = None) -> np.ndarray:
-    """What the network is fed for ``points`` (n, 3): turned into the canonical frame first
-    when the model carries a frame network (``model.frame``, :mod:`canon.nets.frame`), then
-    normalised as the model's config says (:func:`canon.training.data.model_input`; ``scale``, in the
-    points' units, replaces their own RMS radius). (n, 3) float32."""
-    frame = getattr(model, "frame", None) or getattr(getattr(model, "module", None), "frame", None)
-    if frame is not None:
-        points = canonicalize(frame, points)
-    return model_input(points, _config_of(model), scale)
-
-
 # ----------------------------------------------------------------------------- public API
 
 def load_model(path, device="cpu") -> PointNetSeg:
@@ -116,25 +105,6 @@ def load_model(path, device="cpu") -> PointNetSeg:
     """
     path = resolve_model(path)
     return model_from_checkpoint(read_checkpoint(path, device), path, device)
-
-
-def _config_of(model) -> Config:
-    cfg = getattr(model, "config", None)
-    if cfg is None:
-        module = getattr(model, "module", None)     # a DDP-wrapped model
-        cfg = getattr(module, "config", None)
-    return cfg if cfg is not None else Config()
-
-
-def _as_points(points, name: str) -> np.ndarray:
-    if isinstance(points, torch.Tensor):
-        points = points.detach().cpu().numpy()
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] < 1:
-        raise ValueError(f"{name} must be (n, 3) with n >= 1, got shape {points.shape}")
-    if not np.isfinite(points).all():
-        raise ValueError(f"{name} contains non-finite coordinates")
-    return points.astype(np.float32)
 
 
 def is_diffusionnet(model) -> bool:
@@ -172,7 +142,7 @@ def embed(model, points, scale: float | None = None, faces=None) -> np.ndarray:
     """
     if getattr(model, "pairwise", False):
         raise TypeError("this model's maps need both shapes (the Marin baseline): use "
-                        "canon.marin.match(points_x, points_y, model)")
+                        "canon.baselines.marin.match(points_x, points_y, model)")
     raw = _as_points(points, "points")
     p = model_points(model, raw, scale)
     param = next(model.parameters())

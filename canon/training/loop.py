@@ -72,8 +72,9 @@ from ..matching.api import (CheckpointError, model_from_checkpoint, read_checkpo
 from ..config import Config, ConfigError, apply_overrides, load_config
 from .data import LIST_KEYS, PairSampler
 from ..losses.terms import pair_losses
-from ..marin import MarinNet, forward_losses as marin_losses
-from ..metrics import geodesic_errors
+from ..baselines.marin import forward_losses as marin_losses, matcher as marin_matcher
+from ..nets.marin import MarinNet
+from ..evaluation.metrics import geodesic_errors
 from ..nets.pointnet import PointNetSeg, widen
 from ..nets.diffusionnet import DiffusionNet
 
@@ -91,7 +92,7 @@ def forward_losses(model, batch: dict, cfg: Config, device,
     that the Siamese weights see them in a single call (which DDP also needs). ``dtype``
     bfloat16 runs the network under :func:`torch.autocast` (its backward follows); the
     embeddings are cast back to float32 before the losses, which stay float32 / float64.
-    ``method: marin`` configs get the baseline's stage loss (:func:`canon.marin.forward_losses`).
+    ``method: marin`` configs get the baseline's stage loss (:func:`canon.baselines.marin.forward_losses`).
     """
     if cfg.method == "marin":
         return marin_losses(model, batch, cfg, device, dtype)
@@ -145,11 +146,11 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
 
     Geodesic where ``ds`` has Y's geodesic matrix; Euclidean otherwise (logged once per shape
     in ``warned``). Maps are nearest neighbours in embedding space at full resolution; for
-    the Marin baseline (:class:`canon.marin.MarinNet`) its pairwise maps, with C fitted to the
+    the Marin baseline (:class:`canon.nets.marin.MarinNet`) its pairwise maps, with C fitted to the
     ground truth in stage "basis" (how good the basis is) and from the descriptors after.
     """
     warned = set() if warned is None else warned
-    pair_map = (model.matcher(oracle=model.stage == "basis") if isinstance(model, MarinNet)
+    pair_map = (marin_matcher(model, oracle=model.stage == "basis") if isinstance(model, MarinNet)
                 else shape_matcher(model))
     errs, euclidean = [], []
     for xn, yn in pairs:
@@ -176,7 +177,7 @@ def validation_error(model, ds: PreparedDataset, pairs, warned: set | None = Non
 def build_network(cfg: Config):
     """The network a config trains: :class:`PointNetSeg`, :class:`DiffusionNet` for
     ``backbone: diffusionnet``, or for ``method: marin`` the baseline's basis and
-    descriptor networks (:class:`canon.marin.MarinNet`)."""
+    descriptor networks (:class:`canon.nets.marin.MarinNet`)."""
     if cfg.method == "marin":
         return MarinNet.from_config(cfg)
     if cfg.backbone == "diffusionnet":

@@ -54,7 +54,7 @@ class Plan:
     eval_splits: tuple[str, ...] = ("val", "test")  # splits that get geodesic matrices
     #: the shapes' frame where the source knows it: {"up": "x"|"y"|"z", "facing": "+z",
     #: "units": text}; written to the manifest's "frame", recorded by training in checkpoints
-    #: and checked by ``canon.evaluate`` (an empty dict: unknown, nothing is checked)
+    #: and checked by ``canon.evaluation.evaluate`` (an empty dict: unknown, nothing is checked)
     frame: dict = field(default_factory=dict)
 
 

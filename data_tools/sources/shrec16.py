@@ -24,7 +24,7 @@ One prepared dataset holds the partial shapes and the null shapes (named ``null_
   ground truth of *every* partial vertex, and null -> partial is ``corr_partial`` (``-1`` on
   what was cut away). ``corr_partial[j]`` is the partial vertex with ``gt == j`` whose weight
   on j is largest (ties: the lowest index), ``-1`` where no partial vertex lands on j. Hence
-  ``sample_ground_truth(partial, null)`` (what ``canon.evaluate`` scores) gives one
+  ``sample_ground_truth(partial, null)`` (what ``canon.evaluation.evaluate`` scores) gives one
   (partial vertex, null vertex) pair per null vertex covered by the partial shape: on the
   real data 78-100 % of the partial vertices (mean 92 %), the others share their null vertex
   with a partial vertex that represents it. Why not one sample per partial vertex: the samples

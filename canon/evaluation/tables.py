@@ -19,7 +19,7 @@ replaced::
 
 The spec (YAML) has two sections. ``reports``: a short name per report, with its folder
 (``path``, a folder holding ``summary.json``), the dataset alias it is scored on (``data``,
-matched with ``--data ALIAS=DIR`` when rerunning) and the ``canon.evaluate`` arguments that
+matched with ``--data ALIAS=DIR`` when rerunning) and the ``canon.evaluation.evaluate`` arguments that
 remake it (``args``, without ``--data`` / ``--out``; a report made from saved maps is remade
 from its checkpoint, e.g. with ``--refine zoomout``). ``tables``: per block name, the
 ``file`` that holds it, a ``header`` (list of column titles) and ``rows`` (lists of cells).
@@ -56,7 +56,7 @@ class TableError(ValueError):
 @dataclass(frozen=True)
 class ReportSpec:
     """One report a table cites: its folder, the dataset alias it is scored on, and the
-    ``canon.evaluate`` arguments (besides ``--data`` and ``--out``) that remake it."""
+    ``canon.evaluation.evaluate`` arguments (besides ``--data`` and ``--out``) that remake it."""
     name: str
     path: Path
     data: str | None
@@ -226,7 +226,7 @@ def update_files(reports, tables, root=None, write: bool = True) -> list[str]:
 
 
 def rerun_command(rep: ReportSpec, data_dirs: dict[str, str], out_root) -> list[str] | None:
-    """The ``canon.evaluate`` command that remakes ``rep`` into ``out_root / rep.path``, or
+    """The ``canon.evaluation.evaluate`` command that remakes ``rep`` into ``out_root / rep.path``, or
     None when its dataset alias has no folder in ``data_dirs`` (it is then not rerun)."""
     if rep.args is None or rep.data not in data_dirs:
         return None

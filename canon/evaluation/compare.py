@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .command import run_command
+from ..command import run_command
 
 
 class ReportError(ValueError):
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from .plots import plot_pck   # matplotlib, only when plotting
+    from ..pictures.plots import plot_pck   # matplotlib, only when plotting
 
     reports = {}
     for spec in args.reports:

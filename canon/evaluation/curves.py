@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .command import run_command
+from ..command import run_command
 
 
 class CurveError(ValueError):
@@ -51,7 +51,7 @@ def read_curve(path) -> tuple[np.ndarray, np.ndarray]:
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         if not reader.fieldnames or not {"step", "val_err"} <= set(reader.fieldnames):
-            raise CurveError(f"{path}: not a canon.training.loop log (needs the columns step and "
+            raise CurveError(f"{path}: not a canon.train log (needs the columns step and "
                              f"val_err, found {reader.fieldnames})")
         by_step = {}
         for line, row in enumerate(reader, start=2):
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from .plots import plot_curves   # matplotlib, only when plotting
+    from ..pictures.plots import plot_curves   # matplotlib, only when plotting
 
     curves = {}
     for spec in args.runs:

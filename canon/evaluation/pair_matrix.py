@@ -6,7 +6,7 @@ the mean pair error of every (source group, target group) cell, then the means o
 within a group and across groups and each group's mean as source and as target. ``--group``
 names the group of a shape by the first capture group of a regular expression searched in
 its name; without it every shape is its own group. ``--out`` draws the matrix
-(:func:`canon.plots.plot_pair_matrix`). A cell is the mean of its pairs' mean errors (the
+(:func:`canon.pictures.plots.plot_pair_matrix`). A cell is the mean of its pairs' mean errors (the
 pairs of a dataset have about the same number of evaluation points). Example, FAUST's poses
 (``tr_reg_SSP``: subject SS, pose P)::
 
@@ -23,7 +23,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .command import run_command
+from ..command import run_command
 
 
 class PairsError(ValueError):
@@ -148,7 +148,7 @@ def _run(args) -> int:
           f"{'groups' if args.group else 'shapes'}; mean pair error (x100)")
     print(format_table(labels, m))
     if args.out:
-        from .plots import plot_pair_matrix
+        from ..pictures.plots import plot_pair_matrix
 
         what = f"grouped by {args.group}" if args.group else "per pair"
         plot_pair_matrix(labels, m, args.out, title=args.title or f"{path.parent.name}: {what}",

@@ -68,15 +68,13 @@ import warnings
 
 import numpy as np
 import torch
-from torch import nn
 
 from data_tools.shape import Shape, ground_truth_map
 
-from .losses.terms import _masked_sq_error, masked_lstsq, transform_embedding
-from .nets.pointnet import PointNetSeg
-from .matching.neighbors import nearest_neighbors
+from ..losses.terms import _masked_sq_error, masked_lstsq, transform_embedding
+from ..nets.marin import ARCH_METHOD, MarinNet  # noqa: F401  (ARCH_METHOD re-exported)
+from ..matching.neighbors import nearest_neighbors
 
-ARCH_METHOD = "marin"
 
 
 # ----------------------------------------------------------------------------- the maths
@@ -142,105 +140,34 @@ def transfer_loss(phi_x: torch.Tensor, phi_y: torch.Tensor, C_xy: torch.Tensor,
 
 # ----------------------------------------------------------------------------- networks
 
-class MarinNet(nn.Module):
-    """The basis network (k outputs) and the descriptor network (d outputs), both
-    :class:`~canon.nets.pointnet.PointNetSeg` of one ``width`` and ``norm``.
+def matcher(model: MarinNet, oracle: bool = False):
+    """A ``map_fn(shape_x, shape_y) -> map_xy`` (n_x,) int64 for
+    :func:`canon.evaluation.evaluate.evaluate`, embedding each shape once.
 
-    ``stage`` ("basis" or "desc", the config's ``marin_stage``) says which one trains: the
-    other one's parameters do not require gradients (and the frozen basis stays in
-    ``eval()`` mode in stage "desc"). ``forward(points (b, n, 3))`` is the training pass:
-    (Φ (b, n, k), G (b, n, d) or None in stage "basis"). Inference: :meth:`embed`,
-    :meth:`matcher`, :func:`match`.
+    ``oracle``: C fitted to the full-resolution ground truth
+    (:func:`data_tools.shape.ground_truth_map`) instead of the descriptors: how good the
+    basis alone is (stage 1's validation error).
     """
+    if model.stage == "basis" and not oracle:
+        warnings.warn("a stage-'basis' Marin model: its descriptor network is untrained, "
+                      "so its maps are meaningless (train stage 'desc' from it)",
+                      stacklevel=2)
+    cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
-    pairwise = True   # a map needs both shapes (canon.matching.api.embed refuses this model)
+    def embedding(s: Shape):
+        if s.name not in cache:
+            cache[s.name] = model.embed(s.points)
+        return cache[s.name]
 
-    def __init__(self, k: int = 20, d: int = 40, width: float = 1.0, norm: str = "layer",
-                 stage: str = "desc"):
-        super().__init__()
-        if stage not in ("basis", "desc"):
-            raise ValueError(f"stage must be 'basis' or 'desc', got {stage!r}")
-        if d < k:
-            raise ValueError(f"the descriptor dimension d = {d} must be >= k = {k}: C_est "
-                             "solves k x k unknowns from d descriptors")
-        self.basis = PointNetSeg(k=k, width=width, norm=norm)
-        self.desc = PointNetSeg(k=d, width=width, norm=norm)
-        self.k, self.d, self.stage = int(k), int(d), stage
-        (self.desc if stage == "basis" else self.basis).requires_grad_(False)
+    def map_fn(x: Shape, y: Shape) -> np.ndarray:
+        (phi_x, g_x), (phi_y, g_y) = embedding(x), embedding(y)
+        if oracle:
+            gt = ground_truth_map(x, y)
+            return _map_from(phi_x, phi_y, transform=lambda a, b: gt_transform(
+                a, b, torch.from_numpy(gt)[None], torch.from_numpy(gt >= 0)[None]))
+        return _map_from(phi_x, phi_y, g_x, g_y)
 
-    @classmethod
-    def from_config(cls, cfg) -> "MarinNet":
-        return cls(k=cfg.k, d=cfg.marin_d, width=cfg.width, norm=cfg.norm,
-                   stage=cfg.marin_stage)
-
-    def arch(self) -> dict:
-        """What a checkpoint records (the stage is the stored config's ``marin_stage``)."""
-        return {"method": ARCH_METHOD, **self.basis.arch(), "d": self.d}
-
-    def train(self, mode: bool = True):
-        super().train(mode)
-        if self.stage == "desc":
-            self.basis.eval()
-        return self
-
-    def forward(self, points: torch.Tensor):
-        if self.stage == "basis":
-            return self.basis(points), None
-        with torch.no_grad():
-            phi = self.basis(points)
-        return phi, self.desc(points)
-
-    @torch.no_grad()
-    def embed(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """(Φ (n, k), G (n, d)) float32 of a cloud (n, 3) at full resolution, after the input
-        normalisation of the training config (as :func:`canon.matching.api.embed`)."""
-        from .matching.api import _as_points, model_points
-
-        p = model_points(self, _as_points(points, "points"))
-        param = next(self.parameters())
-        was_training = self.training
-        self.eval()
-        try:
-            x = torch.from_numpy(p).to(param.device, param.dtype)[None]
-            phi, g = self.basis(x)[0], self.desc(x)[0]
-        finally:
-            self.train(was_training)
-        return phi.float().cpu().numpy(), g.float().cpu().numpy()
-
-    def describe(self, oracle: bool = False) -> str:
-        how = ("C fitted to the ground truth (oracle: the basis alone)" if oracle else
-               "C from the descriptors, C^T A_Y = A_X with A = pinv(Phi) G")
-        return (f"Marin et al. 2020 baseline (k = {self.k}, d = {self.d}): "
-                f"map_xy[i] = argmin_j |(Phi_X C^T)_i - Phi_Y[j]|, {how}, full resolution")
-
-    def matcher(self, oracle: bool = False):
-        """A ``map_fn(shape_x, shape_y) -> map_xy`` (n_x,) int64 for
-        :func:`canon.evaluate.evaluate`, embedding each shape once.
-
-        ``oracle``: C fitted to the full-resolution ground truth
-        (:func:`data_tools.shape.ground_truth_map`) instead of the descriptors: how good the
-        basis alone is (stage 1's validation error).
-        """
-        if self.stage == "basis" and not oracle:
-            warnings.warn("a stage-'basis' Marin model: its descriptor network is untrained, "
-                          "so its maps are meaningless (train stage 'desc' from it)",
-                          stacklevel=2)
-        cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-
-        def embedding(s: Shape):
-            if s.name not in cache:
-                cache[s.name] = self.embed(s.points)
-            return cache[s.name]
-
-        def map_fn(x: Shape, y: Shape) -> np.ndarray:
-            (phi_x, g_x), (phi_y, g_y) = embedding(x), embedding(y)
-            if oracle:
-                gt = ground_truth_map(x, y)
-                return _map_from(phi_x, phi_y, transform=lambda a, b: gt_transform(
-                    a, b, torch.from_numpy(gt)[None], torch.from_numpy(gt >= 0)[None]))
-            return _map_from(phi_x, phi_y, g_x, g_y)
-
-        return map_fn
+    return map_fn
 
 
 def _map_from(phi_x, phi_y, g_x=None, g_y=None, transform=None) -> np.ndarray:
