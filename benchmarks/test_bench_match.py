@@ -107,10 +107,10 @@ def _ellipsoid_mesh(n_lat=70, n_lon=72):
 
 _RASTER_CODE = {
     "numba": ("from benchmarks.test_bench_match import numba_raster_kernels\n"
-              "from canon import match_cli\n"
+              "from canon.pictures import render\n"
               "tri, pts = numba_raster_kernels()\n"
-              "match_cli._raster_triangles, match_cli._raster_points = tri, pts\n"),
-    "numpy": "from canon import match_cli\n",
+              "render._raster_triangles, render._raster_points = tri, pts\n"),
+    "numpy": "from canon.pictures import render\n",
 }
 
 
@@ -124,13 +124,13 @@ def test_picture_in_a_fresh_process(benchmark, path, tmp_path):
     out = tmp_path / "img.npy"
     code = ("import numpy as np\n" + _RASTER_CODE[path]
             + f"V, F = np.load({str(tmp_path / 'V.npy')!r}), np.load({str(tmp_path / 'F.npy')!r})\n"
-            + f"np.save({str(out)!r}, match_cli.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))")
+            + f"np.save({str(out)!r}, render.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))")
     _record(benchmark, "match: match.png panel, 10k faces, fresh process", lambda: _fresh(code),
             rounds=3)
-    from canon import match_cli
+    from canon.pictures import render
 
     img = np.load(out)
-    np.testing.assert_array_equal(img, match_cli.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))
+    np.testing.assert_array_equal(img, render.render_panel(V, F, (V - V.min(0)) / np.ptp(V, 0)))
     assert (img < 250).any(-1).mean() > 0.2
 
 
@@ -138,7 +138,7 @@ _RASTER = None
 
 
 def numba_raster_kernels():
-    """The numba z-buffer rasteriser canon.match_cli used before (kept here as the
+    """The numba z-buffer rasteriser canon.cli.match used before (kept here as the
     reference: same pictures, bit for bit)."""
     global _RASTER
     if _RASTER is None:

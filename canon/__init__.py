@@ -45,7 +45,7 @@ __all__ = sorted(_EXPORTS) + ["__version__"]
 #: modules reachable as attributes of ``canon``: the shipped models, and the old flat names of
 #: the matching API and the match command
 _SUBMODULES = {"models": "canon.models", "api": "canon.matching.api",
-               "match_cli": "canon.match_cli"}
+               "match_cli": "canon.cli.match"}
 
 
 def __getattr__(name):

@@ -443,7 +443,7 @@ TRAIN_CONFIG = {"name": "faults", "n_points": 64, "batch_size": 2, "width": 0.25
                 "lr": 1e-3, "rotation": "none", "log_every": 1, "val_every": 3,
                 "val_pairs": 2, "ckpt_every": 2, "steps": 6}
 TRAIN_FAULTS = {  # name: (target, when, match)
-    "during a training step": ("canon.train:train_step", "before", None),
+    "during a training step": ("canon.training.loop:train_step", "before", None),
     "writing last.pt": ("os:replace", "before", "last.pt"),
     "writing best.pt": ("os:replace", "before", "best.pt"),
 }
@@ -509,8 +509,8 @@ def test_killed_training_resumes_to_the_same_checkpoints(fault, training, tmp_pa
     if target == "os:replace":          # killed with the checkpoint's temporary file written
         assert len(leftovers(tmp_path / "RUN")) == 1, leftovers(tmp_path / "RUN")
     _, c = run(tmp_path, "canon.train", args + ["--resume"],
-               count=[("canon.train:train_step", None)])
-    assert c[label("canon.train:train_step")] == steps - start, (fault, k, start)
+               count=[("canon.training.loop:train_step", None)])
+    assert c[label("canon.training.loop:train_step")] == steps - start, (fault, k, start)
     assert leftovers(tmp_path / "RUN") == []
     for name in ("last.pt", "best.pt"):
         assert_same(torch.load(tmp_path / "RUN" / name, weights_only=True),
@@ -550,7 +550,7 @@ def match_run(tmp_path_factory):
     for i in range(3):
         s = build_shape(i, 0, 2, "test")
         write_mesh(root / "straight" / "shapes" / f"t{i}.off", s.points, s.faces)
-    _, counts = run(root / "straight", "canon.match_cli", MATCH, count=[("os:replace", "OUT")])
+    _, counts = run(root / "straight", "canon.cli.match", MATCH, count=[("os:replace", "OUT")])
     return root / "straight", counts
 
 
@@ -560,11 +560,11 @@ def test_killed_match_leaves_only_whole_outputs_and_reruns_the_same(match_run, t
     straight, counts = match_run
     shutil.copytree(straight / "shapes", tmp_path / "shapes")
     k = fault_point("canon match writing its outputs", counts[label("os:replace", "OUT")])
-    run(tmp_path, "canon.match_cli", MATCH, kill=kill_spec("os:replace", "before", "OUT", k))
+    run(tmp_path, "canon.cli.match", MATCH, kill=kill_spec("os:replace", "before", "OUT", k))
     want = _outputs(straight / "OUT")
     got = {name: data for name, data in _outputs(tmp_path / "OUT").items()
            if not Path(name).name.startswith(".")}
     assert len(got) == k - 1 and all(want[name] == data for name, data in got.items()), k
-    run(tmp_path, "canon.match_cli", MATCH)
+    run(tmp_path, "canon.cli.match", MATCH)
     got = {n: d for n, d in _outputs(tmp_path / "OUT").items() if not Path(n).name.startswith(".")}
     assert got == want

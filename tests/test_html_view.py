@@ -1,4 +1,4 @@
-"""The rotatable HTML view (canon.match_cli.write_html) in evaluation reports
+"""The rotatable HTML view (canon.pictures.html_view.write_html) in evaluation reports
 (``canon.evaluation.evaluate --html N``), and in a real headless browser: the page's script runs to its
 end without a JavaScript error and both canvases (source left, target right) are drawn."""
 from __future__ import annotations

@@ -15,9 +15,12 @@ import numpy as np
 import pytest
 
 import canon
-from canon import match_cli
+from canon.cli import match as match_cli
 from canon import models as shipped
+from canon.cli import models as models_cli
+from canon.matching.inputs import up_rotation
 from canon.matching.neighbors import nearest_neighbors_numpy
+from canon.pictures import render
 from data_tools.io import write_mesh, write_points
 
 REPO = Path(__file__).resolve().parents[1]
@@ -177,7 +180,7 @@ def test_rasteriser_depth_order_and_coverage():
     def draw(faces, shade=None, depth=z):
         img, zbuf = np.ones((h, w, 3)), np.full((h, w), -np.inf)
         faces = np.array(faces, np.int64)
-        match_cli._raster_triangles(xy, depth, faces, col,
+        render._raster_triangles(xy, depth, faces, col,
                                     np.ones(len(faces)) if shade is None else np.array(shade),
                                     img, zbuf)
         return img, zbuf
@@ -194,7 +197,7 @@ def test_rasteriser_depth_order_and_coverage():
     assert np.allclose(img[upper_left], [1, 0, 0])
     # dots: 3 x 3 squares, the nearer on top, clipped at the image's edge
     img, zbuf = np.ones((h, w, 3)), np.full((h, w), -np.inf)
-    match_cli._raster_points(np.array([[5.0, 5.0], [6.0, 5.0], [29.5, 19.5]]),
+    render._raster_points(np.array([[5.0, 5.0], [6.0, 5.0], [29.5, 19.5]]),
                              np.array([0.0, 1.0, 0.0]),
                              np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]], float), 1, img, zbuf)
     assert (img[4:7, 5:8] == [0, 1, 0]).all() and (img[4:7, 4] == [1, 0, 0]).all()
@@ -302,7 +305,7 @@ def test_pairs_list_and_folders_embed_each_shape_once(tmp_path, model, capsys, m
 def test_up_axis_rotation_gives_the_same_map(pair, tmp_path, model, capsys):
     a, b, (Vx, Fx), (Vy, Fy) = pair
     # the same shapes stored z-up: (x, y, z)_y-up = R (x, y, z)_z-up, R e_z = e_y
-    R = match_cli.up_rotation(2, 1)
+    R = up_rotation(2, 1)
     assert np.isclose(np.linalg.det(R), 1) and np.allclose(R @ [0, 0, 1], [0, 1, 0])
     write_mesh(tmp_path / "az.off", Vx @ R, Fx)           # rows: R^T v
     write_mesh(tmp_path / "bz.off", Vy @ R, Fy)
@@ -312,7 +315,7 @@ def test_up_axis_rotation_gives_the_same_map(pair, tmp_path, model, capsys):
     np.testing.assert_array_equal(np.load(tmp_path / "u" / "map.npy"), canon.match(Vx, Vy, model))
     for up_from in range(3):
         for up_to in range(3):
-            R = match_cli.up_rotation(up_from, up_to)
+            R = up_rotation(up_from, up_to)
             assert np.isclose(np.linalg.det(R), 1) and np.allclose(R @ np.eye(3)[up_from], np.eye(3)[up_to])
 
 
@@ -488,15 +491,15 @@ def test_cards_are_short_and_say_what_a_user_needs(capsys):
         stated = re.search(r"sha256\s+`([0-9a-f]{8})…`", text).group(1)
         assert meta["source_sha256"].startswith(stated), name
         assert shipped.card(name).startswith(text.rstrip()) and meta["sha256"] in shipped.card(name)
-    assert shipped.main([]) == 0
+    assert models_cli.main([]) == 0
     out = capsys.readouterr().out.splitlines()
     assert len(out) <= 2 * len(shipped.names())
     assert any(ln.startswith("faust_r (alias faust_r_full)") for ln in out)
     assert "3.51 (nearest neighbour), 1.97 (+ ZoomOut)" in "\n".join(out)
     assert "SHREC'16 test: cuts 18.65, holes 17.65" in "\n".join(out)
-    assert shipped.main(["partial"]) == 0
+    assert models_cli.main(["partial"]) == 0
     assert capsys.readouterr().out.startswith("# shrec16_partial:")
-    assert shipped.main(["no_such_model"]) == 2
+    assert models_cli.main(["no_such_model"]) == 2
 
 
 def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
@@ -514,16 +517,16 @@ def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     with pytest.raises(CheckpointError, match="no card"):
-        shipped.build_one("syn2", tmp_path / "run.pt", out_dir=out)
+        models_cli.build_one("syn2", tmp_path / "run.pt", out_dir=out)
     shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn2.md")
-    meta = shipped.build_one("syn2", tmp_path / "run.pt", aliases=["s2"], out_dir=out)
+    meta = models_cli.build_one("syn2", tmp_path / "run.pt", aliases=["s2"], out_dir=out)
     built = torch.load(out / "syn2.pt", weights_only=True)
     assert "optimizer" not in built and "rng" not in built and built["best_of"] == "train_loss"
     assert meta["source_sha256"] == hashlib.sha256((tmp_path / "run.pt").read_bytes()).hexdigest()
     assert json.loads((out / "syn2.json").read_text())["aliases"] == ["s2"]
     save_checkpoint(tmp_path / "plain.pt", {k: v for k, v in train_state.items() if k != "best_of"})
     shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn3.md")
-    shipped.build_one("syn3", tmp_path / "plain.pt", out_dir=out)
+    models_cli.build_one("syn3", tmp_path / "plain.pt", out_dir=out)
     assert (out / "syn3.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
 
 
@@ -597,7 +600,7 @@ def test_html_view_draws_both_shapes_in_headless_chromium(pair, tmp_path, capsys
 
 def test_models_build_without_checkpoints_is_a_clear_error(tmp_path, capsys):
     before = shipped.model_path("faust_r").read_bytes()
-    assert shipped.main(["--build", "faust_r", str(tmp_path / "none.pt")]) == 2
+    assert models_cli.main(["--build", "faust_r", str(tmp_path / "none.pt")]) == 2
     assert "no such checkpoint file" in capsys.readouterr().err
     assert shipped.model_path("faust_r").read_bytes() == before
 

@@ -18,8 +18,9 @@ import pytest
 import torch
 
 import canon
-from canon import match_cli
+from canon.cli import match as match_cli
 from canon import models as shipped
+from canon.matching.inputs import MatchError
 from canon.matching.neighbors import nearest_neighbors_numpy
 from canon import checkpoint as ckpt_mod
 from canon.nets import numpy_forward as nf
@@ -276,7 +277,7 @@ def test_backend_choice(monkeypatch):
     monkeypatch.setenv("CANON_BACKEND", "torch")
     assert cb(None) == "torch" and cb("numpy") == "numpy"     # the flag wins
     monkeypatch.setenv("CANON_BACKEND", "tensorflow")
-    with pytest.raises(match_cli.MatchError, match="CANON_BACKEND"):
+    with pytest.raises(MatchError, match="CANON_BACKEND"):
         cb(None)
 
 

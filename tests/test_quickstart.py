@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from canon.quickstart import main
+from canon.cli.quickstart import main
 
 
 def _mean_error(ckpt, data):

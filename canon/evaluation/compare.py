@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..command import run_command
+from ..pictures.plots import plot_pck
 
 
 class ReportError(ValueError):
@@ -89,8 +90,6 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from ..pictures.plots import plot_pck   # matplotlib, only when plotting
-
     reports = {}
     for spec in args.reports:
         label, path = parse_report(spec)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..command import run_command
+from ..pictures.plots import plot_curves
 
 
 class CurveError(ValueError):
@@ -111,8 +112,6 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    from ..pictures.plots import plot_curves   # matplotlib, only when plotting
-
     curves = {}
     for spec in args.runs:
         label, parts = parse_run(spec)

@@ -24,6 +24,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from ..command import run_command
+from ..pictures.plots import plot_pair_matrix
 
 
 class PairsError(ValueError):
@@ -148,8 +149,6 @@ def _run(args) -> int:
           f"{'groups' if args.group else 'shapes'}; mean pair error (x100)")
     print(format_table(labels, m))
     if args.out:
-        from ..pictures.plots import plot_pair_matrix
-
         what = f"grouped by {args.group}" if args.group else "per pair"
         plot_pair_matrix(labels, m, args.out, title=args.title or f"{path.parent.name}: {what}",
                          label="mean of the pairs' mean errors (x100)")

@@ -63,6 +63,8 @@ from data_tools.sources.shrec16 import load_baryc
 
 from ..checkpoint import CheckpointError, resolve_model
 from ..matching.neighbors import CSLS_K, SEARCHES, describe_search, search as search_map
+from ..pictures import plots
+from ..pictures.plots import _figure, _finish
 from .metrics import pck_curve
 from .protocol import (canon_version, check_map, embedder, json_clean, matcher_args, pair_key,
                        save_maps, select_pairs)
@@ -394,7 +396,6 @@ def write_partial_report(report: PartialReport, out, dataset=None, render: int =
     """``shapes.csv`` (one row per partial shape), ``summary.json``, ``pck.png`` (all, cuts,
     holes), ``area.png`` (mean error against the area removed) and, with ``render``,
     ``render.png`` (the partial shapes coloured through the map from the null shape)."""
-    from ..pictures import plots
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
@@ -440,8 +441,6 @@ def write_partial_report(report: PartialReport, out, dataset=None, render: int =
 
 
 def _plot_area(report: PartialReport, path) -> Path:
-    from ..pictures.plots import _finish, _figure
-
     fig = _figure(5.2, 4.0)
     ax = fig.add_subplot()
     for kind, marker in (("cuts", "o"), ("holes", "s"), ("other", "^")):

@@ -13,6 +13,9 @@ import numpy as np
 
 from data_tools.cache import PreparedDataset, atomic_write_bytes, atomic_write_json
 
+from ..matching.inputs import shape_input
+from ..pictures import plots
+from ..pictures.html_view import write_html
 from .metrics import flip_rate, pck_curve
 from .pair_matrix import group_matrix
 from .protocol import json_clean, pair_key, select_pairs
@@ -234,12 +237,10 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
     - ``render.png`` when ``render`` > 0: that many of the kept maps as colour transfer
       (needs ``dataset`` for the shapes);
     - ``views/SOURCE__TARGET.html`` when ``html`` > 0: that many of the kept maps as
-      self-contained rotatable 3D pages (:func:`canon.match_cli.write_html`, the view of
+      self-contained rotatable 3D pages (:func:`canon.pictures.html_view.write_html`, the view of
       ``canon match --html``), chosen by :func:`html_pairs` (3: best, median, worst pair;
       needs ``dataset``).
     """
-    from ..pictures import plots
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = {}
@@ -296,8 +297,6 @@ def write_report(report: Report, out, dataset=None, render: int = 0, up: str = "
     if html > 0 and report.maps:
         if dataset is None:
             raise ValueError("HTML views need the dataset the maps were made on")
-        from ..match_cli import shape_input, write_html
-
         ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
         for x, y, label in html_pairs(report, html):
             sx, sy = ds.shape(x), ds.shape(y)

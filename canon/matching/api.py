@@ -236,7 +236,7 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     map_xy = search_map(*embed_pair(model, points_x, points_y, faces_x, faces_y), search)
     if refine == "none":
         return map_xy
-    from .refine import DEFAULT_SCHEDULE, spectral_basis, zoomout
+    from .refine import DEFAULT_SCHEDULE, spectral_basis, zoomout  # scipy: only for ZoomOut
 
     if faces_x is None or faces_y is None:
         raise ValueError("refine='zoomout' needs faces_x and faces_y (both shapes as meshes)")

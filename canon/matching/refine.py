@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_tools.spectral import CLOUD_NEIGHBORS, SpectralBasis, cloud_basis, mesh_basis
-from data_tools.spectral import zoomout as _spectral_zoomout
+from data_tools.spectral import (CLOUD_NEIGHBORS, SpectralBasis, cloud_basis, mesh_basis,
+                                 zoomout as _spectral_zoomout)
+
+from .neighbors import nearest_neighbors
 
 __all__ = ["DEFAULT_SCHEDULE", "SpectralBasis", "spectral_basis", "parse_schedule", "zoomout",
            "ZoomOutRefiner"]
@@ -91,8 +93,6 @@ def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
     (k0, k1, step): sizes k0, k0 + step, ..., and k1 last. Returns the refined map_xy
     (n_x,) int64 (same direction: x_i -> y_{map_xy[i]}).
     """
-    from .neighbors import nearest_neighbors
-
     k0, k1, step = _check_schedule(schedule)
     if min(basis_x.k, basis_y.k) < k1:
         raise ValueError(f"ZoomOut up to k = {k1} needs bases of at least {k1} functions, "

@@ -22,7 +22,9 @@ import numpy as np
 
 from data_tools.cache import PreparedDataset
 
+from ..checkpoint import CheckpointError
 from ..geometry import normalization
+from .api import read_checkpoint, save_checkpoint
 
 
 def training_radius(ds: PreparedDataset, split: str = "train") -> tuple[float, float, int]:
@@ -38,8 +40,6 @@ def unit_free(model_path, data, out_path, split: str = "train") -> float:
     """Write ``out_path``: checkpoint ``model_path`` with ``normalize: unit`` and
     ``unit_radius`` measured on ``data``'s ``split`` (which must be what the model was trained
     on). Returns the radius. Refuses a model that is not ``normalize: center``."""
-    from .api import read_checkpoint, save_checkpoint
-
     ckpt = read_checkpoint(model_path)
     cfg = ckpt["config_obj"]
     if cfg.normalize != "center":
@@ -62,8 +62,6 @@ def main(argv=None) -> int:
     p.add_argument("--split", default="train")
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
-    from .api import CheckpointError
-
     try:
         ds = PreparedDataset(args.data)
         mean, std, n = training_radius(ds, args.split)

@@ -17,7 +17,7 @@ The embeddings agree with torch's to float32 rounding (BLAS differences: about 1
 embedding's scale; tests/test_numpy_forward.py states the tolerance it asserts), so the
 nearest-neighbour map is the same on all but the vertices whose two nearest candidates are
 that close. ``canon match`` uses this path for nearest-neighbour matching
-(:mod:`canon.match_cli`, ``--backend``); training, evaluation and the public
+(:mod:`canon.cli.match`, ``--backend``); training, evaluation and the public
 :func:`canon.load_model` / :func:`canon.embed` stay on torch.
 
 The input normalisation, the turns about the up axis and the view-averaged facing angle

@@ -20,6 +20,10 @@ import sys
 import time
 from pathlib import Path
 
+from canon.evaluation.evaluate import main as evaluate
+from canon.training.loop import main as train
+from data_tools.prepare import main as prepare
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The quickstart's options."""
@@ -72,10 +76,6 @@ def main(argv=None) -> int:
 
 def _run(args) -> int:
     """The three steps (see the module docstring)."""
-    from data_tools.prepare import main as prepare
-    from canon.evaluation.evaluate import main as evaluate
-    from canon.training.loop import main as train
-
     out: Path = args.out
     quiet = ["--no-progress"] if args.no_progress else []
     t_all = time.time()
