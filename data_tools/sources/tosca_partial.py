@@ -14,7 +14,7 @@ partial shapes with an exact ground truth on the null shape:
 - the partial shape's samples are null vertices, as for the real partial shapes
   (``ref_map`` = that null vertex; ``corr[j]`` = the partial vertex on null vertex j that is
   itself a sample vertex when one is, else the lowest; ``-1`` where none);
-- its symmetry is built like a real partial shape's (:func:`.shrec16.partial_symmetry`):
+- its symmetry is built like a real partial shape's (:func:`.partial_truth.partial_symmetry`):
   G = each partial vertex's null vertex, S = the null vertex of the counterpart that the
   pose's ``.sym.vts`` gives its nearest sample; paired within ``--sym-threshold`` median
   edges into an involution, ``-1`` where the counterpart was cut away. (The vts reader's
@@ -42,9 +42,13 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from ..io import ShapeFileError, read_mesh
+from ..io import ShapeFileError, read_mesh, read_vts
+from ..partial import KINDS, make_partial, median_edge, restrict
 from ..shape import Shape, mesh_area
+from .partial_truth import _null_cached, partial_symmetry, representatives
+from .vts import build_shape
 
 #: part of every generated shape's key: bump when the construction changes
 GEN_VERSION = "tosca_partial v2"
@@ -54,8 +58,6 @@ _POSE = re.compile(r"^([a-z]+)(\d+)$")
 
 def parse_kinds(text: str) -> dict[str, int]:
     """``"cuts=2,holes=2,view=1"`` -> ``{"cuts": 2, "holes": 2, "view": 1}`` (per pose)."""
-    from ..partial import KINDS
-
     out = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         kind, _, count = part.partition("=")
@@ -86,8 +88,6 @@ def test_poses(tosca_root: Path, poses: dict, test_meshes: dict, null_edge: dict
     """``{pose: [test shapes]}`` for every pose some test shape was cut from: the median
     distance from the test shape's vertices (``test_meshes[name] = (cls, V)``) to the pose's
     vertices is below ``null_edge[cls]``."""
-    from scipy.spatial import cKDTree
-
     trees = {}
     hits: dict[str, list[str]] = {}
     for name, (cls, V) in sorted(test_meshes.items()):
@@ -102,8 +102,6 @@ def test_poses(tosca_root: Path, poses: dict, test_meshes: dict, null_edge: dict
 
 @lru_cache(maxsize=4)
 def _pose_shape(tosca_root: str, pose: str, cls: str) -> Shape:
-    from .vts import build_shape
-
     return build_shape(pose, tosca_root, cls, "none")
 
 
@@ -111,13 +109,7 @@ def _pose_shape(tosca_root: str, pose: str, cls: str) -> Shape:
 def _zero_to_null(tosca_root: str, cls: str, null_path: str) -> np.ndarray:
     """(n_zero,) int64: the nearest null vertex of each vertex of the class's pose 0 (once
     per class and process); ShapeFileError when pose 0 is not the null shape's pose."""
-    from scipy.spatial import cKDTree
-
-    from .shrec16 import _null_cached
-
     Vn, _, Fn = _null_cached(null_path)
-    from ..partial import median_edge
-
     edge = median_edge(Vn, Fn)
     zero = _pose_shape(tosca_root, f"{cls}0", cls)
     d, near = cKDTree(Vn).query(zero.points)
@@ -144,10 +136,6 @@ def build_generated(name: str, tosca_root: str, pose: str, cls: str, kind: str, 
                     null_path: str, threshold: float = 1.0) -> Shape:
     """One generated partial shape ``name`` (see the module docstring); ``threshold``: the
     symmetry's pairing radius in median edge lengths, as for the real partial shapes."""
-    from ..io import read_vts
-    from ..partial import make_partial, restrict
-    from .shrec16 import _null_cached, partial_symmetry, representatives
-
     Vn = _null_cached(null_path)[0]
     full = _pose_shape(tosca_root, pose, cls)
     to_null = null_vertex_map(tosca_root, pose, cls, null_path)
