@@ -26,7 +26,7 @@ import torch
 
 from canon.config import load_config
 from canon.training.data import PairSampler
-from canon.training.loop import build_network, train_step
+from canon.training.steps import build_network, train_step
 from data_tools.cache import PreparedDataset
 from data_tools.operators import _mesh_laplacian, shape_operators
 from data_tools.spectral import _eigenpairs

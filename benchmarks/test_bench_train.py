@@ -10,7 +10,7 @@ glibc's default allocator. ``tuned``: what ``canon.training.loop`` does now: ``p
 (bfloat16 autocast only on CPUs with native bfloat16 units), :func:`canon.nets.pointnet.max_pool`
 (arg-max kernel, scatter backward), :func:`canon.losses.terms.pair_losses` (each of the three
 soft maps applied once to every function the terms need), the batch built ahead by
-:class:`canon.training.loop.BatchPrefetcher`, and :func:`canon.training.loop.keep_freed_memory`. The
+:class:`canon.training.steps.BatchPrefetcher`, and :func:`canon.training.steps.keep_freed_memory`. The
 baseline's two reference pieces are swapped in with ``monkeypatch`` for its cases only. The
 allocator setting is process-wide and cannot be undone, so every baseline runs before the
 first tuned case (the parametrisation's order). ``extra_info`` holds pairs per second
@@ -23,13 +23,13 @@ import pytest
 import torch
 
 import canon.nets.pointnet
-import canon.training.loop
+import canon.training.steps
 from canon.config import load_config
 from canon.training.data import PairSampler
 from canon.losses.terms import loss_comm, loss_euc, loss_lin, symmetry_fmap, transform_embedding
 from canon.nets.pointnet import PointNetSeg
 from canon.losses.softmap import softmap_apply
-from canon.training.loop import BatchPrefetcher, keep_freed_memory, resolve_precision, train_step
+from canon.training.steps import BatchPrefetcher, keep_freed_memory, resolve_precision, train_step
 from data_tools.cache import PreparedDataset
 
 _BASELINE_PPS: dict = {}
@@ -78,7 +78,7 @@ def test_train_step(benchmark, tiny_dataset, monkeypatch, preset, rounds, varian
     assert cfg.lam > 0 and cfg.gam > 0, "the baseline's loss assumes the full loss"
     if variant == "baseline":
         monkeypatch.setattr(canon.nets.pointnet, "max_pool", lambda h: h.amax(dim=1, keepdim=True))
-        monkeypatch.setattr(canon.training.loop, "pair_losses", _separate_terms)
+        monkeypatch.setattr(canon.training.steps, "pair_losses", _separate_terms)
     step, pre, dtype = _stepper(cfg, tiny_dataset, variant == "tuned", rounds)
     try:
         benchmark.pedantic(step, rounds=rounds, iterations=1)

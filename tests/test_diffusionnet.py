@@ -642,7 +642,7 @@ def test_checkpoint_loads_and_embed_reproduces_the_training_network(dn_run, toy_
     import canon
     from canon.config import apply_overrides, load_config
     from canon.training.data import PairSampler
-    from canon.training.loop import diffusionnet_embeddings
+    from canon.training.steps import diffusionnet_embeddings
     from data_tools.cache import PreparedDataset
 
     run, trained = dn_run

@@ -465,7 +465,7 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
     """One step's loss and gradients under bfloat16 autocast agree with float32 within the
     format's precision (8 bits of mantissa: ~1 % on the loss, ~5 % on the gradient as a
     whole), and the losses themselves stay float32."""
-    from canon.training.loop import forward_losses
+    from canon.training.steps import forward_losses
 
     cfg = load_config(write_config(tmp_path, n_points=128, k=16))
     batch = PairSampler(PreparedDataset(tiny_dataset), cfg).batch(1)
@@ -486,7 +486,7 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
 
 
 def test_precision_auto_follows_the_cpu(monkeypatch):
-    import canon.training.loop as tr
+    import canon.training.steps as tr
 
     cpu = torch.device("cpu")
     assert tr.resolve_precision("float32", cpu) == torch.float32
@@ -501,7 +501,7 @@ def test_precision_auto_follows_the_cpu(monkeypatch):
 
 def test_prefetcher_hands_out_exactly_the_serial_batches(tiny_dataset, tmp_path):
     """The background thread builds, in order, the very batches sampler.batch(step) builds."""
-    from canon.training.loop import BatchPrefetcher
+    from canon.training.steps import BatchPrefetcher
 
     cfg = load_config(write_config(tmp_path, n_points=64))
     sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)
@@ -519,7 +519,7 @@ def test_prefetcher_hands_out_exactly_the_serial_batches(tiny_dataset, tmp_path)
 
 
 def test_prefetcher_raises_the_samplers_error_in_the_training_thread(tiny_dataset, tmp_path):
-    from canon.training.loop import BatchPrefetcher
+    from canon.training.steps import BatchPrefetcher
 
     cfg = load_config(write_config(tmp_path, n_points=64))
     sampler = PairSampler(PreparedDataset(tiny_dataset), cfg)

@@ -198,7 +198,7 @@ def match(points_x, points_y, model: MarinNet) -> np.ndarray:
 def forward_losses(model, batch: dict, cfg, device, dtype: torch.dtype = torch.float32) -> dict:
     """The stage's loss for a batch of :class:`canon.training.data.PairSampler` (``p_x``, ``p_y``
     (b, n, 3), ``euc_target`` (b, n, 3), ``euc_mask`` (b, n)), as
-    :func:`canon.training.loop.forward_losses` returns canon's: {"loss", "euc", "lin", "comm"}
+    :func:`canon.training.steps.forward_losses` returns canon's: {"loss", "euc", "lin", "comm"}
     (lin = comm = 0). X and Y go through ``model`` (a :class:`MarinNet`, maybe
     DDP-wrapped) in one (2b, n, 3) call; ``dtype`` bfloat16 runs it under autocast.
     """
