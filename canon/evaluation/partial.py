@@ -92,6 +92,7 @@ FLIP_RULE = ("a shape is flipped when the mean error of its map against the symm
 def make_solver(V, F, method: str = "heat"):
     """A geodesic solver of the null mesh with ``distances(sources) -> (k, n)`` (prefactored
     once)."""
+    # libigl / potpourri3d, only when distances on the null mesh are computed here
     from geodesics.solvers import ExactSolver, GraphSolver, HeatSolver
 
     if method == "heat":

@@ -129,6 +129,7 @@ def _threads(n):
 
 def _forward_one(A, B, F):
     """A: (n, k), B: (m, k), F: (m, d) contiguous CPU tensors -> out (n, d), lse (n,)."""
+    # numba, with its import and kernel-cache load, only once a soft map is computed
     from .._kernels import softmap as K
     from .._kernels._blas import single_threaded_blas
 
@@ -148,6 +149,7 @@ def _forward_one(A, B, F):
 
 def _backward_one(A, B, F, out, lse, G, need_a, need_b, need_f):
     """Gradients for one (unbatched) soft map; returns (dA, dB, dF), None where not needed."""
+    # numba, with its import and kernel-cache load, only once a soft map is computed
     from .._kernels import softmap as K
     from .._kernels._blas import single_threaded_blas
 

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from data_tools.cache import atomic_write_bytes
+from data_tools.operators import cached_operators
 
 from ..config import Config
 from ..geometry import rms_radius
@@ -162,8 +163,6 @@ def _embed_diffusionnet(model, raw: np.ndarray, p: np.ndarray, faces, param) -> 
     """DiffusionNet's Φ (n, k) of one shape: operators of the raw points (intrinsic, so in
     any frame and units), input features from them or, for ``inputs: xyz``, the normalised
     points ``p``."""
-    from data_tools.operators import cached_operators
-
     net = getattr(model, "module", model)
     ops = cached_operators(raw, faces, net.k_eig)
     feat = input_features(net.inputs, ops, p)

@@ -45,6 +45,8 @@ def nearest_neighbors(A, B):
     B = _as_points(B, "B")
     if A.shape[1] != B.shape[1]:
         raise ValueError(f"nearest_neighbors: A {A.shape} and B {B.shape} differ in dimension")
+    # numba, with its import and kernel-cache load, only once the search runs (canon match's
+    # small runs use nearest_neighbors_numpy and never load it)
     import numba
 
     from .._kernels._blas import single_threaded_blas

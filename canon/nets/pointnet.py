@@ -62,7 +62,7 @@ def max_pool(h: torch.Tensor) -> torch.Tensor:
 
 def _argmax_points(h: torch.Tensor) -> torch.Tensor:
     """h (b, n, c) CPU tensor -> (b, c) int64, the first index over n of each maximum."""
-    from .._kernels import maxpool as K
+    from .._kernels import maxpool as K  # numba, only for the max-pool's backward on CPU
 
     h = h.detach().contiguous()
     arg = np.empty((h.shape[0], h.shape[2]), np.int64)

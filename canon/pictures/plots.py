@@ -6,10 +6,13 @@ backend), so they can be drawn from worker processes and tests alike.
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from data_tools.cache import atomic_write_bytes
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -17,10 +20,6 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 def _save(fig, path) -> Path:
     """Write ``fig`` as a PNG to ``path`` atomically (an interrupted write leaves no half
     image behind); returns the path."""
-    import io
-
-    from data_tools.cache import atomic_write_bytes
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     path = Path(path)
