@@ -34,7 +34,7 @@ ROOMS = (
 ENTRY_MODULES = ("canon", "canon.__main__", "canon.train", "canon.evaluate",
                  "canon.partial_eval", "canon.frame", "canon.axiomatic", "canon.units")
 TOP = len(ROOMS)
-#: canon's longest module, in lines (docs/architecture.md)
+#: the longest module of the three packages, in lines (docs/architecture.md)
 MAX_MODULE_LINES = 600
 
 
@@ -256,9 +256,9 @@ def test_the_module_commands_are_thin_doors(module):
     assert _layer(_targets(module, False, imports[0])[0]) < TOP
 
 
-def test_canon_modules_stay_short():
-    long = {m: n for m, (p, _) in MODULES.items() if m.split(".")[0] == "canon"
-            and (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES}
+def test_modules_stay_short():
+    long = {m: n for m, (p, _) in MODULES.items()
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES}
     assert not long, f"modules over {MAX_MODULE_LINES} lines: {long}"
 
 
