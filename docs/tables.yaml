@@ -5,6 +5,7 @@
 # first. Dataset aliases (prepared folders; see docs/data_preparation.md):
 #   faust_r_exact: python -m data_tools.prepare faust_r --root FAUST_r --out DIR --geodesics exact --geodesic-splits test
 #   faust_r_heat:  python -m data_tools.prepare faust_r --root FAUST_r --out DIR --given-method sparse --geodesics heat
+#   faust_r:       python -m data_tools.prepare faust_r --root FAUST_r --out DIR --geodesics heat
 #   shrec16:       python -m data_tools.prepare shrec16 --root SHREC16_partial --out DIR --null-symmetry given
 # A report without `args` is not rerun (its maps or checkpoint are not in the tree); the
 # reason is printed.
@@ -74,6 +75,38 @@ reports:
     path: docs/results/faust_r_euc_heat
     data: faust_r_heat
     args: --checkpoint canon/models/faust_r_euc.pt
+  faust_r_full_so3:
+    path: docs/results/faust_r_all80_so3
+    data: faust_r
+    args: --checkpoint canon/models/faust_r.pt --rotate so3
+  faust_r_full_cloud:
+    path: docs/results/faust_r_all80_cloud
+    data: faust_r
+    args: --checkpoint canon/models/faust_r.pt --points 5000
+  faust_r_dn:
+    path: docs/results/faust_r_dn
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt
+  faust_r_dn_zoomout:
+    path: docs/results/faust_r_dn_zoomout
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt --refine zoomout
+  faust_r_dn_so3:
+    path: docs/results/faust_r_dn_so3
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt --rotate so3
+  faust_r_dn_so3_zoomout:
+    path: docs/results/faust_r_dn_so3_zoomout
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt --rotate so3 --refine zoomout
+  faust_r_dn_scale:
+    path: docs/results/faust_r_dn_scale
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt --scale 0.2:5
+  faust_r_dn_cloud:
+    path: docs/results/faust_r_dn_cloud
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn.pt --points 5000
   faust_r_euc_csls:
     path: docs/results/faust_r_euc_csls
     data: faust_r_heat
@@ -193,8 +226,29 @@ tables:
       - ["[`faust_r`](canon/models/faust_r.md)", "human bodies, y up, any units (recommended)", "**{faust_r_full:mean}**", "**{faust_r_full_zoomout:mean}**", "{faust_r_full:flip_rate}"]
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; y up, FAUST_r's units", "{faust_r_euc_heat:mean}", "{faust_r_euc_zoomout:mean}", "{faust_r_euc_heat:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans turned any way about y, any units; never saw FAUST_r", "{synthetic:mean}", "{synthetic_zoomout:mean}", "{synthetic:flip_rate}"]
-      # DiffusionNet backbone: the rows of faust_r_dn and synthetic_dn go here, each citing
-      # its reports (defined under `reports:` above), once the models are shipped.
+      - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "human bodies in any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "{faust_r_dn_zoomout:mean}", "{faust_r_dn:flip_rate}"]
+  dn_vs_pointnet:
+    file: docs/diffusionnet.md
+    header: [FAUST_r test, "`faust_r` (PointNet)", "`faust_r_dn` (DiffusionNet)", reports]
+    rows:
+      - [nearest neighbour, "**{faust_r_full:mean}**", "{faust_r_dn:mean}", "`faust_r_all80/`, `faust_r_dn/`"]
+      - ["+ ZoomOut (`--refine zoomout`)", "**{faust_r_full_zoomout:mean}**", "{faust_r_dn_zoomout:mean}", "`faust_r_all80_zoomout/`, `faust_r_dn_zoomout/`"]
+      - [flip rate (nearest neighbour), "{faust_r_full:flip_rate}", "{faust_r_dn:flip_rate}", ""]
+      - ["each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_full_so3:mean}", "**{faust_r_dn_so3:mean}**", "`faust_r_all80_so3/`, `faust_r_dn_so3/`"]
+      - ["the same, flip rate", "{faust_r_full_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", ""]
+      - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`"]
+      - ["each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean}", "{faust_r_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`"]
+      - ["point clouds: the vertices without faces (`--points 5000`)", "{faust_r_full_cloud:mean}", "{faust_r_dn_cloud:mean}", "`faust_r_all80_cloud/`, `faust_r_dn_cloud/`"]
+  faust_r_dn_card:
+    file: canon/models/faust_r_dn.md
+    header: [map, mean, median, flip rate, geodesics, report]
+    rows:
+      - [nearest neighbour, "**{faust_r_dn:mean}**", "{faust_r_dn:median}", "{faust_r_dn:flip_rate}", "{faust_r_dn:geodesics_method}", "`docs/results/faust_r_dn/`"]
+      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_zoomout:median}", "{faust_r_dn_zoomout:flip_rate}", "{faust_r_dn_zoomout:geodesics_method}", "`docs/results/faust_r_dn_zoomout/`"]
+      - ["nearest neighbour, each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_dn_so3:mean}", "{faust_r_dn_so3:median}", "{faust_r_dn_so3:flip_rate}", "{faust_r_dn_so3:geodesics_method}", "`docs/results/faust_r_dn_so3/`"]
+      - ["+ ZoomOut, rotated on SO(3)", "{faust_r_dn_so3_zoomout:mean}", "{faust_r_dn_so3_zoomout:median}", "{faust_r_dn_so3_zoomout:flip_rate}", "{faust_r_dn_so3_zoomout:geodesics_method}", "`docs/results/faust_r_dn_so3_zoomout/`"]
+      - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_dn_scale:mean}", "{faust_r_dn_scale:median}", "{faust_r_dn_scale:flip_rate}", "{faust_r_dn_scale:geodesics_method}", "`docs/results/faust_r_dn_scale/`"]
+      - ["nearest neighbour, point clouds (`--points 5000`)", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:median}", "{faust_r_dn_cloud:flip_rate}", "{faust_r_dn_cloud:geodesics_method}", "`docs/results/faust_r_dn_cloud/`"]
   partial_shipped:
     file: README.md
     header: [model, for, "SHREC'16 cuts", holes, flip rate]
