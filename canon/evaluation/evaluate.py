@@ -137,45 +137,11 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     else:
         keep = set()
 
-    if perturb is not None and perturb.active and embed_fn is None:
-        raise ValueError("perturb needs embed_fn (a map_fn sees the shapes unmoved)")
-    if embed_fn is not None:
-        embedding = embedder(embed_fn, perturb)
-        default_method = ("nearest neighbours in the learned embedding, full resolution: "
-                          + describe_search(search, csls_k))
-        if perturb is not None and perturb.active:
-            default_method = perturb.describe() + "; then " + default_method
-
-        def map_fn(x, y):
-            return search_map(embedding(x), embedding(y), search, csls_k)
-    elif search != "nn":
-        raise ValueError(f"search {search!r} reads maps from embeddings: it needs embed_fn "
-                         "(a map_fn makes its own maps)")
-    else:
-        default_method = "maps given by the caller"
-    map_method = map_method or default_method
-    if refine is not None:
-        map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
-                                   else "refined by the caller")
-
+    map_fn, map_method = _matcher(embed_fn, map_fn, map_method, refine, perturb, search, csls_k)
     views: dict[str, View] = {}
     view_time = [0.0]
     if view is not None:
-        def view_of(shape: Shape) -> View:
-            if shape.name not in views:
-                t = time.perf_counter()
-                views[shape.name] = view.view(shape)
-                view_time[0] += time.perf_counter() - t
-            return views[shape.name]
-
-        match_views = map_fn
-
-        def map_fn(x, y):
-            vx, vy = view_of(x), view_of(y)
-            m = check_map(match_views(vx.shape, vy.shape), vx.shape, vy.shape)
-            return vy.back[m][vx.near]
-
-        map_method = view.describe() + "; " + map_method
+        map_fn, map_method = _through_view(view, map_fn, map_method, views, view_time)
 
     inf_cache: dict[str, float] = {}
     results, pair_errors, maps, floors = [], [], {}, []
@@ -197,25 +163,11 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
                 inf_cache[name] = largest_finite(D)
             return inf_cache[name]
 
-        if resample is not None:          # scored at the source samples, not the reference ones
-            ix = views[xn].back
-            gt = ground_truth_map(x, y)[ix]
-            src, dst = ix[gt >= 0], gt[gt >= 0]
-            floors.append(float(sampling_floor(D, views[yn].back, dst, y.area).mean())
-                          if dst.size else float("nan"))
-        elif remesh is not None:          # the reference samples, as without a view
-            floors.append(float(remesh_floor(D, views[yn], dst, y.area, inf_value).mean())
-                          if dst.size else float("nan"))
-
-        err, n_bad = geodesic_errors(D, map_xy, src, dst, y.area, inf_value,
-                                     return_unreachable=True)
-        flip = flip_score(D, map_xy, src, dst, y.sym, y.area, inf_value, errors=err)
-        results.append(PairResult(
-            source=xn, target=yn, cls=_pair_class(x, y),
-            mean=float(err.mean()) if err.size else float("nan"),
-            median=float(np.median(err)) if err.size else float("nan"),
-            n_points=int(err.size), flip_mean_sym_err=flip.sym_mean,
-            flip_mean_direct_err=flip.direct_mean, flipped=flip.flipped, n_unreachable=n_bad))
+        result, err, floor = _score_pair(x, y, map_xy, src, dst, D, inf_value, views,
+                                         resample, remesh)
+        results.append(result)
+        if floor is not None:
+            floors.append(floor)
         pair_errors.append(err)
         if (xn, yn) in keep:
             maps[(xn, yn)] = map_xy
@@ -236,6 +188,78 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
                   evaluation_points=EVAL_POINTS if resample is None else
                   f"the source shape's {resample.points} cloud vertices with a true image",
                   floor=floors, floor_definition=view.floor_definition if view else "")
+
+
+def _matcher(embed_fn, map_fn, map_method, refine, perturb, search: str, csls_k: int):
+    """(map_fn(x, y) -> map_xy, the map method's description) of :func:`evaluate`'s
+    arguments: maps read from ``embed_fn``'s embeddings by ``search`` (each shape embedded
+    once, after ``perturb``), or the caller's ``map_fn``; ``refine`` described after it."""
+    if perturb is not None and perturb.active and embed_fn is None:
+        raise ValueError("perturb needs embed_fn (a map_fn sees the shapes unmoved)")
+    if embed_fn is not None:
+        embedding = embedder(embed_fn, perturb)
+        default_method = ("nearest neighbours in the learned embedding, full resolution: "
+                          + describe_search(search, csls_k))
+        if perturb is not None and perturb.active:
+            default_method = perturb.describe() + "; then " + default_method
+
+        def map_fn(x, y):
+            return search_map(embedding(x), embedding(y), search, csls_k)
+    elif search != "nn":
+        raise ValueError(f"search {search!r} reads maps from embeddings: it needs embed_fn "
+                         "(a map_fn makes its own maps)")
+    else:
+        default_method = "maps given by the caller"
+    map_method = map_method or default_method
+    if refine is not None:
+        map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
+                                   else "refined by the caller")
+    return map_fn, map_method
+
+
+def _through_view(view, match_views, map_method: str, views: dict, view_time: list):
+    """``match_views`` run on each shape's ``view`` (made once, kept in ``views``, the time
+    spent added to ``view_time[0]``) and its map brought back to the original shapes:
+    (map_fn(x, y) -> map_xy (n_x,), the map method's description)."""
+    def view_of(shape: Shape) -> View:
+        if shape.name not in views:
+            t = time.perf_counter()
+            views[shape.name] = view.view(shape)
+            view_time[0] += time.perf_counter() - t
+        return views[shape.name]
+
+    def map_fn(x, y):
+        vx, vy = view_of(x), view_of(y)
+        m = check_map(match_views(vx.shape, vy.shape), vx.shape, vy.shape)
+        return vy.back[m][vx.near]
+
+    return map_fn, view.describe() + "; " + map_method
+
+
+def _score_pair(x: Shape, y: Shape, map_xy, src, dst, D, inf_value, views: dict,
+                resample, remesh):
+    """(:class:`PairResult`, errors at the evaluation points, the view's floor or None) of
+    one pair X -> Y; with ``resample`` the pair is scored at the source's cloud samples."""
+    floor = None
+    if resample is not None:          # scored at the source samples, not the reference ones
+        ix = views[x.name].back
+        gt = ground_truth_map(x, y)[ix]
+        src, dst = ix[gt >= 0], gt[gt >= 0]
+        floor = (float(sampling_floor(D, views[y.name].back, dst, y.area).mean())
+                 if dst.size else float("nan"))
+    elif remesh is not None:          # the reference samples, as without a view
+        floor = (float(remesh_floor(D, views[y.name], dst, y.area, inf_value).mean())
+                 if dst.size else float("nan"))
+    err, n_bad = geodesic_errors(D, map_xy, src, dst, y.area, inf_value,
+                                 return_unreachable=True)
+    flip = flip_score(D, map_xy, src, dst, y.sym, y.area, inf_value, errors=err)
+    result = PairResult(
+        source=x.name, target=y.name, cls=_pair_class(x, y),
+        mean=float(err.mean()) if err.size else float("nan"),
+        median=float(np.median(err)) if err.size else float("nan"),
+        n_points=int(err.size), flip_mean_sym_err=flip.sym_mean,
+        flip_mean_direct_err=flip.direct_mean, flipped=flip.flipped, n_unreachable=n_bad)
+    return result, err, floor
 
 
 # ----------------------------------------------------------------------------- saved maps
