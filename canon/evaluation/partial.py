@@ -323,7 +323,29 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
     t0 = time.perf_counter()
     # 1. every map and its queries; 2. per null shape, one solver and one pass over the
     # distinct predicted vertices of all its pairs (sources shared between pairs)
-    items = []
+    items = [(x, y, b, check_map(map_fn(x, y), x, y))
+             for x, y, b in _checked_pairs(ds, chosen, split, progress)]
+    dist = _null_distances(items, factory)
+    for k, (x, y, b, map_xy) in enumerate(items):
+        result, err = _shape_result(x, y, b, *dist[k])
+        results.append(result)
+        errors.append(err)
+        if (x.name, y.name) in keep:
+            maps[(x.name, y.name)] = map_xy
+    name = {"heat": "heat, single level (geodesics.HeatSolver(extrapolate=False), from the "
+                    "predicted vertices)",
+            "exact": "exact MMP (libigl, from the predicted vertices)",
+            "graph": "graph (Dijkstra on edges, from the predicted vertices)"}.get(geodesics)
+    return PartialReport(split=split, results=results, errors=errors,
+                         geodesics=name if solver_factory is None else "given solver",
+                         data=str(ds.root), map_method=map_method + f"; {selection}",
+                         wall_time_s=time.perf_counter() - t0, maps=maps)
+
+
+
+def _checked_pairs(ds: PreparedDataset, chosen, split: str, progress: bool):
+    """Yield (x, y, baryc) for every pair (partial X, null Y) of ``chosen``, its side arrays
+    checked against the shapes (ValueError naming the file otherwise)."""
     for xn, yn in tqdm(chosen, desc=f"maps {split}", unit="shape", disable=not progress,
                        dynamic_ncols=True):
         x, y = ds.shape(xn), ds.shape(yn)
@@ -336,7 +358,13 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
                              f"{xn} has {x.n} vertices; rebuild the dataset")
         if y.faces is None:
             raise ValueError(f"{yn}: a point cloud; the measure needs the null mesh")
-        items.append((x, y, b, check_map(map_fn(x, y), x, y)))
+        yield x, y, b
+
+
+def _null_distances(items: list, factory) -> dict[int, tuple]:
+    """{item index: (d (n_x,), d_sym (number of rows with a symmetric truth,))}: distances on
+    the null mesh from each predicted vertex to its true and its symmetric point; per null
+    shape, one solver and one pass over the distinct predicted vertices of all its pairs."""
     dist: dict[int, tuple] = {}
     for yn in dict.fromkeys(y.name for _, y, _, _ in items):
         idx = [k for k, it in enumerate(items) if it[1].name == yn]
@@ -355,40 +383,34 @@ def evaluate_partial(dataset, split: str = "test", embed_fn: Callable | None = N
         for j, k in enumerate(idx):
             dist[k] = (d_all[seg[2 * j]:seg[2 * j + 1]], d_all[seg[2 * j + 1]:seg[2 * j + 2]])
         del solver
-    for k, (x, y, b, map_xy) in enumerate(items):
-        d, d_s = dist[k]
-        has_sym = b["tri_sym"] >= 0
-        d_sym = np.full(x.n, np.nan)
-        d_sym[has_sym] = d_s
-        n_bad = int(np.isnan(d).sum())
-        if n_bad or np.isnan(d_s).any():
-            finite = np.concatenate([d[np.isfinite(d)], d_s[np.isfinite(d_s)]])
-            fill = float(finite.max()) if finite.size else 0.0
-            d = np.where(np.isnan(d), fill, d)
-            d_sym = np.where(has_sym & np.isnan(d_sym), fill, d_sym)
-        scale = 100.0 / math.sqrt(y.area)
-        err, err_sym = d * scale, d_sym * scale
-        both = has_sym
-        direct_m = float(err[both].mean()) if both.any() else float("nan")
-        sym_m = float(err_sym[both].mean()) if both.any() else float("nan")
-        results.append(ShapeResult(
-            source=x.name, target=y.name, cls=x.cls, kind=_kind(x.name),
-            area_removed=float(np.clip(1.0 - x.area / y.area, 0.0, 1.0)),
-            mean=float(err.mean()), median=float(np.median(err)), n_points=int(err.size),
-            sym_mean=sym_m, direct_mean=direct_m,
-            flipped=bool(sym_m < direct_m) if both.any() else None, n_unreachable=n_bad))
-        errors.append(err)
-        if (x.name, y.name) in keep:
-            maps[(x.name, y.name)] = map_xy
-    name = {"heat": "heat, single level (geodesics.HeatSolver(extrapolate=False), from the "
-                    "predicted vertices)",
-            "exact": "exact MMP (libigl, from the predicted vertices)",
-            "graph": "graph (Dijkstra on edges, from the predicted vertices)"}.get(geodesics)
-    return PartialReport(split=split, results=results, errors=errors,
-                         geodesics=name if solver_factory is None else "given solver",
-                         data=str(ds.root), map_method=map_method + f"; {selection}",
-                         wall_time_s=time.perf_counter() - t0, maps=maps)
+    return dist
 
+
+def _shape_result(x, y, b: dict, d: np.ndarray, d_s: np.ndarray):
+    """(:class:`ShapeResult`, errors (n_x,) x100 / sqrt(area of N)) of partial shape X from
+    its distances to the true (``d``) and symmetric (``d_s``) points; an unreachable one
+    (NaN) counts as the largest finite distance."""
+    has_sym = b["tri_sym"] >= 0
+    d_sym = np.full(x.n, np.nan)
+    d_sym[has_sym] = d_s
+    n_bad = int(np.isnan(d).sum())
+    if n_bad or np.isnan(d_s).any():
+        finite = np.concatenate([d[np.isfinite(d)], d_s[np.isfinite(d_s)]])
+        fill = float(finite.max()) if finite.size else 0.0
+        d = np.where(np.isnan(d), fill, d)
+        d_sym = np.where(has_sym & np.isnan(d_sym), fill, d_sym)
+    scale = 100.0 / math.sqrt(y.area)
+    err, err_sym = d * scale, d_sym * scale
+    both = has_sym
+    direct_m = float(err[both].mean()) if both.any() else float("nan")
+    sym_m = float(err_sym[both].mean()) if both.any() else float("nan")
+    result = ShapeResult(
+        source=x.name, target=y.name, cls=x.cls, kind=_kind(x.name),
+        area_removed=float(np.clip(1.0 - x.area / y.area, 0.0, 1.0)),
+        mean=float(err.mean()), median=float(np.median(err)), n_points=int(err.size),
+        sym_mean=sym_m, direct_mean=direct_m,
+        flipped=bool(sym_m < direct_m) if both.any() else None, n_unreachable=n_bad)
+    return result, err
 
 # ----------------------------------------------------------------------------- report files
 
