@@ -673,6 +673,34 @@ def test_checkpoint_loads_and_embed_reproduces_the_training_network(dn_run, toy_
     assert cloud.shape == phi.shape and rel(cloud, phi) > 1e-3
 
 
+def test_canon_match_maps_a_mesh_pair_and_warns_on_a_cloud(dn_run, toy_data, tmp_path, capsys):
+    """Guards the DiffusionNet path of ``python -m canon match`` (the torch-free forward on
+    the files' operators): two test meshes give the map canon.match gives, with no
+    warning; the same target given as a point cloud warns on stderr, naming the file."""
+    import canon
+    from canon.cli.match import main as match_main
+    from data_tools.cache import PreparedDataset
+    from data_tools.io import write_mesh, write_points
+
+    run, _ = dn_run
+    ds = PreparedDataset(toy_data)
+    x, y = (ds.shape(n) for n in ds.splits["test"][:2])
+    write_mesh(tmp_path / "x.off", x.points, x.faces)
+    write_mesh(tmp_path / "y.off", y.points, y.faces)
+    write_points(tmp_path / "y.xyz", y.points)
+    assert match_main([str(tmp_path / "x.off"), str(tmp_path / "y.off"), "--model",
+                       str(run / "last.pt"), "--out", str(tmp_path / "m"), "--no-picture"]) == 0
+    err = capsys.readouterr().err
+    assert "point cloud" not in err
+    want = canon.match(x.points, y.points, canon.load_model(run / "last.pt"),
+                       faces_x=x.faces, faces_y=y.faces)
+    np.testing.assert_array_equal(np.load(tmp_path / "m" / "map.npy"), want)
+    assert match_main([str(tmp_path / "x.off"), str(tmp_path / "y.xyz"), "--model",
+                       str(run / "last.pt"), "--out", str(tmp_path / "c"), "--no-picture"]) == 0
+    err = capsys.readouterr().err
+    assert "y.xyz: a point cloud" in err and "give the mesh" in err
+
+
 def test_resume_is_bit_for_bit(toy_data, tmp_path):
     """Guards resuming: 4 steps straight through and 2 steps + --resume to 4 give
     identical weights, Adam state and logged losses."""

@@ -300,6 +300,13 @@ class Matcher:
         return (f"{self.model_spec} ({self.model_path}; k = {cfg.k}, normalize = {cfg.normalize},"
                 f" up axis {AXES[self.model_up]}; forward: {forward})")
 
+    @property
+    def is_diffusionnet(self) -> bool:
+        """Whether the model runs the DiffusionNet backbone (on the shape's operators)."""
+        if self.backend == "numpy":
+            return bool(getattr(self.model, "is_diffusionnet", False))
+        return getattr(self.model, "backbone", "pointnet") == "diffusionnet"
+
     def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
         chunks of :data:`canon.nets.numpy_forward.EMBED_CHUNK` / :data:`canon.matching.api.EMBED_CHUNK`
@@ -338,6 +345,11 @@ class Matcher:
                                   rescale_to=self.reference_radius if self.rescale else None,
                                   reference_radius=self.reference_radius)
             self.times["read"] += time.perf_counter() - t
+            if s.Fk is None and self.is_diffusionnet:
+                print(f"warning: {path}: a point cloud; this DiffusionNet model learned on mesh "
+                      "operators and maps clouds far worse than meshes (its card's point-cloud "
+                      "row): give the mesh, or use a PointNet model in its frame",
+                      file=sys.stderr)
             if not self.pairwise:       # the Marin baseline embeds inside match()
                 t = time.perf_counter()
                 s.phi = self.embed(s.P, faces=s.Fk)
