@@ -119,6 +119,8 @@ class Config:
     up_axis: int = 1             # y is up in SURREAL / FAUST / the synthetic humans
     flip_axis: int = 0           # X_f = (X - centroid) * [-1, 1, 1] for axis 0
     split: str = "train"
+    whole_pairs: float = 0.0     # pairing "parts": probability that a training pair is two
+                                 # whole shapes of the split's source split (not part -> whole)
     train_shapes: int = 0        # > 0: train on the split's first N shapes only (dataset
                                  # order; anny draws them i.i.d.): the data-size curves
     # -- loss: L = L_euc + lam * L_lin + gam * L_comm
@@ -187,6 +189,7 @@ class Config:
              "dn_width >= 1, dn_blocks >= 1, dn_k_eig >= 2"),
             (0 <= self.dn_dropout < 1, "0 <= dn_dropout < 1"),
             (0 <= self.dn_cloud_aug <= 1, "0 <= dn_cloud_aug <= 1"),
+            (0 <= self.whole_pairs <= 1, "0 <= whole_pairs <= 1"),
             (self.backbone == "pointnet" or self.method == "canon",
              "the diffusionnet backbone trains method canon"),
             (self.method != "marin" or not self.uses_symmetry,

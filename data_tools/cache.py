@@ -423,10 +423,15 @@ class PreparedDataset:
     def pairs(self, split: str) -> list[tuple[str, str]]:
         """Evaluated ordered pairs (x, y), x != y, of a split; within a class when pairing
         is ``"class"``; with ``"target"``, each shape x of the split with the shape of its
-        class in split ``"target"`` (which need not be in ``split``). Deterministic order."""
+        class in split ``"target"`` (which need not be in ``split``); with ``"parts"`` (a
+        ``prepare parts`` folder), each part with every whole shape of its source split but
+        its own (:func:`data_tools.sources.parts.part_pairs`). Deterministic order."""
         names = self.names(split)
         if self.manifest.get("pairing") == "target":  # partial -> full (SHREC'16)
             return self._target_pairs(names)
+        if self.manifest.get("pairing") == "parts":
+            from .sources.parts import part_pairs      # the parts source imports this module
+            return part_pairs(self.manifest, split)
         by_class = self.manifest.get("pairing", "all") == "class"
         return [(x, y) for x, y in itertools.permutations(names, 2)
                 if not by_class or self.shape_class(x) == self.shape_class(y)]

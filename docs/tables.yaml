@@ -107,6 +107,12 @@ reports:
     path: docs/results/faust_r_dn_cloud
     data: faust_r
     args: --checkpoint canon/models/faust_r_dn.pt --points 5000
+  faust_r_dn_cloudaug:
+    path: docs/results/faust_r_dn_cloud3k_mesh
+    data: faust_r
+  faust_r_dn_cloudaug_cloud:
+    path: docs/results/faust_r_dn_cloud3k_cloud
+    data: faust_r
   faust_r_euc_csls:
     path: docs/results/faust_r_euc_csls
     data: faust_r_heat
@@ -296,6 +302,12 @@ tables:
       - ["each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean} (no 3D frame)", "{faust_r_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`"]
       - ["point clouds: the vertices without faces (`--points 5000`)", "{faust_r_frame_cloud:mean}", "{faust_r_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`"]
       - ["the same, no 3D frame", "{faust_r_full_cloud:mean}", "", "`faust_r_all80_cloud/`"]
+  dn_cloud_aug:
+    file: docs/diffusionnet.md
+    header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
+    rows:
+      - ["`faust_r_dn` (meshes only)", "**{faust_r_dn:mean}**", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:flip_rate}", "`faust_r_dn/`, `faust_r_dn_cloud/`"]
+      - ["+ 3600 steps with `dn_cloud_aug: 0.5` (best on val, step 3000)", "{faust_r_dn_cloudaug:mean}", "**{faust_r_dn_cloudaug_cloud:mean}**", "{faust_r_dn_cloudaug_cloud:flip_rate}", "`faust_r_dn_cloud3k_mesh/`, `faust_r_dn_cloud3k_cloud/`"]
   faust_r_dn_card:
     file: canon/models/faust_r_dn.md
     header: [map, mean, median, flip rate, geodesics, report]

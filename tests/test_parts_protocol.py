@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from canon.evaluation.evaluate import evaluate, main as evaluate_main
-from canon.evaluation.protocol import dataset_pairs
 from data_tools.cache import PreparedDataset
 from data_tools.prepare import main as prepare
 from data_tools.shape import ground_truth_map
@@ -80,12 +79,12 @@ def test_kept_area_is_in_range_and_recorded(toy, parts):
 
 def test_no_part_is_paired_with_its_own_whole(parts):
     rec, wholes = _record(parts), parts.names("whole")
-    pairs = dataset_pairs(parts, "test")
+    pairs = parts.pairs("test")
     assert len(pairs) == len(rec) * (len(wholes) - 1)
     for p in rec:
         targets = [y for x, y in pairs if x == p]
         assert sorted(targets) == sorted(w for w in wholes if w != rec[p]["whole"])
-    assert dataset_pairs(parts, "whole") == PreparedDataset(
+    assert parts.pairs("whole") == PreparedDataset(
         parts.manifest["params"]["from"]).pairs("test")     # the same pairs, whole
 
 
@@ -113,7 +112,7 @@ def _direct_errors(parts, toy, part_name, y_name, map_xy):
 
 def test_scoring_a_hand_made_pair(toy, parts):
     p = sorted(_record(parts))[0]
-    y = next(t for x, t in dataset_pairs(parts, "test") if x == p)
+    y = next(t for x, t in parts.pairs("test") if x == p)
     exact = evaluate(parts, "test", map_fn=ground_truth_map, pairs=[(p, y)], progress=False)
     assert exact.mean == 0.0 and exact.flip_rate == 0.0
     rng = np.random.default_rng(3)
@@ -158,7 +157,9 @@ def test_bad_input_is_named(toy, tmp_path):
              (["--from", str(toy.root), "--keep", "0:0.5"], "--keep"),
              (["--from", str(toy.root), "--keep", "0.5:1.2"], "--keep"),
              (["--from", str(toy.root), "--kinds", "cuts,slices"], "slices"),
-             (["--from", str(toy.root), "--split", "nope"], "nope")]
+             (["--from", str(toy.root), "--split", "nope"], "nope"),
+             (["--from", str(toy.root), "--split", "train,whole"], "give each split once"),
+             (["--from", str(toy.root), "--split", "val,val"], "give each split once")]
     for args, word in cases:
         with pytest.raises(SystemExit) as e:
             prepare(["parts", "--out", str(tmp_path / "o"), "--no-progress", *args])
@@ -170,10 +171,58 @@ def test_cli_scores_a_parts_folder(parts, tmp_path):
     from canon.evaluation.protocol import save_maps
 
     maps = {(x, y): ground_truth_map(parts.shape(x), parts.shape(y))
-            for x, y in dataset_pairs(parts, "test")[:5]}
+            for x, y in parts.pairs("test")[:5]}
     save_maps(maps, tmp_path / "m.npz")
     assert evaluate_main(["--maps", str(tmp_path / "m.npz"), "--data", str(parts.root),
                           "--out", str(tmp_path / "r"), "--no-progress"]) == 0
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["n_pairs"] == 5 and s["mean"] == 0.0
     assert sum(g["n_pairs"] for g in s["breakdown"]["kind"].values()) == 5
+
+
+@pytest.fixture(scope="module")
+def training_parts(toy, tmp_path_factory):
+    """Parts of the toy's train and val splits (training data with its validation split)."""
+    return _parts(toy.root, tmp_path_factory.mktemp("train_parts") / "p", "--split",
+                  "train,val")
+
+
+def test_parts_of_several_splits_pair_only_within_their_source_split(toy, training_parts):
+    ds, origin = training_parts, training_parts.manifest["params"]["whole_origin"]
+    assert sorted(ds.names("whole")) == sorted(toy.names("train") + toy.names("val"))
+    assert origin == {**{w: "train" for w in toy.names("train")},
+                      **{w: "val" for w in toy.names("val")}}
+    rec = _record(ds)
+    for split in ("train", "val"):
+        assert len(ds.names(split)) == len(toy.names(split)) * 2 * 2
+        pairs = ds.pairs(split)
+        assert len(pairs) == len(ds.names(split)) * (len(toy.names(split)) - 1)
+        for x, y in pairs:
+            assert x in ds.names(split) and origin[y] == split and y != rec[x]["whole"]
+    want_whole = {(a, b) for s in ("train", "val") for a, b in toy.pairs(s)}
+    assert set(ds.pairs("whole")) == want_whole
+
+
+def test_sampler_draws_parts_to_other_wholes_and_whole_pairs_at_their_rate(training_parts):
+    from canon.config import config_from_dict
+    from canon.training.data import PairSampler
+
+    ds = training_parts
+    rec, origin = _record(ds), ds.manifest["params"]["whole_origin"]
+    base = {"n_points": 16, "batch_size": 8, "width": 0.25, "k": 8, "rotation": "none",
+            "lam": 1.0, "gam": 1.0}
+    drawn = []
+    sampler = PairSampler(ds, config_from_dict({**base, "whole_pairs": 0.25}))
+    for step in range(60):
+        drawn += sampler.batch(step)["names"]
+    wholes = [(x, y) for x, y in drawn if x in origin]
+    for x, y in drawn:
+        assert origin[y] == "train" and x != y
+        assert (x in origin and origin[x] == "train") or (
+            x in ds.names("train") and y != rec[x]["whole"])
+    assert 0.15 < len(wholes) / len(drawn) < 0.35
+    only_parts = PairSampler(ds, config_from_dict(base))
+    assert set(only_parts.batch(3)["names"]) <= set(ds.pairs("train"))
+    with pytest.raises(ValueError, match="needs pairing 'parts'"):
+        PairSampler(PreparedDataset(ds.manifest["params"]["from"]),
+                    config_from_dict({**base, "whole_pairs": 0.5}))

@@ -49,7 +49,7 @@ from .metrics import flip_score, geodesic_errors, largest_finite
 from .partial import main as partial_main
 from .perturb import (PERTURB_ROTATIONS, Perturbation, Remeshing, Resampling, remesh_floor,
                       sampling_floor)
-from .protocol import (canon_version, check_map, dataset_pairs, embedder, matcher_args,
+from .protocol import (canon_version, check_map, embedder, matcher_args,
                        pair_groupings, pair_key, save_maps, select_pairs)
 from .report import EVAL_POINTS, PAIRING, PairResult, Report, write_report
 
@@ -122,7 +122,7 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
                          "at a time")
     view = resample if resample is not None else remesh
     ds = dataset if isinstance(dataset, PreparedDataset) else PreparedDataset(dataset)
-    split_pairs = dataset_pairs(ds, split)
+    split_pairs = ds.pairs(split)
     all_pairs = split_pairs if pairs is None else [tuple(p) for p in pairs]
     chosen, selection = select_pairs(all_pairs, max_pairs)
     if not chosen:
@@ -306,7 +306,7 @@ def rescore_maps(data_dir, maps_npz, split: str = "test", max_pairs: int | None 
     maps_npz = Path(maps_npz)
     with np.load(maps_npz, allow_pickle=False) as z:
         names = set(z.files)
-        split_pairs = dataset_pairs(ds, split)
+        split_pairs = ds.pairs(split)
         known = {pair_key(x, y) for x, y in split_pairs}
         unknown = sorted(names - known)
         if unknown:

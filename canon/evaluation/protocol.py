@@ -16,7 +16,7 @@ import numpy as np
 
 from data_tools.cache import atomic_write_bytes
 from data_tools.shape import Shape
-from data_tools.sources.parts import part_groupings, part_pairs
+from data_tools.sources.parts import part_groupings
 
 from ..matching.neighbors import CSLS_K, describe_search
 from .perturb import Perturbation
@@ -25,16 +25,6 @@ from .perturb import Perturbation
 def pair_key(source: str, target: str) -> str:
     """The name of a pair's map in a saved ``.npz``: ``SOURCE__TARGET``."""
     return f"{source}__{target}"
-
-
-def dataset_pairs(ds, split: str) -> list[tuple[str, str]]:
-    """The evaluated ordered pairs (source, target) of a split of the prepared dataset
-    ``ds``: a parts folder's part -> other whole shapes (``prepare parts``,
-    :func:`data_tools.sources.parts.part_pairs`), else ``ds.pairs(split)``."""
-    if ds.manifest.get("pairing") == "parts":
-        ds.names(split)                  # a KeyError naming the splits where it is none
-        return part_pairs(ds.manifest, split)
-    return ds.pairs(split)
 
 
 def pair_groupings(ds, pairs) -> dict[str, list[str]]:

@@ -141,8 +141,10 @@ class PairSampler:
     ``"class"``. With pairing ``"target"`` (SHREC'16: partial shapes and one full shape per
     class) a pair is drawn uniformly from ``dataset.pairs(cfg.split)``: a shape of the split
     with its class's target shape (partial -> null), the direction the contest scores and
-    the only one with a ground truth. Each rank draws ``cfg.batch_size // world`` pairs per
-    step.
+    the only one with a ground truth. With pairing ``"parts"`` (``prepare parts --split
+    train,val``) likewise: a part of the split with a whole shape of its source split (not
+    its own), or, with probability ``cfg.whole_pairs``, two distinct wholes of that split.
+    Each rank draws ``cfg.batch_size // world`` pairs per step.
     """
 
     def __init__(self, dataset: PreparedDataset, cfg, rank: int = 0, world: int = 1):
@@ -165,12 +167,13 @@ class PairSampler:
                              "train the 'euc' ablation or prepare with symmetry")
         pairing = dataset.manifest.get("pairing", "all")
         self._target_pairs: list[tuple[str, str]] | None = None
-        if pairing == "target":
+        self._whole_pairs = self._source_whole_pairs(dataset, cfg, pairing)
+        if pairing in ("target", "parts"):
             kept = set(self.names)
             self._target_pairs = [p for p in dataset.pairs(cfg.split) if p[0] in kept]
             if not self._target_pairs:
                 raise ValueError(f"{dataset.root}: split {cfg.split!r} has no pairs "
-                                 "(pairing 'target': no shape with a target of its class)")
+                                 f"(pairing {pairing!r}: no shape with a target)")
         by_class = pairing == "class"
         groups: dict[str, list[int]] = {}
         for i, name in enumerate(self.names):
@@ -178,12 +181,28 @@ class PairSampler:
         self._group_of = [groups[dataset.shape_class(nm) if by_class else ""] for nm in self.names]
         self._areas: dict[str, np.ndarray | None] = {}
         self._scale_from_target = getattr(cfg, "scale_from", "self") == "target"
-        if self._scale_from_target and pairing != "target":
+        if self._scale_from_target and pairing not in ("target", "parts"):
             raise ValueError(f"{dataset.root}: scale_from 'target' needs pairing 'target' "
-                             f"(partial -> full shape), the dataset's is {pairing!r}")
+                             f"or 'parts' (partial -> full shape), the dataset's is {pairing!r}")
         self._radii: dict[str, float] = {}
         self.operators = (OperatorStore(dataset, cfg)
                           if getattr(cfg, "backbone", "pointnet") == "diffusionnet" else None)
+
+    @staticmethod
+    def _source_whole_pairs(dataset, cfg, pairing: str) -> list[tuple[str, str]]:
+        """With ``cfg.whole_pairs`` > 0 (pairing ``"parts"`` only): the ordered pairs of
+        distinct whole shapes whose source split is ``cfg.split``; else []."""
+        if cfg.whole_pairs <= 0:
+            return []
+        if pairing != "parts":
+            raise ValueError(f"{dataset.root}: whole_pairs {cfg.whole_pairs} needs pairing "
+                             f"'parts' (prepare parts), the dataset's is {pairing!r}")
+        origin = dataset.manifest["params"].get("whole_origin") or {}
+        pairs = [p for p in dataset.pairs("whole") if origin.get(p[0]) == cfg.split]
+        if not pairs:
+            raise ValueError(f"{dataset.root}: whole_pairs {cfg.whole_pairs}: no two whole "
+                             f"shapes came from split {cfg.split!r}")
+        return pairs
 
     def _weights(self, s: Shape) -> np.ndarray | None:
         """Sampling weights of a shape's points: None (uniform) or its vertex areas."""
@@ -195,11 +214,17 @@ class PairSampler:
 
     def draw_pairs(self, rng: np.random.Generator) -> list[tuple[str, str]]:
         """``per_rank`` random ordered pairs (x, y), y != x unless x is alone in its class;
-        with pairing ``"target"``, ``per_rank`` draws (with replacement) from the split's
-        pairs."""
+        with pairing ``"target"`` or ``"parts"``, ``per_rank`` draws (with replacement)
+        from the split's pairs (and the wholes' pairs, :meth:`_source_whole_pairs`)."""
         if self._target_pairs is not None:
             idx = rng.integers(len(self._target_pairs), size=self.per_rank)
-            return [self._target_pairs[int(i)] for i in idx]
+            pairs = [self._target_pairs[int(i)] for i in idx]
+            if self._whole_pairs:            # drawn only when on: older runs keep their batches
+                whole = rng.random(self.per_rank) < self.cfg.whole_pairs
+                pick = rng.integers(len(self._whole_pairs), size=self.per_rank)
+                pairs = [self._whole_pairs[int(j)] if w else p
+                         for p, w, j in zip(pairs, whole, pick)]
+            return pairs
         pairs = []
         for _ in range(self.per_rank):
             i = int(rng.integers(len(self.names)))

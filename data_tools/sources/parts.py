@@ -13,10 +13,13 @@ part vertex i is whole vertex ``kept[i]``), so its ground truth is exact:
   ground_truth_map(whole, Y)[kept]`` for every shape Y of the dataset;
 - ``sym`` (n',): the whole's symmetry restricted, ``-1`` where the counterpart is cut away.
 
-The output holds the parts in the split's own name (``--split``, default ``test``) and the
-whole shapes of that split, copied unchanged, in split ``whole``; the wholes' geodesic files
-are symbolic links to the source folder's (with records of their own in ``DIR/geodesics``),
-so ``--geodesics`` (default: the source's method) reuses them instead of recomputing. The
+The output holds the parts in the split's own name (``--split``, default ``test``; several
+splits, ``train,val``, make training data with its validation split) and the whole shapes
+of those splits, copied unchanged, in split ``whole`` (each one's source split in
+``params["whole_origin"]``: a part is paired only with wholes of its own source split);
+the wholes' geodesic files are symbolic links to the source folder's (with records of their
+own in ``DIR/geodesics``), so ``--geodesics`` (default: the source's method) reuses them
+instead of recomputing. The
 manifest's pairing is ``"parts"`` (:func:`part_pairs`): each part against every whole of
 ``whole`` except its own (within its class where the source pairs within classes);
 split ``whole`` is paired as the source paired it, the same pairs whole. Each part's whole,
@@ -58,7 +61,9 @@ def add_arguments(parser) -> None:
     """Options of the parts source."""
     parser.add_argument("--from", dest="from_dir", required=True, type=Path,
                         help="the prepared full dataset to cut (read only)")
-    parser.add_argument("--split", default="test", help="the split whose shapes are cut")
+    parser.add_argument("--split", default="test",
+                        help="the split whose shapes are cut; comma-separated for several "
+                             "(train,val: training data with a validation split)")
     parser.add_argument("--kinds", default="cuts,holes",
                         help=f"comma-separated kinds of part, of {', '.join(KINDS)}")
     parser.add_argument("--keep", default="0.6:0.9", metavar="LO:HI",
@@ -213,18 +218,49 @@ def _open_source(args) -> PreparedDataset:
         raise ValueError(f"--from {root}: pairing {src.manifest.get('pairing')!r}; parts are "
                          "cut from full shapes paired 'all' or 'class' (a 'target' folder "
                          "holds parts already)")
-    if args.split not in src.splits or args.split == WHOLE_SPLIT:
-        raise ValueError(f"--split {args.split!r}: not a split of {root} (splits: "
-                         f"{', '.join(sorted(src.splits))})")
-    if any(src.shape(n).faces is None for n in src.names(args.split)):
-        raise ValueError(f"--from {root}: split {args.split!r} holds point clouds; parts "
-                         "need meshes")
+    for split in parse_splits(args.split):
+        if split not in src.splits:
+            raise ValueError(f"--split {split!r}: not a split of {root} (splits: "
+                             f"{', '.join(sorted(src.splits))})")
+        if any(src.shape(n).faces is None for n in src.names(split)):
+            raise ValueError(f"--from {root}: split {split!r} holds point clouds; parts "
+                             "need meshes")
     return src
+
+
+def parse_splits(text: str) -> list[str]:
+    """``"train,val"`` -> ``["train", "val"]``; a repeated split, none, or the output's own
+    ``whole`` split is an error."""
+    splits = [s.strip() for s in text.split(",") if s.strip()]
+    if not splits or len(set(splits)) != len(splits) or WHOLE_SPLIT in splits:
+        raise ValueError(f"--split {text!r}: give each split once, at least one, and not "
+                         f"{WHOLE_SPLIT!r} (the output's split of whole shapes)")
+    return splits
 
 
 def _up_axis(args, src) -> int:
     up = args.up if args.up != "auto" else (src.manifest.get("frame") or {}).get("up", "z")
     return _AXES.get(up, 2)
+
+
+def _part_tasks(args, src, root: str, w: str, split: str, kinds, keep, up: int):
+    """The parts of the source's whole shape ``w`` (of ``split``): ``--per-shape`` of each
+    kind, drawn here; yields ``(ShapeTask, manifest record)``."""
+    x, h = src.shape(w), src.manifest["shapes"][w]["hash"]
+    V = x.points.astype(np.float64)
+    for kind in kinds:
+        for k in range(args.per_shape):
+            name = f"{w}_{kind}{k}"
+            rng = np.random.default_rng([args.seed, zlib.crc32(name.encode())])
+            try:
+                mask, frac = draw_part(V, x.faces, kind, rng, keep, args.planes, up)
+            except ValueError as e:
+                raise ValueError(f"{name}: {e}") from None
+            faces_kept = np.flatnonzero(mask).astype(np.int64)
+            yield (ShapeTask(name=name, split=split, cls=x.cls,
+                             key=input_key("parts", VERSION, h, faces_kept),
+                             build=partial(build_part, root, w, name, faces_kept)),
+                   {"whole": w, "kind": kind, "kept_area": frac})
 
 
 def plan(args) -> Plan:
@@ -238,55 +274,49 @@ def plan(args) -> Plan:
     g = src.manifest.get("geodesics") or {}
     if args.geodesics == "none" and g.get("method"):
         args.geodesics = g["method"]       # reuse the linked files rather than recompute
-    tasks, wholes, parts, record = [], [], [], {}
-    for w in src.names(args.split):
-        x, h = src.shape(w), src.manifest["shapes"][w]["hash"]
-        tasks.append(ShapeTask(name=w, split=WHOLE_SPLIT, cls=x.cls,
-                               key=input_key("parts-whole", VERSION, h),
-                               build=partial(build_whole, root, w, str(Path(args.out)))))
-        wholes.append(w)
-        V = x.points.astype(np.float64)
-        for kind in kinds:
-            for k in range(args.per_shape):
-                name = f"{w}_{kind}{k}"
-                rng = np.random.default_rng([args.seed, zlib.crc32(name.encode())])
-                try:
-                    mask, frac = draw_part(V, x.faces, kind, rng, keep, args.planes, up)
-                except ValueError as e:
-                    raise ValueError(f"{name}: {e}") from None
-                faces_kept = np.flatnonzero(mask).astype(np.int64)
-                tasks.append(ShapeTask(name=name, split=args.split, cls=x.cls, key=input_key(
-                    "parts", VERSION, h, faces_kept),
-                    build=partial(build_part, root, w, name, faces_kept)))
-                parts.append(name)
-                record[name] = {"whole": w, "kind": kind, "kept_area": frac}
-    return Plan(tasks=tasks, splits={args.split: parts, WHOLE_SPLIT: wholes}, pairing="parts",
+    tasks, splits, record, origin = [], {WHOLE_SPLIT: []}, {}, {}
+    for split in parse_splits(args.split):
+        splits[split] = []
+        for w in src.names(split):
+            tasks.append(ShapeTask(name=w, split=WHOLE_SPLIT, cls=src.shape_class(w),
+                                   key=input_key("parts-whole", VERSION,
+                                                 src.manifest["shapes"][w]["hash"]),
+                                   build=partial(build_whole, root, w, str(Path(args.out)))))
+            splits[WHOLE_SPLIT].append(w)
+            origin[w] = split
+            for task, rec in _part_tasks(args, src, root, w, split, kinds, keep, up):
+                tasks.append(task)
+                splits[split].append(task.name)
+                record[task.name] = rec
+    return Plan(tasks=tasks, splits=splits, pairing="parts",
                 params={"from": root, "kinds": kinds, "keep_range": list(keep),
                         "whole_pairing": src.manifest.get("pairing"),
                         "whole_split": WHOLE_SPLIT, "source_command": src.manifest.get("command"),
-                        "parts": record},
+                        "parts": record, "whole_origin": origin},
                 symmetry=dict(src.manifest.get("symmetry") or {"method": "none"}),
                 eval_splits=(WHOLE_SPLIT,), frame=dict(src.manifest.get("frame") or {}))
 
 
 def part_pairs(manifest: dict, split: str) -> list[tuple[str, str]]:
     """The evaluated ordered pairs (source, target) of a split of a ``"parts"`` folder: each
-    part against every whole of split ``whole`` but its own (within the part's class when
-    the source paired within classes); split ``whole`` as the source paired it."""
+    part against every whole of split ``whole`` but its own that came from the same source
+    split (within the part's class when the source paired within classes); split ``whole``
+    as the source paired it, within each source split."""
     params, shapes = manifest["params"], manifest["shapes"]
     wholes = manifest["splits"][WHOLE_SPLIT]
     by_class = params.get("whole_pairing") == "class"
+    origin = params.get("whole_origin") or {}     # absent: the wholes of one split
 
-    def cls(n):
-        return shapes[n].get("class", "")
+    def paired(a, b):
+        return (a != b and (not by_class or shapes[a].get("class", "") == shapes[b].get(
+            "class", "")) and origin.get(a) == origin.get(b))
 
     if split == WHOLE_SPLIT:
-        return [(a, b) for a in wholes for b in wholes
-                if a != b and (not by_class or cls(a) == cls(b))]
+        return [(a, b) for a in wholes for b in wholes if paired(a, b)]
     out = []
     for p in manifest["splits"][split]:
         w = params["parts"][p]["whole"]
-        out += [(p, y) for y in wholes if y != w and (not by_class or cls(y) == cls(w))]
+        out += [(p, y) for y in wholes if paired(w, y)]
     return out
 
 
