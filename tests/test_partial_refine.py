@@ -156,6 +156,41 @@ def test_a_body_part_is_refined_back_to_its_own_vertices(cut, cloud):
     assert np.linalg.norm(PY[part] - PY[mirror], axis=1).mean() / scale > 5 * err(part)
 
 
+def test_map_scale_reads_the_units_off_a_map():
+    V, _, _ = rest_body(4)
+    PX, FX, PY, FY, truth, _ = body_pair(V[:, 1] > -0.3)
+    for units in (1.0, 1000.0, 0.01):
+        got = rf.map_scale(units * PX, PY, truth)
+        # another pose of the same body: far distances change little with the pose
+        assert got * units == pytest.approx(1.0, rel=0.05), (units, got)
+        # 30% of the matches anywhere, the rest among the 10 nearest vertices: still read
+        m = noisy(truth, PY, np.random.default_rng(1))
+        assert rf.map_scale(units * PX, PY, m) * units == pytest.approx(1.0, rel=0.08)
+    with pytest.raises(ValueError, match="no distance"):
+        rf.map_scale(np.zeros((50, 3)), PY, truth[:50])
+
+
+def test_a_part_in_other_units_is_refined_as_in_the_same_units():
+    """A part in millimetres of a whole in metres: with the points, partial ZoomOut reads the
+    scale off the map and refines as well as in common units; without them the part looks
+    a thousand times the whole and is refused."""
+    V, _, _ = rest_body(4)
+    PX, FX, PY, FY, truth, _ = body_pair(V[:, 1] + 0.8 * V[:, 0] > 0)
+    m0 = noisy(truth, PY, np.random.default_rng(0))
+    by = spectral_basis(PY, FY, 100)
+    scale = np.sqrt(by.area)
+
+    def err(m):
+        return np.linalg.norm(PY[m] - PY[truth], axis=1).mean() / scale
+
+    same = rf.refine(m0, spectral_basis(PX, FX, 100), by, "partial", points=(PX, PY))
+    mm = rf.refine(m0, spectral_basis(1000 * PX, FX, 100), by, "partial",
+                   points=(1000 * PX, PY))
+    assert err(mm) < 0.035 and err(mm) < 1.15 * err(same) + 1e-3, (err(mm), err(same))
+    with pytest.raises(ValueError, match="larger than the whole"):
+        rf.refine(m0, spectral_basis(1000 * PX, FX, 100), by, "partial")
+
+
 def test_sizes_follow_the_rank_with_both_shapes_scaled_by_the_whole(monkeypatch):
     R, H = 1.0, 2 * np.pi * 0.83
     V, F = tube(R, H)
@@ -217,7 +252,8 @@ def test_refiner_partial_and_auto_equal_the_function():
     y = Shape(name="whole", points=PY.astype(np.float32), faces=FY, corr=None, ref_map=None)
     m0 = noisy(truth, PY, np.random.default_rng(1))
     want = partial_zoomout(m0, spectral_basis(x.points, FX, 60),
-                           spectral_basis(y.points, FY, 60), (20, 60, 10))
+                           spectral_basis(y.points, FY, 60), (20, 60, 10),
+                           1.0)        # same units: a map scale near 1 is taken for 1
     for how in ("partial", "auto"):
         ref = ZoomOutRefiner((20, 60, 10), how=how)
         np.testing.assert_array_equal(ref(x, y, m0), want)
@@ -237,19 +273,21 @@ def test_canon_match_and_the_command_line_refine_a_part(tmp_path, capsys):
     model = canon.load_model("faust_r")
     plain = canon.match(PX, PY, model, faces_x=FX, faces_y=FY)
     sched = (10, 40, 10)
-    want = partial_zoomout(plain, spectral_basis(PX, FX, 40), spectral_basis(PY, FY, 40), sched)
+    want = partial_zoomout(plain, spectral_basis(PX, FX, 40), spectral_basis(PY, FY, 40), sched,
+                           1.0)
     got = canon.match(PX, PY, model, refine="partial", faces_x=FX, faces_y=FY, schedule=sched)
     np.testing.assert_array_equal(got, want)
     assert not np.array_equal(got, plain)
     auto = canon.match(PX, PY, model, refine="auto", faces_x=FX, faces_y=FY, schedule=sched)
     np.testing.assert_array_equal(auto, want)
     cloud = canon.match(PX, PY, model, refine="partial", schedule=sched)   # no faces: clouds
+    plain_cloud = canon.match(PX, PY, model)
     np.testing.assert_array_equal(cloud, partial_zoomout(
-        canon.match(PX, PY, model), spectral_basis(PX, None, 40), spectral_basis(PY, None, 40),
-        sched))
+        plain_cloud, spectral_basis(PX, None, 40), spectral_basis(PY, None, 40), sched,
+        1.0))
     with pytest.raises(ValueError, match="none, zoomout, partial, auto"):
         canon.match(PX, PY, model, refine="icp")
-    with pytest.raises(ValueError, match="larger than the whole"):
+    with pytest.raises(ValueError, match="looks like a part of the source"):
         canon.match(PY, PX, model, refine="partial", faces_x=FY, faces_y=FX, schedule=sched)
 
     write_mesh(tmp_path / "part.off", PX, FX)
@@ -265,7 +303,7 @@ def test_canon_match_and_the_command_line_refine_a_part(tmp_path, capsys):
             "10:40:10", "--out", tmp_path / "x", "--refine", "partial"]
     assert main([str(a) for a in argv]) == 2
     err = capsys.readouterr().err
-    assert "whole.off -> " in err and "larger than the whole" in err
+    assert "whole.off -> " in err and "looks like a part of the source" in err
 
 
 def test_evaluate_refines_partial_maps_on_a_shrec16_standin(tmp_path):

@@ -413,10 +413,11 @@ class Matcher:
             t = time.perf_counter()
             from ..matching.refine import refine, refine_method  # scipy: only for ZoomOut
 
-            method = refine_method(self.refine, x.V[x.keep], x.Fk, y.V[y.keep], y.Fk)
-            self.methods[x.path, y.path] = method
             try:
-                m = refine(m, self._basis(x), self._basis(y), method, self.schedule)
+                method = refine_method(self.refine, x.V[x.keep], x.Fk, y.V[y.keep], y.Fk)
+                self.methods[x.path, y.path] = method
+                m = refine(m, self._basis(x), self._basis(y), method, self.schedule,
+                           points=(x.V[x.keep], y.V[y.keep]))
             except ValueError as e:
                 raise MatchError(f"{x.path} -> {y.path}: {e}") from None
             self.times["refine"] += time.perf_counter() - t

@@ -234,8 +234,8 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     ``refine`` then refines the map in the shapes' Laplace-Beltrami bases (a mesh's
     cotangent one with ``faces_x`` (m_x, 3) / ``faces_y`` (m_y, 3), a point cloud's where they
     are None; :mod:`canon.matching.refine`): ``"zoomout"``, two full shapes
-    (:func:`~canon.matching.refine.zoomout`); ``"partial"``, X a part of the whole Y, in the
-    same units (:func:`~canon.matching.refine.partial_zoomout`); ``"auto"``, partial where
+    (:func:`~canon.matching.refine.zoomout`); ``"partial"``, X a part of the whole Y, in
+    any units (:func:`~canon.matching.refine.partial_zoomout`); ``"auto"``, partial where
     the source mesh has an open boundary the target lacks
     (:func:`~canon.matching.refine.is_part`), else zoomout. ``schedule`` (k0, k1, step)
     defaults to the method's (:func:`~canon.matching.refine.default_schedule`).
@@ -251,7 +251,7 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     method = refine_method(refine, px, faces_x, py, faces_y)
     k = basis_size(method, schedule)
     return refine_map(map_xy, spectral_basis(px, faces_x, k), spectral_basis(py, faces_y, k),
-                      method, schedule)
+                      method, schedule, points=(px, py))
 
 
 #: points per forward pass in :func:`embed_chunked`

@@ -27,8 +27,12 @@ part X of a whole Y (Melzi et al. 2019, the partial variant: a rectangular (k_x,
 whose slope follows the area ratio): at each size k_y of the whole, the part's size is the
 rank of Rodola et al. 2017 ("Partial functional correspondence"), ``k_x = #{eigenvalues of X
 below the k_y-th of Y}`` (:func:`data_tools.spectral.partial_rank`), with both shapes scaled
-by the whole's area (never each by its own, which would make k_x = k_y). The part and the
-whole must be in the same units, as a part cut from (a posed copy of) its whole is.
+by the whole's area (never each by its own, which would make k_x = k_y). The part is first
+brought to the whole's units by the map's own scale (:func:`map_scale`) when the points are
+given, as every entry point does, and that scale is far from 1 (:data:`SAME_UNITS_RATIO`), so
+a scan in millimetres matched to a template in metres gets the rank of its kept fraction;
+otherwise the two are taken to be in the same units, as a part cut from (a posed copy of) its
+whole is, and the part keeps at most the whole's area.
 ``refine="auto"`` picks partial for a part (:func:`is_part`: a source mesh with an open
 boundary that the target lacks) and ZoomOut otherwise.
 
@@ -46,7 +50,7 @@ from ..geometry import PART_BOUNDARY, boundary_ratio  # noqa: F401  (re-exported
 from .neighbors import nearest_neighbors
 
 __all__ = ["DEFAULT_SCHEDULE", "PARTIAL_SCHEDULE", "REFINES", "SpectralBasis", "spectral_basis",
-           "parse_schedule", "zoomout", "partial_zoomout", "is_part", "refine_method",
+           "parse_schedule", "zoomout", "partial_zoomout", "map_scale", "is_part", "refine_method",
            "default_schedule", "describe_refine", "basis_size", "refine", "ZoomOutRefiner"]
 
 #: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
@@ -65,6 +69,10 @@ REFINES = ("none", "zoomout", "partial", "auto")
 #: a part's area may exceed its whole's by this factor (a part cut from a posed copy of the
 #: whole: SHREC'16's parts keep 12-93 % of the whole's area); beyond it, an error
 PART_AREA_TOL = 1.05
+#: a scale read off a map (:func:`map_scale`) within [1 / r, r] of 1 is taken for the same
+#: units: the map's own errors move it that much (a poor map by 10-25 %), people's sizes
+#: differ less, and units differ by more (2.54, 10, 1000)
+SAME_UNITS_RATIO = 1.5
 
 
 def spectral_basis(points: np.ndarray, faces: np.ndarray | None = None,
@@ -141,32 +149,60 @@ def zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
 
 
 def partial_zoomout(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis,
-                    schedule: tuple[int, int, int] = PARTIAL_SCHEDULE) -> np.ndarray:
+                    schedule: tuple[int, int, int] = PARTIAL_SCHEDULE,
+                    scale_xy: float | None = None) -> np.ndarray:
     """Refine a pointwise map from a part X to its whole Y (partial ZoomOut, module docstring).
 
     map_xy: (n_x,) integer array, x_i -> y_{map_xy[i]}, values in [0, n_y). basis_x (the
-    part's), basis_y (the whole's): :class:`SpectralBasis` of the two shapes in the same
-    units, each with at least ``schedule[1]`` functions. schedule (k0, k1, step): the
-    whole's sizes k_y = k0, k0 + step, ..., k1; the part's k_x follows from the two spectra,
-    both scaled by the whole's area (:func:`data_tools.spectral.partial_sizes`). Returns the
-    refined map_xy (n_x,) int64.
+    part's), basis_y (the whole's): :class:`SpectralBasis`, each with at least
+    ``schedule[1]`` functions. schedule (k0, k1, step): the whole's sizes k_y = k0, k0 +
+    step, ..., k1; the part's k_x follows from the two spectra, both scaled by the whole's
+    area (:func:`data_tools.spectral.partial_sizes`). scale_xy: the factor that brings X's
+    units to Y's (:func:`map_scale`); the part then keeps at most the whole's area. None: the
+    two are in the same units. Returns the refined map_xy (n_x,) int64.
 
-    Raises ValueError for a "part" whose area exceeds the whole's by more than
-    :data:`PART_AREA_TOL` (swap the shapes, or use :func:`zoomout` for two full shapes).
+    Raises ValueError, with ``scale_xy`` None, for a "part" whose area exceeds the whole's
+    by more than :data:`PART_AREA_TOL` (swap the shapes, or use :func:`zoomout` for two
+    full shapes). With ``scale_xy``, a part larger than the whole in its units (a scale
+    read off a poor map) is taken to keep the whole's area.
     """
     k0, k1, step = _check_schedule(schedule)
     m = _checked_map(map_xy, basis_x, basis_y, k1)
     ax, ay = basis_x.area, basis_y.area
     if not ax > 0 or not ay > 0:
         raise ValueError(f"partial ZoomOut needs positive areas, got part {ax:.4g}, whole {ay:.4g}")
-    if ax > PART_AREA_TOL * ay:
+    if scale_xy is None and ax > PART_AREA_TOL * ay:
         raise ValueError(f"the part (area {ax:.4g}) is larger than the whole (area {ay:.4g}): "
                          "partial ZoomOut maps a part X to its whole Y; swap the shapes, or "
                          "refine two full shapes with zoomout")
+    s_xy = 1.0 if scale_xy is None else float(scale_xy)
+    if not (np.isfinite(s_xy) and s_xy > 0):
+        raise ValueError(f"scale_xy must be a positive number, got {scale_xy}")
+    s_xy = min(s_xy, float(np.sqrt(ay / ax)))        # a part keeps at most the whole's area
     s = 1.0 / np.sqrt(ay)                  # both by the WHOLE's area: the rank stays right
-    bx, by = scale_basis(basis_x, s), scale_basis(basis_y, s)
+    bx, by = scale_basis(basis_x, s * s_xy), scale_basis(basis_y, s)
     sizes = partial_sizes(bx.evals, by.evals, _sizes(k0, k1, step))
     return _spectral_zoomout(m, bx, by, sizes, nearest=nearest_neighbors)
+
+
+def map_scale(points_x: np.ndarray, points_y: np.ndarray, map_xy, pairs: int = 4000,
+              seed: int = 0) -> float:
+    """The factor that brings X's units to Y's, read off a map: the median, over ``pairs``
+    seeded random pairs (i, j) of X's points at least the median pair distance apart, of
+    ``|y_map[i] - y_map[j]| / |x_i - x_j|``. points_x (n_x, 3), points_y (n_y, 3), map_xy
+    (n_x,) int, x_i -> y_{map_xy[i]}. Far pairs make it robust to local errors and to pose
+    (a body's far points stay far); the median, to a minority of wrong matches. ValueError
+    when X spans no distance."""
+    px = np.asarray(points_x, np.float64)
+    py = np.asarray(points_y, np.float64)[np.asarray(map_xy, np.int64)]
+    rng = np.random.default_rng(seed)
+    i, j = rng.integers(len(px), size=(2, pairs))
+    dx = np.linalg.norm(px[i] - px[j], axis=1)
+    far = dx >= max(np.median(dx), 1e-300)
+    if not (dx[far] > 0).any():
+        raise ValueError("map_scale: the source points span no distance")
+    far &= dx > 0
+    return float(np.median(np.linalg.norm(py[i] - py[j], axis=1)[far] / dx[far]))
 
 
 def is_part(points_x, faces_x, points_y, faces_y) -> bool:
@@ -179,11 +215,18 @@ def is_part(points_x, faces_x, points_y, faces_y) -> bool:
 
 def refine_method(how: str, points_x=None, faces_x=None, points_y=None, faces_y=None) -> str:
     """``"zoomout"`` or ``"partial"`` for a ``refine`` choice other than ``"none"``
-    (:data:`REFINES`); ``"auto"``: partial where :func:`is_part`, else zoomout."""
+    (:data:`REFINES`); ``"auto"``: partial where :func:`is_part`, else zoomout. ValueError
+    for ``"partial"`` from a whole mesh to a part of it (:func:`is_part` of Y in X): the
+    shapes are the wrong way round."""
     if how not in REFINES or how == "none":
         raise ValueError(f"refine must be one of {', '.join(REFINES[1:])} here, got {how!r}")
     if how == "auto":
         return "partial" if is_part(points_x, faces_x, points_y, faces_y) else "zoomout"
+    if how == "partial" and points_x is not None and is_part(points_y, faces_y, points_x,
+                                                             faces_x):
+        raise ValueError("the target looks like a part of the source (an open boundary the "
+                         "source lacks): partial ZoomOut maps a part X to its whole Y; swap "
+                         "the shapes, or refine two full shapes with zoomout")
     return how
 
 
@@ -215,11 +258,20 @@ def basis_size(how: str, schedule=None) -> int:
 
 
 def refine(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis, method: str,
-           schedule=None) -> np.ndarray:
+           schedule=None, points=None) -> np.ndarray:
     """:func:`zoomout` or :func:`partial_zoomout` (``method``), ``schedule`` defaulting to
-    the method's; map_xy (n_x,) -> the refined (n_x,) int64, x_i -> y_{map_xy[i]}."""
-    fn = partial_zoomout if method == "partial" else zoomout
-    return fn(map_xy, basis_x, basis_y, tuple(schedule or default_schedule(method)))
+    the method's; map_xy (n_x,) -> the refined (n_x,) int64, x_i -> y_{map_xy[i]}.
+    points: ``(points_x (n_x, 3), points_y (n_y, 3))``, the points the bases were computed
+    on: partial ZoomOut then brings the part to the whole's units by :func:`map_scale` where
+    that is more than :data:`SAME_UNITS_RATIO` from 1 (else it takes them for the same), and
+    lets no part exceed its whole's area."""
+    schedule = tuple(schedule or default_schedule(method))
+    if method != "partial":
+        return zoomout(map_xy, basis_x, basis_y, schedule)
+    scale = None if points is None else map_scale(points[0], points[1], map_xy)
+    if scale is not None and 1 / SAME_UNITS_RATIO <= scale <= SAME_UNITS_RATIO:
+        scale = 1.0                       # the same units (SAME_UNITS_RATIO)
+    return partial_zoomout(map_xy, basis_x, basis_y, schedule, scale)
 
 
 class ZoomOutRefiner:
@@ -255,8 +307,9 @@ class ZoomOutRefiner:
         return self._bases[shape.name]
 
     def __call__(self, x, y, map_xy) -> np.ndarray:
-        method = refine_method(self.how, x.points, x.faces, y.points, y.faces)
         try:
-            return refine(map_xy, self.basis(x), self.basis(y), method, self._schedule(method))
+            method = refine_method(self.how, x.points, x.faces, y.points, y.faces)
+            return refine(map_xy, self.basis(x), self.basis(y), method, self._schedule(method),
+                          points=(x.points, y.points))
         except ValueError as e:
             raise ValueError(f"{x.name} -> {y.name}: {e}") from e
