@@ -7,6 +7,11 @@
 #   faust_r_heat:  python -m data_tools.prepare faust_r --root FAUST_r --out DIR --given-method sparse --geodesics heat
 #   faust_r:       python -m data_tools.prepare faust_r --root FAUST_r --out DIR --geodesics heat
 #   shrec16:       python -m data_tools.prepare shrec16 --root SHREC16_partial --out DIR --null-symmetry given
+#   faust_r_parts:    python -m data_tools.prepare parts --from FAUST_R --out DIR --kinds cuts --keep 0.6:0.8 --per-shape 1
+#   faust_r_parts_hv: python -m data_tools.prepare parts --from FAUST_R --out DIR --kinds holes,view --keep 0.35:0.95 --per-shape 1
+#     (FAUST_R: the faust_r folder)
+#   anny_parts_val:   python -m data_tools.prepare anny --out A --count 1 --val-count 30 --test-count 0 --seed 7 --geodesics none
+#                     python -m data_tools.prepare parts --from A --out DIR --split val --kinds cuts,holes,view --keep 0.35:0.95 --per-shape 1 --geodesics heat
 # A report without `args` is not rerun (its maps or checkpoint are not in the tree); the
 # reason is printed.
 
@@ -113,6 +118,46 @@ reports:
   faust_r_dn_cloudaug_cloud:
     path: docs/results/faust_r_dn_cloud3k_cloud
     data: faust_r
+  faust_r_parts_cuts:
+    path: docs/results/faust_r_parts_cuts
+    data: faust_r_parts
+    args: --checkpoint canon/models/faust_r.pt
+  faust_r_parts_cuts_partial:
+    path: docs/results/faust_r_parts_cuts_noframe_partial
+    data: faust_r_parts
+    args: --checkpoint canon/models/faust_r.pt --no-intrinsic-frame --refine partial --max-pairs 40
+  faust_r_parts_hv:
+    path: docs/results/faust_r_parts_hv
+    data: faust_r_parts_hv
+    args: --checkpoint canon/models/faust_r.pt
+  faust_r_partial_cuts:
+    path: docs/results/faust_r_partial_parts_cuts
+    data: faust_r_parts
+    args: --checkpoint canon/models/faust_r_partial.pt
+  faust_r_partial_cuts_refine:
+    path: docs/results/faust_r_partial_parts_cuts_refine
+    data: faust_r_parts
+    args: --checkpoint canon/models/faust_r_partial.pt --refine partial --max-pairs 40
+  faust_r_partial_hv:
+    path: docs/results/faust_r_partial_parts_hv
+    data: faust_r_parts_hv
+    args: --checkpoint canon/models/faust_r_partial.pt
+  faust_r_partial_whole:
+    path: docs/results/faust_r_partial_whole
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_partial.pt
+  anny_parts_faust_r:
+    path: docs/results/anny_parts_faust_r
+    data: anny_parts_val
+    args: --checkpoint canon/models/faust_r.pt --split val --max-pairs 270
+  anny_whole_faust_r:
+    path: docs/results/anny_whole_faust_r
+    data: anny_parts_val
+    args: --checkpoint canon/models/faust_r.pt --split whole --max-pairs 270
+  anny_parts_faust_r_partial:
+    path: docs/results/anny_parts_faust_r_partial
+    data: anny_parts_val
+    args: --checkpoint canon/models/faust_r_partial.pt --split val --max-pairs 270
   faust_r_euc_csls:
     path: docs/results/faust_r_euc_csls
     data: faust_r_heat
@@ -308,6 +353,16 @@ tables:
     rows:
       - ["`faust_r_dn` (meshes only)", "**{faust_r_dn:mean}**", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:flip_rate}", "`faust_r_dn/`, `faust_r_dn_cloud/`"]
       - ["+ 3600 steps with `dn_cloud_aug: 0.5` (best on val, step 3000)", "{faust_r_dn_cloudaug:mean}", "**{faust_r_dn_cloudaug_cloud:mean}**", "{faust_r_dn_cloudaug_cloud:flip_rate}", "`faust_r_dn_cloud3k_mesh/`, `faust_r_dn_cloud3k_cloud/`"]
+  faust_r_partial_card:
+    file: canon/models/faust_r_partial.md
+    header: [parts of FAUST_r test bodies, pairs, this model, "`faust_r`", flip rate (this model), reports]
+    rows:
+      - ["one plane cut keeping 60–80%, nearest neighbour", "{faust_r_partial_cuts:n_pairs}", "**{faust_r_partial_cuts:mean}**", "{faust_r_parts_cuts:mean}", "{faust_r_partial_cuts:flip_rate}", "`faust_r_partial_parts_cuts/`, `faust_r_parts_cuts/`"]
+      - ["the same, + partial ZoomOut (`--refine partial`, 15:100:5)", "{faust_r_partial_cuts_refine:n_pairs}", "**{faust_r_partial_cuts_refine:mean}**", "{faust_r_parts_cuts_partial:mean}", "{faust_r_partial_cuts_refine:flip_rate}", "`faust_r_partial_parts_cuts_refine/`, `faust_r_parts_cuts_noframe_partial/`"]
+      - ["geodesic holes keeping 35–95%", "{faust_r_partial_hv:breakdown.kind.holes.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.holes.mean}**", "{faust_r_parts_hv:breakdown.kind.holes.mean}", "{faust_r_partial_hv:breakdown.kind.holes.flip_rate}", "`faust_r_partial_parts_hv/`, `faust_r_parts_hv/`"]
+      - ["one depth view (35–50% kept)", "{faust_r_partial_hv:breakdown.kind.view.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.view.mean}**", "{faust_r_parts_hv:breakdown.kind.view.mean}", "{faust_r_partial_hv:breakdown.kind.view.flip_rate}", ""]
+      - ["whole bodies (the 380 test pairs)", "{faust_r_partial_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{faust_r_frame:mean}**", "{faust_r_partial_whole:flip_rate}", "`faust_r_partial_whole/`, `faust_r_frame/`"]
+      - ["30 generated humans (other bodies, metres, remeshed): cuts, holes, views", "{anny_parts_faust_r_partial:n_pairs}", "{anny_parts_faust_r_partial:mean}", "**{anny_parts_faust_r:mean}**", "{anny_parts_faust_r_partial:flip_rate}", "`anny_parts_faust_r_partial/`, `anny_parts_faust_r/`"]
   faust_r_dn_card:
     file: canon/models/faust_r_dn.md
     header: [map, mean, median, flip rate, geodesics, report]
@@ -320,10 +375,10 @@ tables:
       - ["nearest neighbour, point clouds (`--points 5000`)", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:median}", "{faust_r_dn_cloud:flip_rate}", "{faust_r_dn_cloud:geodesics_method}", "`docs/results/faust_r_dn_cloud/`"]
   partial_shipped:
     file: README.md
-    header: [model, for, "SHREC'16 cuts", holes, flip rate]
+    header: [model, for, parts, nearest neighbour, "+ `--refine partial`", flip rate]
     rows:
-      - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "a part (cut or holes) to its whole shape; z up, any units", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
-      - ["the same, `--refine partial`", "+ partial ZoomOut", "**{partial_refine:by_kind.cuts.mean}**", "**{partial_refine:by_kind.holes.mean}**", "{partial_refine:all.flip_rate}"]
+      - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "animals, people; z up", "SHREC'16 cuts / holes", "**{partial_full:by_kind.cuts.mean}** / **{partial_full:by_kind.holes.mean}**", "**{partial_refine:by_kind.cuts.mean}** / **{partial_refine:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
+      - ["[`faust_r_partial`](canon/models/faust_r_partial.md)", "people; y up", "FAUST_r cut by a plane", "**{faust_r_partial_cuts:mean}**", "**{faust_r_partial_cuts_refine:mean}** (40 pairs)", "{faust_r_partial_cuts:flip_rate}"]
   csls_test:
     file: docs/results.md
     header: [model, test set, nearest neighbour, CSLS (k = 30), "+ ZoomOut: from NN / from CSLS", reports]
