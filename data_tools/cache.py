@@ -334,6 +334,34 @@ def remove_stale_temporaries(folder: Path, subfolders=("shapes", "geodesics")) -
 
 # ----------------------------------------------------------------------------- the reader
 
+#: the split of a ``"parts"`` folder (``prepare parts``) that holds the whole shapes
+WHOLE_SPLIT = "whole"
+
+
+def part_pairs(manifest: dict, split: str) -> list[tuple[str, str]]:
+    """The evaluated ordered pairs (source, target) of a split of a ``"parts"`` folder
+    (``prepare parts``, :mod:`data_tools.sources.parts`): each part against every whole of
+    split ``whole`` but its own that came from the same source split (within the part's
+    class when the source paired within classes); split ``whole`` as the source paired it,
+    within each source split."""
+    params, shapes = manifest["params"], manifest["shapes"]
+    wholes = manifest["splits"][WHOLE_SPLIT]
+    by_class = params.get("whole_pairing") == "class"
+    origin = params.get("whole_origin") or {}     # absent: the wholes of one split
+
+    def paired(a, b):
+        return (a != b and (not by_class or shapes[a].get("class", "") == shapes[b].get(
+            "class", "")) and origin.get(a) == origin.get(b))
+
+    if split == WHOLE_SPLIT:
+        return [(a, b) for a in wholes for b in wholes if paired(a, b)]
+    out = []
+    for p in manifest["splits"][split]:
+        w = params["parts"][p]["whole"]
+        out += [(p, y) for y in wholes if paired(w, y)]
+    return out
+
+
 class PreparedDataset:
     """Read-only access to a prepared folder; the only reader of the format.
 
@@ -425,12 +453,11 @@ class PreparedDataset:
         is ``"class"``; with ``"target"``, each shape x of the split with the shape of its
         class in split ``"target"`` (which need not be in ``split``); with ``"parts"`` (a
         ``prepare parts`` folder), each part with every whole shape of its source split but
-        its own (:func:`data_tools.sources.parts.part_pairs`). Deterministic order."""
+        its own (:func:`part_pairs`). Deterministic order."""
         names = self.names(split)
         if self.manifest.get("pairing") == "target":  # partial -> full (SHREC'16)
             return self._target_pairs(names)
         if self.manifest.get("pairing") == "parts":
-            from .sources.parts import part_pairs      # the parts source imports this module
             return part_pairs(self.manifest, split)
         by_class = self.manifest.get("pairing", "all") == "class"
         return [(x, y) for x, y in itertools.permutations(names, 2)

@@ -20,7 +20,7 @@ of those splits, copied unchanged, in split ``whole`` (each one's source split i
 the wholes' geodesic files are symbolic links to the source folder's (with records of their
 own in ``DIR/geodesics``), so ``--geodesics`` (default: the source's method) reuses them
 instead of recomputing. The
-manifest's pairing is ``"parts"`` (:func:`part_pairs`): each part against every whole of
+manifest's pairing is ``"parts"`` (:meth:`data_tools.cache.PreparedDataset.pairs`): each part against every whole of
 ``whole`` except its own (within its class where the source pairs within classes);
 split ``whole`` is paired as the source paired it, the same pairs whole. Each part's whole,
 kind and kept-area fraction are in ``params["parts"]``.
@@ -39,7 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cache import CacheError, PreparedDataset, atomic_write_json, input_key, mesh_hash
+from ..cache import (WHOLE_SPLIT, CacheError, PreparedDataset, atomic_write_json, input_key,
+                     mesh_hash)
 from ..geodesic_store import record_mesh
 from ..partial import (KINDS, face_areas, geodesic_holes, make_partial, plane_cut, restrict,
                        partial_symmetry_of)
@@ -51,7 +52,6 @@ HELP = ("parts (plane cuts, holes, one depth view) of a prepared dataset's shape
 
 #: part of every part's input key: bump when the construction changes
 VERSION = "parts v1"
-WHOLE_SPLIT = "whole"
 #: draws per part before giving up on the --keep range
 TRIES = 200
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -295,29 +295,6 @@ def plan(args) -> Plan:
                         "parts": record, "whole_origin": origin},
                 symmetry=dict(src.manifest.get("symmetry") or {"method": "none"}),
                 eval_splits=(WHOLE_SPLIT,), frame=dict(src.manifest.get("frame") or {}))
-
-
-def part_pairs(manifest: dict, split: str) -> list[tuple[str, str]]:
-    """The evaluated ordered pairs (source, target) of a split of a ``"parts"`` folder: each
-    part against every whole of split ``whole`` but its own that came from the same source
-    split (within the part's class when the source paired within classes); split ``whole``
-    as the source paired it, within each source split."""
-    params, shapes = manifest["params"], manifest["shapes"]
-    wholes = manifest["splits"][WHOLE_SPLIT]
-    by_class = params.get("whole_pairing") == "class"
-    origin = params.get("whole_origin") or {}     # absent: the wholes of one split
-
-    def paired(a, b):
-        return (a != b and (not by_class or shapes[a].get("class", "") == shapes[b].get(
-            "class", "")) and origin.get(a) == origin.get(b))
-
-    if split == WHOLE_SPLIT:
-        return [(a, b) for a in wholes for b in wholes if paired(a, b)]
-    out = []
-    for p in manifest["splits"][split]:
-        w = params["parts"][p]["whole"]
-        out += [(p, y) for y in wholes if paired(w, y)]
-    return out
 
 
 def kept_bin(fraction: float, width: float = 0.1) -> str:
