@@ -10,20 +10,14 @@ from canon.evaluation.evaluate import evaluate
 from canon.evaluation.report import write_report
 from data_tools.cache import PreparedDataset
 from data_tools.shape import ground_truth_map
+from fake_maps import noisy_truth
 
 
 @pytest.fixture(scope="module")
 def reports(tiny_dataset, tmp_path_factory):
     """Report folders of the oracle map, a noisy map, and the oracle on 3 pairs only."""
     ds = PreparedDataset(tiny_dataset)
-    rng = np.random.default_rng(0)
-
-    def noisy(x, y):
-        m = ground_truth_map(x, y).copy()
-        hit = rng.random(x.n) < 0.3
-        m[hit] = rng.integers(0, y.n, hit.sum())
-        return m
-
+    noisy = noisy_truth(0.3)
     root = tmp_path_factory.mktemp("reports")
     out = {}
     for name, fn, max_pairs in (("oracle", ground_truth_map, None), ("noisy", noisy, None),

@@ -12,6 +12,7 @@ from canon.evaluation.evaluate import evaluate, main, rescore_maps
 from canon.evaluation.protocol import pair_key, save_maps, select_pairs
 from data_tools.cache import CacheError, PreparedDataset, atomic_write_json, write_shape
 from data_tools.shape import ground_truth_map, sample_ground_truth
+from fake_maps import noisy_truth
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -38,15 +39,7 @@ def ds(tiny_dataset):
 @pytest.fixture(scope="module")
 def saved(ds, tmp_path_factory):
     """A report with every map kept (nearest neighbours in R^3), and its maps saved."""
-    rng = np.random.default_rng(0)
-
-    def noisy(x, y):                 # truth, with a third of the vertices sent anywhere
-        m = ground_truth_map(x, y).copy()
-        hit = rng.random(x.n) < 0.3
-        m[hit] = rng.integers(0, y.n, hit.sum())
-        return m
-
-    report = evaluate(ds, "test", map_fn=noisy, keep_maps=True, progress=False)
+    report = evaluate(ds, "test", map_fn=noisy_truth(0.3), keep_maps=True, progress=False)
     path = tmp_path_factory.mktemp("maps") / "maps.npz"
     save_maps(report.maps, path)
     return report, path

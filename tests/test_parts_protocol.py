@@ -11,6 +11,7 @@ from canon.evaluation.evaluate import evaluate, main as evaluate_main
 from data_tools.cache import PreparedDataset
 from data_tools.prepare import main as prepare
 from data_tools.shape import ground_truth_map
+from fake_maps import noisy_truth
 
 KEEP = (0.6, 0.9)
 
@@ -128,15 +129,7 @@ def test_scoring_a_hand_made_pair(toy, parts):
 
 
 def test_breakdown_averages_to_the_overall_mean(parts, tmp_path, capsys):
-    rng = np.random.default_rng(0)
-
-    def noisy(x, y):
-        m = ground_truth_map(x, y).copy()
-        hit = rng.random(x.n) < 0.4
-        m[hit] = rng.integers(0, y.n, hit.sum())
-        return m
-
-    r = evaluate(parts, "test", map_fn=noisy, progress=False)
+    r = evaluate(parts, "test", map_fn=noisy_truth(0.4), progress=False)
     b = r.breakdown()
     assert set(b) == {"kind", "kept area"} and set(b["kind"]) == {"cuts", "holes"}
     assert set(b["kept area"]) <= {"60-70%", "70-80%", "80-90%"}
