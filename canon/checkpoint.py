@@ -223,7 +223,23 @@ def check_checkpoint(ckpt, path) -> dict:
         ckpt["config_obj"] = config_from_dict(ckpt["config"], source=f"{path} (stored config)")
     except ConfigError as e:
         raise CheckpointError(f"{path}: stored config is not valid for this canon: {e}") from e
+    if ckpt.get("zoomout_schedule") is not None:
+        ckpt["zoomout_schedule"] = _schedule_record(ckpt["zoomout_schedule"], path)
     return ckpt
+
+
+def _schedule_record(value, path) -> tuple[int, int, int]:
+    """A checkpoint's ``zoomout_schedule`` (the model's own full-shape ZoomOut sizes, chosen
+    on its validation pairs) as (k0, k1, step), or CheckpointError naming ``path``."""
+    try:
+        k0, k1, step = (int(v) for v in value)
+    except (TypeError, ValueError):
+        raise CheckpointError(f"{path}: zoomout_schedule {value!r} is not three integers "
+                              "(k0, k1, step)") from None
+    if not (1 <= k0 <= k1 and step >= 1):
+        raise CheckpointError(f"{path}: zoomout_schedule {value!r}: need 1 <= k0 <= k1 and "
+                              "step >= 1")
+    return k0, k1, step
 
 
 def read_checkpoint(path) -> dict:

@@ -699,3 +699,20 @@ def test_csls_search_of_a_scale_from_target_model_and_the_marin_refusal(ds, tmp_
 
     with pytest.raises(ValueError, match="the Marin baseline makes its own maps"):
         matcher_args(Pairwise(), "csls")
+
+
+def test_evaluate_refines_with_the_models_own_schedule_unless_told(ds, tmp_path):
+    """A checkpoint recording ``zoomout_schedule``: ``--refine zoomout`` uses those sizes (the
+    report's map names them), ``--zoomout`` overrides them."""
+    import torch
+
+    from canon.matching import api
+
+    path = _tiny_checkpoint(tmp_path / "m.pt")
+    ckpt = torch.load(path, weights_only=True)
+    api.save_checkpoint(path, {**ckpt, "zoomout_schedule": [10, 30, 10]})
+    for extra, want in (([], "k = 10..30 step 10"), (["--zoomout", "12:24:6"], "k = 12..24 step 6")):
+        out = tmp_path / f"r{len(extra)}"
+        assert main(["--checkpoint", str(path), "--data", str(ds.root), "--out", str(out),
+                     "--refine", "zoomout", "--max-pairs", "2", "--no-progress", *extra]) == 0
+        assert want in json.loads((out / "summary.json").read_text())["map"]

@@ -18,6 +18,7 @@ import canon
 from canon.cli import match as match_cli
 from canon import models as shipped
 from canon.cli import models as models_cli
+from canon import checkpoint
 from canon.matching.inputs import up_rotation
 from canon.matching.neighbors import nearest_neighbors_numpy
 from canon.pictures import render
@@ -542,6 +543,34 @@ def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
     shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn3.md")
     models_cli.build_one("syn3", tmp_path / "plain.pt", out_dir=out)
     assert (out / "syn3.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
+
+
+def test_build_records_the_models_own_zoomout_schedule(tmp_path):
+    """``--build ... --zoomout K0:K1:STEP``: the shipped file and its record carry the sizes,
+    both inference paths load them, a rebuild without the option keeps them, and a damaged
+    record is refused naming the file."""
+    import torch
+
+    from canon.matching.api import CheckpointError, load_model, save_checkpoint
+    from canon.nets.numpy_forward import NumpyModel
+
+    src = torch.load(shipped.model_path("synthetic"), weights_only=True)
+    save_checkpoint(tmp_path / "run.pt", src)
+    out = tmp_path / "out"
+    out.mkdir()
+    shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn2.md")
+    meta = models_cli.build_one("syn2", tmp_path / "run.pt", zoomout_schedule=(60, 150, 10),
+                                out_dir=out)
+    assert meta["zoomout_schedule"] == [60, 150, 10]
+    assert load_model(out / "syn2.pt").zoomout_schedule == (60, 150, 10)
+    assert NumpyModel(checkpoint.read_checkpoint(out / "syn2.pt"), out / "syn2.pt"
+                      ).zoomout_schedule == (60, 150, 10)
+    models_cli.build_one("syn2", tmp_path / "run.pt", out_dir=out)          # kept
+    assert json.loads((out / "syn2.json").read_text())["zoomout_schedule"] == [60, 150, 10]
+    assert load_model(tmp_path / "run.pt").zoomout_schedule is None
+    save_checkpoint(tmp_path / "bad.pt", {**src, "zoomout_schedule": [60, 10, 10]})
+    with pytest.raises(CheckpointError, match="bad.pt: zoomout_schedule"):
+        load_model(tmp_path / "bad.pt")
 
 
 def test_setup_ships_the_models():

@@ -184,3 +184,32 @@ def test_each_step_compares_diracs_carried_by_the_map_as_in_the_zoomout_paper():
     assert np.array_equal(out, d.argmin(1))
     pullback = ((bx.evecs[:, :k] @ C)[:, None] - by.evecs[None, :, :k]) ** 2
     assert np.mean(pullback.sum(-1).argmin(1) != out) > 0.05
+
+
+class _ModelWithSchedule:
+    """Stands in for a loaded model that records its own ZoomOut sizes."""
+    zoomout_schedule = (10, 30, 10)
+
+
+def test_a_models_own_schedule_is_the_default_for_full_shapes_only(shape_pair):
+    """make_refiner: the model's schedule where the caller gives none (the map equals
+    ZoomOut's with those sizes, computed directly), the caller's where given; partial
+    ZoomOut keeps its own default; "none" is no refiner."""
+    from canon.matching.refine import PARTIAL_SCHEDULE, default_schedule, make_refiner
+
+    x, y = shape_pair
+    init = (np.arange(x.n) * 7) % y.n
+    ref = make_refiner("zoomout", None, _ModelWithSchedule())
+    assert ref.k == 30 and "k = 10..30 step 10" in ref.describe()
+    want = zoomout(init, spectral_basis(x.points, x.faces, 30),
+                   spectral_basis(y.points, y.faces, 30), (10, 30, 10))
+    np.testing.assert_array_equal(ref(x, y, init), want)
+    given = make_refiner("zoomout", "12:24:6", _ModelWithSchedule())
+    assert given.k == 24 and "k = 12..24 step 6" in given.describe()
+    assert make_refiner("zoomout", None, None).describe() == ZoomOutRefiner(None).describe()
+    assert default_schedule("partial", (10, 30, 10)) == PARTIAL_SCHEDULE
+    auto = make_refiner("auto", None, _ModelWithSchedule())
+    assert auto.k == PARTIAL_SCHEDULE[1] and "10..30 step 10" in auto.describe()
+    assert make_refiner("none", "12:24:6", _ModelWithSchedule()) is None
+    with pytest.raises(ValueError, match="K0:K1:STEP"):
+        make_refiner("zoomout", "30", None)

@@ -44,7 +44,7 @@ from data_tools.shape import Shape, ground_truth_map, sample_ground_truth
 
 from ..checkpoint import CheckpointError, resolve_model
 from ..matching.neighbors import CSLS_K, SEARCHES, describe_search, search as search_map
-from ..matching.refine import REFINES, ZoomOutRefiner, parse_schedule
+from ..matching.refine import REFINES, make_refiner
 from .metrics import flip_score, geodesic_errors, largest_finite
 from .partial import main as partial_main
 from .perturb import (PERTURB_ROTATIONS, Perturbation, Remeshing, Resampling, remesh_floor,
@@ -366,7 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "partial, partial ZoomOut of a part to its whole; auto, partial where "
                         "the source mesh has an open boundary the target lacks, else zoomout")
     p.add_argument("--zoomout", default=None, metavar="K0:K1:STEP",
-                   help="spectral sizes of --refine (default: the method's, 20:100:10)")
+                   help="spectral sizes of --refine (default: the method's: for two full shapes "
+                        "the model's own where it records one, else 20:100:10; partial 15:100:5)")
     p.add_argument("--search", choices=SEARCHES, default="nn",
                    help="how maps are read from the embeddings: nn, nearest neighbours (the "
                         "paper's); csls, nearest neighbours with hubs penalised "
@@ -508,8 +509,7 @@ def main(argv=None) -> int:
         if _use_partial(args, ds):
             return partial_main(_partial_argv(args), command="python -m canon.evaluate " + " ".join(
                 sys.argv[1:] if argv is None else map(str, argv)))
-        refine = (None if args.refine == "none" else ZoomOutRefiner(
-            parse_schedule(args.zoomout) if args.zoomout else None, how=args.refine))
+        refine = make_refiner(args.refine, args.zoomout)
         if args.maps is not None and view is not None:
             raise ValueError(f"--{'points' if args.points is not None else 'remesh'} chooses "
                              "what a model sees; --maps re-scores maps already made (score "
@@ -534,6 +534,7 @@ def main(argv=None) -> int:
             model = load_model(args.checkpoint, device=args.device)
             if args.no_intrinsic_frame:
                 model.intrinsic_frame = None
+            refine = make_refiner(args.refine, args.zoomout, model)
             for warning in check_frame(model, ds, args.allow_frame_mismatch):
                 print(f"python -m canon.evaluate: warning: {warning}", file=sys.stderr)
             if args.up == "auto" and getattr(model, "config", None) is not None:

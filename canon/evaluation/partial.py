@@ -64,7 +64,7 @@ from data_tools.sources.shrec16 import load_baryc
 
 from ..checkpoint import CheckpointError, resolve_model
 from ..matching.neighbors import CSLS_K, SEARCHES, describe_search, search as search_map
-from ..matching.refine import REFINES, ZoomOutRefiner, parse_schedule
+from ..matching.refine import REFINES, make_refiner
 from ..pictures import plots
 from ..pictures.plots import _figure, _finish
 from .metrics import pck_curve
@@ -539,8 +539,7 @@ def main(argv=None, command: str | None = None) -> int:
         if args.csls_k < 1:
             raise ValueError(f"--csls-k must be >= 1, got {args.csls_k}")
         ds = PreparedDataset(args.data)
-        refine = (None if args.refine == "none" else ZoomOutRefiner(
-            parse_schedule(args.zoomout) if args.zoomout else None, how=args.refine))
+        refine = make_refiner(args.refine, args.zoomout)
         if args.maps is not None:
             with np.load(args.maps, allow_pickle=False) as z:
                 stored = {k: z[k] for k in z.files}
@@ -559,6 +558,7 @@ def main(argv=None, command: str | None = None) -> int:
             errors += (CheckpointError,)
             args.checkpoint = Path(resolve_model(str(args.checkpoint)))  # a name: its file
             model = load_model(args.checkpoint, device=args.device)
+            refine = make_refiner(args.refine, args.zoomout, model)
             if args.up == "auto" and getattr(model, "config", None) is not None:
                 up = "xyz"[model.config.up_axis]
             report = evaluate_partial(ds, args.split,

@@ -36,6 +36,11 @@ whole is, and the part keeps at most the whole's area.
 ``refine="auto"`` picks partial for a part (:func:`is_part`: a source mesh with an open
 boundary that the target lacks) and ZoomOut otherwise.
 
+The sizes that refine a map best depend on the map: a model may carry its own full-shape
+schedule, chosen on its validation pairs (``zoomout_schedule`` of a shipped model,
+``python -m canon models --build ... --zoomout K0:K1:STEP``; :func:`model_schedule`), which
+every entry point uses where the caller gives none (``zoomout_default`` below).
+
 Both keep a symmetric flip a flip: they fix local errors, not the global ambiguity the
 symmetry losses address. Reports say when refinement was used ("map" in ``summary.json``).
 """
@@ -51,7 +56,8 @@ from .neighbors import nearest_neighbors
 
 __all__ = ["DEFAULT_SCHEDULE", "PARTIAL_SCHEDULE", "REFINES", "SpectralBasis", "spectral_basis",
            "parse_schedule", "zoomout", "partial_zoomout", "map_scale", "is_part", "refine_method",
-           "default_schedule", "describe_refine", "basis_size", "refine", "ZoomOutRefiner"]
+           "default_schedule", "model_schedule", "describe_refine", "basis_size", "refine",
+           "ZoomOutRefiner", "make_refiner"]
 
 #: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
 #: one; on FAUST_r val (56 pairs, an early FAUST_r model with lambda = gamma = 5) steps of
@@ -230,17 +236,30 @@ def refine_method(how: str, points_x=None, faces_x=None, points_y=None, faces_y=
     return how
 
 
-def default_schedule(method: str) -> tuple[int, int, int]:
-    """The default (k0, k1, step) of ``"zoomout"`` or ``"partial"``."""
-    return PARTIAL_SCHEDULE if method == "partial" else DEFAULT_SCHEDULE
+def default_schedule(method: str, zoomout_default=None) -> tuple[int, int, int]:
+    """The default (k0, k1, step) of ``"zoomout"`` or ``"partial"``: for ``"zoomout"``,
+    ``zoomout_default`` (a model's own, :func:`model_schedule`) where given, else
+    :data:`DEFAULT_SCHEDULE`; for ``"partial"``, :data:`PARTIAL_SCHEDULE`."""
+    if method == "partial":
+        return PARTIAL_SCHEDULE
+    return DEFAULT_SCHEDULE if zoomout_default is None else _check_schedule(zoomout_default)
 
 
-def describe_refine(how: str, schedule=None) -> str:
-    """One line naming a ``refine`` choice (not ``"none"``) and its sizes, for reports."""
+def model_schedule(model) -> tuple[int, int, int] | None:
+    """A model's own full-shape ZoomOut schedule (k0, k1, step), chosen on its validation
+    pairs and recorded in its checkpoint (``zoomout_schedule``), or None (the library's
+    :data:`DEFAULT_SCHEDULE`). ``model``: a loaded model (torch or NumPy) or None."""
+    s = getattr(model, "zoomout_schedule", None)
+    return None if s is None else _check_schedule(s)
+
+
+def describe_refine(how: str, schedule=None, zoomout_default=None) -> str:
+    """One line naming a ``refine`` choice (not ``"none"``) and its sizes, for reports;
+    ``schedule`` None: each method's default (:func:`default_schedule`)."""
     methods = ("zoomout", "partial") if how == "auto" else (refine_method(how),)
     parts = []
     for method in methods:
-        k0, k1, step = schedule or default_schedule(method)
+        k0, k1, step = schedule or default_schedule(method, zoomout_default)
         name = "ZoomOut refinement" if method == "zoomout" else "partial ZoomOut refinement"
         note = ("" if method == "zoomout" else " of the whole, the part's size the number of "
                 "its eigenvalues below the whole's k-th (both scaled by the whole's area)")
@@ -251,21 +270,22 @@ def describe_refine(how: str, schedule=None) -> str:
             "robust_laplacian on point clouds)")
 
 
-def basis_size(how: str, schedule=None) -> int:
+def basis_size(how: str, schedule=None, zoomout_default=None) -> int:
     """Functions each shape's basis needs for a ``refine`` choice: the largest k1."""
     methods = ("zoomout", "partial") if how == "auto" else (refine_method(how),)
-    return max((schedule or default_schedule(m))[1] for m in methods)
+    return max((schedule or default_schedule(m, zoomout_default))[1] for m in methods)
 
 
 def refine(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis, method: str,
-           schedule=None, points=None) -> np.ndarray:
+           schedule=None, points=None, zoomout_default=None) -> np.ndarray:
     """:func:`zoomout` or :func:`partial_zoomout` (``method``), ``schedule`` defaulting to
-    the method's; map_xy (n_x,) -> the refined (n_x,) int64, x_i -> y_{map_xy[i]}.
+    the method's (:func:`default_schedule`, with ``zoomout_default``); map_xy (n_x,) -> the
+    refined (n_x,) int64, x_i -> y_{map_xy[i]}.
     points: ``(points_x (n_x, 3), points_y (n_y, 3))``, the points the bases were computed
     on: partial ZoomOut then brings the part to the whole's units by :func:`map_scale` where
     that is more than :data:`SAME_UNITS_RATIO` from 1 (else it takes them for the same), and
     lets no part exceed its whole's area."""
-    schedule = tuple(schedule or default_schedule(method))
+    schedule = tuple(schedule or default_schedule(method, zoomout_default))
     if method != "partial":
         return zoomout(map_xy, basis_x, basis_y, schedule)
     scale = None if points is None else map_scale(points[0], points[1], map_xy)
@@ -281,22 +301,26 @@ class ZoomOutRefiner:
     basis is the point-cloud one); bases are cached by shape name, so an evaluation over all
     pairs of a split solves one eigenproblem per shape. how: ``"zoomout"`` (two full shapes),
     ``"partial"`` (x a part of y: :func:`partial_zoomout`) or ``"auto"`` (per pair,
-    :func:`refine_method`); schedule: (k0, k1, step), None for each method's default.
+    :func:`refine_method`); schedule: (k0, k1, step), None for each method's default
+    (:func:`default_schedule`; ``zoomout_default``: the full-shape one, a model's own
+    :func:`model_schedule`).
     """
 
     def __init__(self, schedule: tuple[int, int, int] | None = DEFAULT_SCHEDULE,
-                 how: str = "zoomout"):
+                 how: str = "zoomout", zoomout_default=None):
         refine_method(how)                                   # checks the choice
         self.how = how
         self.schedule = None if schedule is None else _check_schedule(schedule)
-        self.k = basis_size(how, self.schedule)
+        self.zoomout_default = (None if zoomout_default is None
+                                else _check_schedule(zoomout_default))
+        self.k = basis_size(how, self.schedule, self.zoomout_default)
         self._bases: dict[str, SpectralBasis] = {}
 
     def _schedule(self, method: str) -> tuple[int, int, int]:
-        return self.schedule or default_schedule(method)
+        return self.schedule or default_schedule(method, self.zoomout_default)
 
     def describe(self) -> str:
-        return describe_refine(self.how, self.schedule)
+        return describe_refine(self.how, self.schedule, self.zoomout_default)
 
     def basis(self, shape) -> SpectralBasis:
         if shape.name not in self._bases:
@@ -313,3 +337,14 @@ class ZoomOutRefiner:
                           points=(x.points, y.points))
         except ValueError as e:
             raise ValueError(f"{x.name} -> {y.name}: {e}") from e
+
+
+def make_refiner(how: str, schedule=None, model=None) -> ZoomOutRefiner | None:
+    """The refinement a command line asks for (``--refine HOW``, ``--zoomout K0:K1:STEP``),
+    or None for ``"none"``: sizes ``schedule`` (text or a tuple) where given, else each
+    method's default, the full-shape one ``model``'s own (:func:`model_schedule`)."""
+    if how == "none":
+        return None
+    if isinstance(schedule, str):
+        schedule = parse_schedule(schedule)
+    return ZoomOutRefiner(schedule or None, how=how, zoomout_default=model_schedule(model))

@@ -318,6 +318,8 @@ class NumpyModel:
             self.frame = NumpyFrameNet(ckpt["frame"], f"{path} (frame)")
         #: a DiffusionNet model's reference bodies (canon.nets.intrinsic_frame), or None
         self.frame_bank = ckpt.get("frame_bank")
+        #: the model's own full-shape ZoomOut sizes (k0, k1, step), or None (canon.matching.refine)
+        self.zoomout_schedule = ckpt.get("zoomout_schedule")
         self.intrinsic_frame = None
         if ckpt.get("intrinsic_frame") is not None:
             self.intrinsic_frame = load_intrinsic_frame(ckpt["intrinsic_frame"], str(path))
