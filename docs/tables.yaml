@@ -112,6 +112,12 @@ reports:
     path: docs/results/faust_r_dn_cloud
     data: faust_r
     args: --checkpoint canon/models/faust_r_dn.pt --points 5000
+  faust_r_dn_s2:
+    path: docs/results/faust_r_dn_s2
+    data: faust_r
+  faust_r_dn_s2_cloud:
+    path: docs/results/faust_r_dn_s2_cloud
+    data: faust_r
   faust_r_dn_cloudaug:
     path: docs/results/faust_r_dn_cloud3k_mesh
     data: faust_r
@@ -322,10 +328,10 @@ tables:
     file: README.md
     header: [model, for, FAUST_r test, + ZoomOut, flip rate]
     rows:
-      - ["[`faust_r`](canon/models/faust_r.md)", "human bodies, any rotation, any units (recommended)", "**{faust_r_frame:mean}**", "**{faust_r_frame_zoomout:mean}**", "{faust_r_frame:flip_rate}"]
+      - ["[`faust_r`](canon/models/faust_r.md)", "human bodies, any rotation, any units (recommended)", "**{faust_r_frame:mean}**", "{faust_r_frame_zoomout:mean}", "{faust_r_frame:flip_rate}"]
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; FAUST_r's units", "{faust_r_euc_frame:mean}", "{faust_r_euc_frame_zoomout:mean}", "{faust_r_euc_frame:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
-      - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "{faust_r_dn_zoomout:mean}", "{faust_r_dn:flip_rate}"]
+      - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
     header: [model, "upright, no 3D frame", upright, "turned about y (`--rotate up`)", "rotated on SO(3) (`--rotate so3`)", "flip rate, SO(3)", "SO(3), no 3D frame"]
@@ -338,7 +344,7 @@ tables:
     header: [FAUST_r test, "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", reports]
     rows:
       - [nearest neighbour, "**{faust_r_frame:mean}**", "{faust_r_dn:mean}", "`faust_r_frame/`, `faust_r_dn/`"]
-      - ["+ ZoomOut (`--refine zoomout`)", "**{faust_r_frame_zoomout:mean}**", "{faust_r_dn_zoomout:mean}", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`"]
+      - ["+ ZoomOut (`--refine zoomout`)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`"]
       - [flip rate (nearest neighbour), "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", ""]
       - ["each shape rotated on SO(3) (`--rotate so3`)", "**{faust_r_frame_so3:mean}**", "{faust_r_dn_so3:mean}", "`faust_r_frame_so3/`, `faust_r_dn_so3/`"]
       - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", ""]
@@ -351,7 +357,7 @@ tables:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
     rows:
-      - ["`faust_r_dn` (meshes only)", "**{faust_r_dn:mean}**", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:flip_rate}", "`faust_r_dn/`, `faust_r_dn_cloud/`"]
+      - ["the starting model (`faust_r_dn` after its second stage; meshes only)", "**{faust_r_dn_s2:mean}**", "{faust_r_dn_s2_cloud:mean}", "{faust_r_dn_s2_cloud:flip_rate}", "`faust_r_dn_s2/`, `faust_r_dn_s2_cloud/`"]
       - ["+ 3600 steps with `dn_cloud_aug: 0.5` (best on val, step 3000)", "{faust_r_dn_cloudaug:mean}", "**{faust_r_dn_cloudaug_cloud:mean}**", "{faust_r_dn_cloudaug_cloud:flip_rate}", "`faust_r_dn_cloud3k_mesh/`, `faust_r_dn_cloud3k_cloud/`"]
   faust_r_partial_card:
     file: canon/models/faust_r_partial.md
