@@ -510,7 +510,9 @@ def test_cards_are_short_and_say_what_a_user_needs(capsys):
     out = capsys.readouterr().out.splitlines()
     assert len(out) <= 2 * len(shipped.names())
     assert any(ln.startswith("faust_r (alias faust_r_full)") for ln in out)
-    assert "3.57 (nearest neighbour), 1.98 (+ ZoomOut)" in "\n".join(out)
+    nn, zo = (json.loads((REPO / "docs/results" / r / "summary.json").read_text())["mean"]
+              for r in ("faust_r_frame", "faust_r_frame_zoomout"))     # the card's first rows
+    assert f"{nn:.2f} (nearest neighbour), {zo:.2f} (+ ZoomOut)" in "\n".join(out)
     assert "SHREC'16 test: cuts 18.65, holes 17.65" in "\n".join(out)
     assert models_cli.main(["partial"]) == 0
     assert capsys.readouterr().out.startswith("# shrec16_partial:")
