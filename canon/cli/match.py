@@ -454,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "else zoomout (a mesh's cotangent Laplace-Beltrami basis, a point "
                          "cloud's robust_laplacian one)")
     ap.add_argument("--schedule", help="refinement K0:K1:STEP (default: the model's own for two "
-                                       "full shapes where its card names one, else 20:100:10; "
+                                       "full shapes where it records one, else 20:100:10; "
                                        "partial 15:100:5)")
     ap.add_argument("--search", choices=SEARCHES, default="nn",
                     help="how the map is read from the embeddings: nn, nearest neighbours "
