@@ -133,6 +133,9 @@ class Config:
     lr_schedule: str = "constant"  # LR_SCHEDULES; see lr_at()
     lr_min: float = 0.0          # cosine: the rate reached at lr_decay_steps, kept after
     lr_decay_steps: int = 0      # cosine: steps from lr to lr_min (independent of `steps`)
+    lr_warmup_steps: int = 0     # > 0: the rate rises linearly from lr/N to the schedule's
+                                 # over the first N steps (0: off)
+    grad_clip: float = 0.0       # > 0: gradients clipped to this global L2 norm (0: off)
     precision: str = "auto"      # PRECISIONS: the network's arithmetic in training
     prefetch: int = 2            # batches built ahead by a background thread (0: off)
     ema_decay: float = 0.0       # > 0: validate and save an exponential moving average of the
@@ -171,6 +174,8 @@ class Config:
             (self.lr_schedule != "cosine" or self.lr_decay_steps >= 1,
              "lr_schedule cosine needs lr_decay_steps >= 1"),
             (0 <= self.lr_min <= self.lr, "0 <= lr_min <= lr"),
+            (self.lr_warmup_steps >= 0 and self.grad_clip >= 0,
+             "lr_warmup_steps >= 0, grad_clip >= 0 (0: off)"),
             (0 <= self.ema_decay < 1, f"0 <= ema_decay < 1, got {self.ema_decay!r}"),
             (min(self.log_every, self.val_every, self.ckpt_every) >= 1, "*_every >= 1"),
             (self.snapshot_every >= 0, "snapshot_every >= 0"),
@@ -211,13 +216,16 @@ class Config:
         """Learning rate of optimisation step ``step`` (1-based).
 
         ``"constant"``: ``lr``. ``"cosine"``: half a cosine from ``lr`` at step 0 to ``lr_min``
-        at ``lr_decay_steps``, then ``lr_min``. A function of the step alone, so a resumed
+        at ``lr_decay_steps``, then ``lr_min``. With ``lr_warmup_steps`` N > 0, steps 1..N
+        take the schedule's rate times step / N. A function of the step alone, so a resumed
         run continues the same schedule, and one given more ``steps`` stays at ``lr_min``.
         """
+        warm = min(max(step, 1) / self.lr_warmup_steps, 1.0) if self.lr_warmup_steps else 1.0
         if self.lr_schedule == "constant":
-            return self.lr
+            return self.lr * warm
         frac = min(max(step, 0) / self.lr_decay_steps, 1.0)
-        return self.lr_min + (self.lr - self.lr_min) * 0.5 * (1.0 + math.cos(math.pi * frac))
+        rate = self.lr_min + (self.lr - self.lr_min) * 0.5 * (1.0 + math.cos(math.pi * frac))
+        return rate * warm
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Config)}

@@ -79,6 +79,16 @@ def test_lr_schedule():
         Config(lr_schedule="step")
     with pytest.raises(ConfigError, match="lr_min"):
         Config(lr=1e-3, lr_min=1e-2)
+    # a linear warm-up multiplies the schedule's rate by step / N over the first N steps
+    warm = Config(lr=1e-3, lr_warmup_steps=10)
+    assert [warm.lr_at(t) for t in (1, 5, 10, 11, 10_000)] == pytest.approx(
+        [1e-4, 5e-4, 1e-3, 1e-3, 1e-3])
+    wcos = Config(lr=1e-3, lr_schedule="cosine", lr_min=1e-5, lr_decay_steps=100,
+                  lr_warmup_steps=20)
+    assert wcos.lr_at(5) == pytest.approx(cos.lr_at(5) * 5 / 20)
+    assert wcos.lr_at(20) == pytest.approx(cos.lr_at(20)) and wcos.lr_at(60) == cos.lr_at(60)
+    with pytest.raises(ConfigError, match="lr_warmup_steps"):
+        Config(lr_warmup_steps=-1)
     # a checkpoint written before the schedule existed still loads, at a constant rate
     old = Config().to_dict()
     for key in ("lr_schedule", "lr_min", "lr_decay_steps"):
@@ -483,6 +493,30 @@ def test_bfloat16_step_matches_float32(tiny_dataset, tmp_path):
     assert torch.linalg.norm(g16 - g32) < 0.05 * torch.linalg.norm(g32)
     cos = torch.dot(g16, g32) / (torch.linalg.norm(g16) * torch.linalg.norm(g32))
     assert cos > 0.995
+
+
+def test_grad_clip_rescales_the_step_gradient_to_the_set_norm(tiny_dataset, tmp_path):
+    """With grad_clip c below the gradient's global norm g, the step's gradients are the
+    unclipped ones times c / g (same direction, norm c); with c above g they are untouched."""
+    from canon.training.steps import train_step
+
+    base = load_config(write_config(tmp_path, n_points=128, k=16))
+    batch = PairSampler(PreparedDataset(tiny_dataset), base).batch(1)
+
+    def step_grads(clip):
+        cfg = config_from_dict({**base.to_dict(), "grad_clip": clip})
+        torch.manual_seed(0)
+        model = PointNetSeg(k=cfg.k, width=cfg.width, norm=cfg.norm)
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        train_step(model, opt, batch, cfg, "cpu", torch.float32, cfg.lr)
+        return torch.cat([p.grad.reshape(-1) for p in model.parameters()])
+
+    free = step_grads(0.0)
+    g = float(torch.linalg.norm(free))
+    clipped = step_grads(g / 4)
+    assert float(torch.linalg.norm(clipped)) == pytest.approx(g / 4, rel=1e-4)
+    assert torch.allclose(clipped, free / 4, rtol=1e-4, atol=1e-9)
+    assert torch.equal(step_grads(10 * g), free)
 
 
 def test_precision_auto_follows_the_cpu(monkeypatch):

@@ -239,12 +239,15 @@ class BatchPrefetcher:
 
 def train_step(net, opt, batch: dict, cfg: Config, device, dtype: torch.dtype,
                lr: float) -> dict:
-    """One optimisation step: set the rate, forward, losses, backward, Adam. Returns the
-    loss terms (detached scalars)."""
+    """One optimisation step: set the rate, forward, losses, backward, (clip the gradients'
+    global norm at ``cfg.grad_clip`` when > 0), Adam. Returns the loss terms (detached
+    scalars)."""
     for group in opt.param_groups:
         group["lr"] = lr
     terms = forward_losses(net, batch, cfg, device, dtype)
     opt.zero_grad(set_to_none=True)
     terms["loss"].backward()
+    if cfg.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
     opt.step()
     return {k: v.detach() for k, v in terms.items()}
