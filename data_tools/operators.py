@@ -56,9 +56,9 @@ DEFAULT_K = 128
 GRAD_NEIGHBORS = 12
 #: neighbours of a point cloud's Laplacian (``robust_laplacian``'s tufted cover). Its default,
 #: 30, short-circuits surfaces that nearly touch: on a hairpin tube (radius 0.35, length 8)
-#: whose arms are 0.2 apart it raises the first eigenvalue 1.7x (8: 0.9x); on 40 FAUST_r validation
-#: pairs as clouds ``faust_r_dn`` scores 27.2 with 30 neighbours, 17.6 with 12, 17.3 with 8
-#: and 21.6 with 6 (its meshes: 3.4)
+#: whose arms are 0.2 apart it raises the first eigenvalue 1.7x (8: 0.9x); on 40 FAUST_r
+#: validation pairs as clouds ``faust_r_dn`` scores 30.8 with 30 neighbours, 19.0 with 12,
+#: 18.4 with 8 and 22.2 with 6 (docs/diffusionnet.md)
 CLOUD_OPERATOR_NEIGHBORS = 8
 #: neighbours of a point cloud's PCA normals and of their orientation graph (on FAUST_r
 #: shapes, 8 agrees best with the meshes' normals among 8 / 12 / 16 / 30)
@@ -268,15 +268,16 @@ def _mesh_laplacian(V: np.ndarray, F: np.ndarray):
 
 
 def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
-                    k: int = DEFAULT_K, cloud_neighbors: int = CLOUD_OPERATOR_NEIGHBORS
-                    ) -> ShapeOperators:
+                    k: int = DEFAULT_K, cloud_neighbors: int | None = None) -> ShapeOperators:
     """Every operator of one shape (mesh when ``faces`` is given and non-empty, else point
-    cloud, whose Laplacian uses ``cloud_neighbors`` nearest neighbours), computed on the
+    cloud, whose Laplacian uses ``cloud_neighbors`` nearest neighbours, default
+    :data:`CLOUD_OPERATOR_NEIGHBORS`), computed on the
     shape centred and scaled to unit area; see the module docstring. ``points`` (n, 3),
     ``faces`` (m, 3) or None; raises :class:`OperatorError` on bad input."""
     import robust_laplacian
 
     V, F = _check_points(points, faces)
+    cloud_neighbors = CLOUD_OPERATOR_NEIGHBORS if cloud_neighbors is None else int(cloud_neighbors)
     V = V - V.mean(0)
     if F is not None:
         area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
