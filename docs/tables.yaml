@@ -374,7 +374,7 @@ tables:
     header: [map, mean, median, flip rate, geodesics, report]
     rows:
       - [nearest neighbour, "**{faust_r_dn:mean}**", "{faust_r_dn:median}", "{faust_r_dn:flip_rate}", "{faust_r_dn:geodesics_method}", "`docs/results/faust_r_dn/`"]
-      - ["+ ZoomOut (`--refine zoomout`, 20:100:10)", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_zoomout:median}", "{faust_r_dn_zoomout:flip_rate}", "{faust_r_dn_zoomout:geodesics_method}", "`docs/results/faust_r_dn_zoomout/`"]
+      - ["+ ZoomOut (`--refine zoomout`: its own 80:150:10)", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_zoomout:median}", "{faust_r_dn_zoomout:flip_rate}", "{faust_r_dn_zoomout:geodesics_method}", "`docs/results/faust_r_dn_zoomout/`"]
       - ["nearest neighbour, each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_dn_so3:mean}", "{faust_r_dn_so3:median}", "{faust_r_dn_so3:flip_rate}", "{faust_r_dn_so3:geodesics_method}", "`docs/results/faust_r_dn_so3/`"]
       - ["+ ZoomOut, rotated on SO(3)", "{faust_r_dn_so3_zoomout:mean}", "{faust_r_dn_so3_zoomout:median}", "{faust_r_dn_so3_zoomout:flip_rate}", "{faust_r_dn_so3_zoomout:geodesics_method}", "`docs/results/faust_r_dn_so3_zoomout/`"]
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_dn_scale:mean}", "{faust_r_dn_scale:median}", "{faust_r_dn_scale:flip_rate}", "{faust_r_dn_scale:geodesics_method}", "`docs/results/faust_r_dn_scale/`"]
