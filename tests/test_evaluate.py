@@ -450,6 +450,30 @@ def test_resampled_maps_are_scored_at_the_cloud_against_their_floor(ds):
     assert whole.results[0].n_points == ds.shape(whole.results[0].source).n
 
 
+def test_resampled_maps_are_refined_on_the_clouds(ds):
+    """--points with --refine: the refinement sees the two clouds the matcher saw (no
+    faces, m points), never the original meshes, and its cloud map is the one lifted back
+    and scored: a refine that turns every map into the clouds' ground truth scores the
+    sampling floor."""
+    from canon.evaluation.perturb import Resampling
+
+    res = Resampling(12, seed=3)
+    seen = []
+
+    def refine(cx, cy, map_xy):
+        seen.append((cx.n, cy.n, cx.faces, cy.faces, len(map_xy)))
+        x, y = ds.shape(cx.name), ds.shape(cy.name)
+        ix, iy = res.indices(x), res.indices(y)
+        D = np.asarray(ds.geodesics(y.name))
+        return np.argmin(D[iy][:, ground_truth_map(x, y)[ix]], axis=0)
+
+    r = evaluate(ds, "test", map_fn=lambda cx, cy: np.zeros(cx.n, np.int64), resample=res,
+                 refine=refine, progress=False)
+    assert seen == [(12, 12, None, None, 12)] * r.n_pairs
+    for pair, floor in zip(r.results, r.floor):
+        assert pair.mean == pytest.approx(floor, rel=1e-9)
+
+
 def test_resampled_embedding_sees_the_cloud_and_extends_by_nearest_sample(ds):
     """The embed_fn gets the m-point clouds only; source sample i goes to the nearest target
     sample in the embedding, every other vertex to its nearest source sample's image."""

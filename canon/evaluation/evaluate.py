@@ -114,6 +114,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     own isotropic remeshing, pairs are scored at the reference samples as without it
     (``Report.floor``: each pair's :func:`remesh_floor`). One view at a time: ``resample``
     and ``remesh`` together are a ValueError; ``perturb`` moves the points the matcher sees.
+    With a view, ``refine`` works on the two views (a cloud: its point-cloud basis), before
+    the map is brought back to the original shapes.
     """
     if (embed_fn is None) == (map_fn is None):
         raise ValueError("give exactly one of embed_fn and map_fn")
@@ -135,6 +137,8 @@ def evaluate(dataset, split: str = "test", embed_fn: Callable | None = None, *,
     views: dict[str, View] = {}
     view_time = [0.0]
     if view is not None:
+        if refine is not None:      # refined on what the matcher saw, as a user's map would be
+            map_fn, refine = _refined(map_fn, refine), None
         map_fn, map_method = _through_view(view, map_fn, map_method, views, view_time)
 
     results, pair_errors, maps, floors, wall = _score_pairs(
@@ -242,6 +246,14 @@ def _matcher(embed_fn, map_fn, map_method, refine, perturb, search: str, csls_k:
         map_method += "; then " + (refine.describe() if hasattr(refine, "describe")
                                    else "refined by the caller")
     return map_fn, map_method
+
+
+def _refined(map_fn: Callable, refine: Callable) -> Callable:
+    """``map_fn`` followed by ``refine(x, y, map_xy)`` on the same two shapes."""
+    def refined(x, y):
+        return refine(x, y, check_map(map_fn(x, y), x, y))
+
+    return refined
 
 
 def _through_view(view, match_views, map_method: str, views: dict, view_time: list):
