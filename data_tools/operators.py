@@ -14,9 +14,7 @@ the mesh's orientation.
 - Meshes: the cotangent Laplacian and Voronoi mass (libigl), or ``robust_laplacian``'s tufted
   Laplacian where the mesh is not edge-manifold; area-weighted vertex normals; gradient
   stencils on the 1-ring.
-- Point clouds (no faces): ``robust_laplacian.point_cloud_laplacian`` on each point's
-  :data:`CLOUD_OPERATOR_NEIGHBORS` nearest neighbours (fewer than its default 30, which
-  joins surfaces that nearly touch, such as a person's thighs); normals by local PCA
+- Point clouds (no faces): ``robust_laplacian.point_cloud_laplacian``; normals by local PCA
   of the k nearest neighbours, oriented consistently along a minimum spanning tree of the
   neighbour graph (weights 1 − |n_i·n_j|), then outward per connected piece; gradient
   stencils on the k nearest neighbours.
@@ -40,12 +38,12 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .spectral import _eigenpairs, hks as _hks, wks as _wks
+from .spectral import CLOUD_NEIGHBORS, _eigenpairs, hks as _hks, wks as _wks
 
 __all__ = ["ShapeOperators", "shape_operators", "outward_normals", "cloud_normals",
            "tangent_frames", "gradient_matrices", "operator_key", "OperatorCache",
            "wks_descriptor", "hks_descriptor", "input_features", "INPUTS", "N_DESCRIPTORS",
-           "cached_operators", "OPERATOR_VERSION", "CLOUD_OPERATOR_NEIGHBORS",
+           "cached_operators", "OPERATOR_VERSION",
            "DEFAULT_K"]
 
 #: bumped whenever the numbers an operator file holds would change
@@ -54,12 +52,6 @@ OPERATOR_VERSION = 1
 DEFAULT_K = 128
 #: stencil size of a point cloud's gradient (its k nearest neighbours)
 GRAD_NEIGHBORS = 12
-#: neighbours of a point cloud's Laplacian (``robust_laplacian``'s tufted cover). Its default,
-#: 30, short-circuits surfaces that nearly touch: on a hairpin tube (radius 0.35, length 8)
-#: whose arms are 0.2 apart it raises the first eigenvalue 1.7x (8: 0.9x); on 40 FAUST_r
-#: validation pairs as clouds ``faust_r_dn`` scores 30.8 with 30 neighbours, 19.0 with 12,
-#: 18.4 with 8 and 22.2 with 6 (docs/diffusionnet.md)
-CLOUD_OPERATOR_NEIGHBORS = 8
 #: neighbours of a point cloud's PCA normals and of their orientation graph (on FAUST_r
 #: shapes, 8 agrees best with the meshes' normals among 8 / 12 / 16 / 30)
 NORMAL_NEIGHBORS = 8
@@ -268,22 +260,19 @@ def _mesh_laplacian(V: np.ndarray, F: np.ndarray):
 
 
 def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
-                    k: int = DEFAULT_K, cloud_neighbors: int | None = None) -> ShapeOperators:
+                    k: int = DEFAULT_K) -> ShapeOperators:
     """Every operator of one shape (mesh when ``faces`` is given and non-empty, else point
-    cloud, whose Laplacian uses ``cloud_neighbors`` nearest neighbours, default
-    :data:`CLOUD_OPERATOR_NEIGHBORS`), computed on the
-    shape centred and scaled to unit area; see the module docstring. ``points`` (n, 3),
-    ``faces`` (m, 3) or None; raises :class:`OperatorError` on bad input."""
+    cloud), computed on the shape centred and scaled to unit area; see the module docstring.
+    ``points`` (n, 3), ``faces`` (m, 3) or None; raises :class:`OperatorError` on bad input."""
     import robust_laplacian
 
     V, F = _check_points(points, faces)
-    cloud_neighbors = CLOUD_OPERATOR_NEIGHBORS if cloud_neighbors is None else int(cloud_neighbors)
     V = V - V.mean(0)
     if F is not None:
         area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
                                     axis=1).sum()
     else:
-        _, M0 = robust_laplacian.point_cloud_laplacian(V, n_neighbors=cloud_neighbors)
+        _, M0 = robust_laplacian.point_cloud_laplacian(V, n_neighbors=CLOUD_NEIGHBORS)
         area = float(M0.diagonal().sum())
     if not area > 0:
         raise OperatorError("the shape has zero area")
@@ -292,7 +281,7 @@ def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
     if F is not None:
         L, M = _mesh_laplacian(V, F)
     else:
-        L, M = robust_laplacian.point_cloud_laplacian(V, n_neighbors=cloud_neighbors)
+        L, M = robust_laplacian.point_cloud_laplacian(V, n_neighbors=CLOUD_NEIGHBORS)
         L, M = L.tocsc(), M.tocsc()
     mass = np.asarray(M.diagonal(), np.float64)
     evals, evecs = _eigenpairs(L, M, k)
@@ -364,15 +353,12 @@ _ARRAYS = ("mass", "evals", "evecs", "normals")
 
 def operator_key(points: np.ndarray, faces: np.ndarray | None, k: int) -> str:
     """sha256 hex of what the operators depend on: the points' and faces' bytes (float32 /
-    int64), k and :data:`OPERATOR_VERSION` (for a cloud also
-    :data:`CLOUD_OPERATOR_NEIGHBORS`)."""
+    int64), k and :data:`OPERATOR_VERSION`."""
     h = hashlib.sha256(f"canon-operators-v{OPERATOR_VERSION}-k{int(k)}".encode())
     h.update(np.ascontiguousarray(points, np.float32).tobytes())
     if faces is not None and len(faces):
         h.update(b"faces")
         h.update(np.ascontiguousarray(faces, np.int64).tobytes())
-    else:
-        h.update(f"cloud-neighbors-{CLOUD_OPERATOR_NEIGHBORS}".encode())
     return h.hexdigest()
 
 

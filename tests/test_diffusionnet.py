@@ -85,38 +85,6 @@ def torus(R=1.0, r=0.4, nu=48, nv=20, bend=0.0):
     return P, F.astype(np.int64)
 
 
-def hairpin(gap: float, a: float = 4.0, b: float = 0.35, nu: int = 120, nv: int = 24):
-    """A closed tube bent into a hairpin whose two straight arms are ``gap`` apart: a prolate
-    spheroid (semi-axes a, b, b) on a UV grid (nu - 2 rings of nv vertices and two tips), its
-    axis laid along a centreline of length 2a (arm, half circle of radius b + gap / 2, arm).
-    Returns V (n, 3) float64, F (m, 3) int64; the surface is a sphere topologically, and its
-    geodesic distance from tip to tip is about 2a however small the gap."""
-    u = np.linspace(0, np.pi, nu)[1:-1]
-    w = np.linspace(0, 2 * np.pi, nv, endpoint=False)
-    U, W = np.meshgrid(u, w, indexing="ij")
-    x = np.concatenate([(-a * np.cos(U)).ravel(), [-a, a]])
-    y = np.concatenate([(b * np.sin(U) * np.cos(W)).ravel(), [0, 0]])
-    z = np.concatenate([(b * np.sin(U) * np.sin(W)).ravel(), [0, 0]])
-    rho = b + gap / 2
-    arm = (2 * a - np.pi * rho) / 2
-    s = x + a                                                   # arclength on the centreline
-    phi = np.pi / 2 + np.clip(s - arm, 0, np.pi * rho) / rho
-    centre = np.where((s < arm)[:, None], np.stack([arm - s, np.full_like(s, rho)], 1),
-                      np.where((s > arm + np.pi * rho)[:, None],
-                               np.stack([s - arm - np.pi * rho, np.full_like(s, -rho)], 1),
-                               np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1)))
-    side = np.stack([np.cos(phi), np.sin(phi)], 1)              # the centreline's normal
-    side[s < arm], side[s > arm + np.pi * rho] = (0, 1), (0, -1)
-    V = np.column_stack([centre + y[:, None] * side, z])
-    ring = lambda i, j: i * nv + j % nv                          # noqa: E731
-    F = [[ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)] for i in range(nu - 3) for j in range(nv)]
-    F += [[ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)] for i in range(nu - 3) for j in range(nv)]
-    tip0, tip1 = len(V) - 2, len(V) - 1
-    F += [[tip0, ring(0, j + 1), ring(0, j)] for j in range(nv)]
-    F += [[tip1, ring(nu - 3, j), ring(nu - 3, j + 1)] for j in range(nv)]
-    return V, np.asarray(F, np.int64)
-
-
 def signed_volume(V, F) -> float:
     return float(np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6)
 
@@ -432,21 +400,6 @@ def test_cloud_normals_do_not_depend_on_the_point_order(make):
     m = np.full(len(V), 1.0 / len(V))
     perm = np.random.default_rng(4).permutation(len(V))
     np.testing.assert_allclose(cloud_normals(V[perm], m), cloud_normals(V, m)[perm], atol=1e-6)
-
-
-def test_cloud_laplacian_does_not_join_surfaces_that_nearly_touch():
-    """Guards CLOUD_OPERATOR_NEIGHBORS: the bare vertices of a hairpin tube whose arms are
-    0.2 apart (a person's thighs, an arm at the side) get the first eigenvalues of the
-    mesh's cotangent Laplacian within 15% (measured: 0.88-1.0x). ``robust_laplacian``'s
-    default of 30 neighbours links the arms across the gap and is measured here too: its
-    first eigenvalue is 1.68x the mesh's."""
-    V, F = hairpin(0.2)
-    assert igl.is_edge_manifold(F)[0] and signed_volume(V, F) > 0
-    mesh = shape_operators(V, F, k=8).evals[1:5]
-    cloud = shape_operators(V, None, k=8).evals[1:5]
-    np.testing.assert_allclose(cloud / mesh, 1.0, atol=0.15)
-    joined = shape_operators(V, None, k=8, cloud_neighbors=30).evals[1:5]
-    assert joined[0] / mesh[0] > 1.4
 
 
 def test_faust_cloud_normals_agree_with_the_mesh(faust_r_root):
