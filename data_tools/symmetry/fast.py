@@ -15,8 +15,9 @@ The dense step solves the (m, m) assignment; this one solves it on what matters:
    ``max(radius, |P_a - P_t|)`` (Euclidean distance <= geodesic);
 3. an epsilon-scaling auction (numba) finds the minimum-cost permutation over the candidates
    and the fixed points, a fixed point priced at ``fixed_weight`` (default
-   :data:`FAST_FIXED_WEIGHT`, 0.75) of its cost: a vertex the auction leaves fixed is re-paired in step 4 with another such one, which costs about
-   the sum of their half fixed costs (a vertex on one side paired with one on the same side
+   :data:`FAST_FIXED_WEIGHT`, 0.75) of its cost: a vertex the auction leaves fixed is
+   re-paired in step 4 with another such one, which costs about the sum of their half fixed
+   costs (a vertex on one side paired with one on the same side
    pays about the distance to its mirror twice over, through the midline, once each way);
    ``max_rounds`` > 1 reruns the auction after giving the chosen fixed points with estimated
    costs their exact ones (Dijkstra from the targets, stopped at the vertex);
