@@ -2,8 +2,8 @@
 # --remesh-train` data (every training body remeshed on its own, so that the network does not
 # learn anny's one connectivity; validation on remeshed bodies too). The faust_r_dn network
 # (WKS input: any rotation, any units; 4 blocks x 128 channels, 128 eigenpairs) and losses on
-# a 2000-vertex subsample of each shape; a long cosine schedule, meant to run in resumable
-# stages on 2 cores.
+# a 2000-vertex subsample of each shape; a linear warm-up, then a long cosine schedule,
+# meant to run in resumable stages on 2 cores.
 name: synthetic_dn
 backbone: diffusionnet
 dn_width: 128
@@ -18,7 +18,12 @@ flip_axis: 0
 lam: 1.0
 gam: 1.0
 batch_size: 1         # one pair a step (4 shapes at full resolution: X, X_f, Y, Y_f)
-lr: 1.0e-3
+# the rate, on the 20 val pairs: 1e-3 diverged from step ~750 (val 34 -> 42); 5e-4 with the
+# warm-up and clipping below: 24.9 / 7.5 / 5.5 / 3.6 at steps 250 / 500 / 750 / 1000
+# (2.5e-4: 28.0 / 22.4 at 250 / 500)
+lr: 5.0e-4
+lr_warmup_steps: 250
+grad_clip: 1.0
 lr_schedule: cosine
 lr_min: 1.0e-5
 lr_decay_steps: 8000
