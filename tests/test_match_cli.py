@@ -365,6 +365,7 @@ def marin_ckpt(tmp_path_factory):
     import torch
 
     from canon.config import config_from_dict
+    from canon.matching.api import save_checkpoint
     from canon.nets.marin import MarinNet
 
     cfg = config_from_dict({"method": "marin", "lam": 0.0, "gam": 0.0, "k": 8, "marin_d": 12,
@@ -372,8 +373,8 @@ def marin_ckpt(tmp_path_factory):
     torch.manual_seed(0)
     net = MarinNet.from_config(cfg)
     path = tmp_path_factory.mktemp("marin_ckpt") / "marin_tiny.pt"
-    canon.matching.api.save_checkpoint(path, {"config": cfg.to_dict(), "arch": net.arch(),
-                                     "model": net.state_dict()})
+    save_checkpoint(path, {"config": cfg.to_dict(), "arch": net.arch(),
+                           "model": net.state_dict()})
     return path
 
 
