@@ -202,8 +202,8 @@ def estimate_frame(phi: np.ndarray, points: np.ndarray, bank: FrameBank,
 def skip_reason(points: np.ndarray, faces) -> str:
     """Why the 3D frame leaves a shape as it is, or "": a point cloud (faces None or empty:
     its DiffusionNet embedding is far less sure than a mesh's, and on FAUST_r test clouds
-    (with the frame of `faust_r_dn`'s second stage) the fit cost more than it gave: 9.55 against 3.93 upright, two of 20 shapes turned over
-    30 degrees), or a part (an open boundary over :data:`canon.geometry.PART_BOUNDARY`
+    (with the frame of `faust_r_dn`'s second stage) the fit cost more than it gave: 9.55
+    against 3.93 upright, two of 20 shapes turned over 30 degrees), or a part (an open boundary over :data:`canon.geometry.PART_BOUNDARY`
     sqrt(area): on FAUST_r test parts the fit turned half the maps wrong)."""
     if faces is None or len(faces) == 0:
         return ("a point cloud: the 3D frame needs a mesh (give the mesh, or the cloud in "
