@@ -15,7 +15,10 @@ the numba paths they replaced, results asserted identical.
   ``--backend numpy`` (:mod:`canon.nets.numpy_forward`, no torch import), maps asserted to agree
   on >= 99.9% of the vertices; and one 5000-point embedding warm (torch's forward vs the
   NumPy one, imports paid), asserted equal within 2e-5. The NumPy row's ``extra_info``
-  holds ``ratio_vs_torch`` (its min over torch's, same run).
+  holds ``ratio_vs_torch`` (its min over torch's, same run);
+- the backbones: the same command with the PointNet ``faust_r`` (no 3D frame) and with the
+  DiffusionNet ``faust_r_dn``, whose run computes both meshes' operators
+  (``ratio_vs_pointnet``).
 
 ``extra_info`` records ``loadavg_1min`` (the machine is shared); compare the two rows of a
 group (the ratio), not absolute times.
@@ -236,6 +239,30 @@ def test_match_command_in_a_fresh_process(benchmark, path, pair_dir):
     other = root / ("torch" if path == "numpy" else "numpy")
     if (other / "map.npy").is_file():
         assert (np.load(out / "map.npy") == np.load(other / "map.npy")).mean() >= 0.999
+
+
+@pytest.mark.parametrize("model", ["faust_r", "faust_r_dn"])
+def test_match_command_by_backbone(benchmark, model, pair_dir):
+    """One ``python -m canon match A B --model M --no-picture`` run, whole, with the PointNet
+    ``faust_r`` (without its 3D frame, which would run ``faust_r_dn`` too) against the
+    DiffusionNet ``faust_r_dn``, whose run includes both meshes' operators. The DiffusionNet
+    row's ``extra_info`` holds ``ratio_vs_pointnet``."""
+    a, b = _faust_pair(pair_dir)
+    out = pair_dir / f"model_{model}"
+    cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
+           "--no-picture", "--model", model]
+    if model == "faust_r":
+        cmd.append("--no-intrinsic-frame")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    group = "match: python -m canon match, one FAUST_r pair, PointNet vs DiffusionNet, fresh process"
+    _record(benchmark, group, lambda: subprocess.run(cmd, check=True, cwd=REPO, env=env,
+                                                     capture_output=True), rounds=2)
+    _MIN[(group, model)] = benchmark.stats.stats.min
+    if model == "faust_r_dn" and (group, "faust_r") in _MIN:
+        benchmark.extra_info["ratio_vs_pointnet"] = _MIN[(group, model)] / _MIN[(group, "faust_r")]
+    from data_tools.io import read_mesh
+
+    assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)
 
 
 @pytest.mark.parametrize("path", ["torch", "numpy"])
