@@ -28,7 +28,8 @@ from canon.config import load_config
 from canon.training.data import PairSampler
 from canon.training.steps import build_network, train_step
 from data_tools.cache import PreparedDataset
-from data_tools.operators import _mesh_laplacian, shape_operators
+from data_tools.operators import shape_operators
+from data_tools.spectral import mesh_laplacian
 from data_tools.spectral import _eigenpairs
 
 K_EIG = 128
@@ -80,7 +81,7 @@ def test_operators(benchmark, request, what):
                 W = V - V.mean(0)
                 area = 0.5 * np.linalg.norm(np.cross(W[F[:, 1]] - W[F[:, 0]],
                                                      W[F[:, 2]] - W[F[:, 0]]), axis=1).sum()
-                L, M = _mesh_laplacian(W / np.sqrt(area), F)
+                L, M = mesh_laplacian(W / np.sqrt(area), F)
                 return _eigenpairs(L, M, K_EIG)
         else:
             def run():

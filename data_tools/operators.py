@@ -12,7 +12,8 @@ three times the enclosed volume on a closed surface), so a cloud sampled from a 
 the mesh's orientation.
 
 - Meshes: the cotangent Laplacian and Voronoi mass (libigl), or ``robust_laplacian``'s tufted
-  Laplacian where the mesh is not edge-manifold; area-weighted vertex normals; gradient
+  Laplacian where the mesh is not edge-manifold or has zero-area faces
+  (:func:`data_tools.spectral.mesh_laplacian`); area-weighted vertex normals; gradient
   stencils on the 1-ring.
 - Point clouds (no faces): ``robust_laplacian.point_cloud_laplacian``; normals by local PCA
   of the k nearest neighbours, oriented consistently along a minimum spanning tree of the
@@ -38,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .spectral import CLOUD_NEIGHBORS, _eigenpairs, hks as _hks, wks as _wks
+from .spectral import CLOUD_NEIGHBORS, _eigenpairs, hks as _hks, mesh_laplacian, wks as _wks
 
 __all__ = ["ShapeOperators", "shape_operators", "outward_normals", "cloud_normals",
            "tangent_frames", "gradient_matrices", "operator_key", "OperatorCache",
@@ -240,25 +241,6 @@ def _mesh_edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e[:, 0], e[:, 1]
 
 
-def _mesh_laplacian(V: np.ndarray, F: np.ndarray):
-    """(L, M) of a mesh: cotangent + Voronoi (libigl) when edge-manifold, else the tufted
-    Laplacian of ``robust_laplacian.mesh_laplacian``."""
-    import igl
-
-    manifold = igl.is_edge_manifold(F)
-    if isinstance(manifold, tuple):      # libigl >= 2.6 also returns the offending edges
-        manifold = manifold[0]
-    if bool(manifold):
-        L = -igl.cotmatrix(V, F)
-        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
-        if np.isfinite(L.data).all() and (M.diagonal() > 0).all():
-            return L.tocsc(), M.tocsc()
-    import robust_laplacian
-
-    L, M = robust_laplacian.mesh_laplacian(V, F)
-    return L.tocsc(), M.tocsc()
-
-
 def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
                     k: int = DEFAULT_K) -> ShapeOperators:
     """Every operator of one shape (mesh when ``faces`` is given and non-empty, else point
@@ -279,7 +261,7 @@ def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
     scale = 1.0 / np.sqrt(area)
     V = V * scale
     if F is not None:
-        L, M = _mesh_laplacian(V, F)
+        L, M = mesh_laplacian(V, F)
     else:
         L, M = robust_laplacian.point_cloud_laplacian(V, n_neighbors=CLOUD_NEIGHBORS)
         L, M = L.tocsc(), M.tocsc()

@@ -2,9 +2,10 @@
 wave kernel signatures, and ZoomOut, shared by the intrinsic symmetry
 (:mod:`data_tools.symmetry.intrinsic`) and the test-time refinement (:mod:`canon.matching.refine`).
 
-- :func:`laplace_beltrami`: the first k eigenpairs of the cotangent Laplacian (libigl
-  cotmatrix / Voronoi massmatrix, scipy ``eigsh`` shift-invert); :func:`mesh_basis` wraps them
-  as a :class:`SpectralBasis`.
+- :func:`mesh_laplacian`: a mesh's Laplacian and mass (libigl cotmatrix / Voronoi
+  massmatrix; ``robust_laplacian``'s tufted Laplacian where those fail: non-manifold edges,
+  zero-area faces); :func:`laplace_beltrami` its first k eigenpairs (scipy ``eigsh``
+  shift-invert); :func:`mesh_basis` wraps them as a :class:`SpectralBasis`.
 - :func:`cloud_laplacian`: the Laplacian and lumped mass of a point cloud (no faces), by the
   ``robust_laplacian`` package (Sharp & Crane, "A Laplacian for nonmanifold triangle meshes",
   SGP 2020: the tufted intrinsic Delaunay Laplacian of a local triangulation of each point's
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SpectralBasis", "laplace_beltrami", "mesh_basis", "cloud_laplacian", "cloud_basis",
+__all__ = ["SpectralBasis", "mesh_laplacian", "laplace_beltrami", "mesh_basis", "cloud_laplacian", "cloud_basis",
            "shape_basis", "scale_basis", "hks", "wks", "zoomout", "partial_rank", "partial_sizes",
            "self_zoomout", "project_involution", "nearest_rows"]
 
@@ -82,16 +83,38 @@ def _eigenpairs(L, M, k: int):
     return np.maximum(evals[order], 0.0), evecs[:, order]
 
 
-def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
-    """First k eigenpairs of the cotangent Laplacian: ``L phi = lambda M phi``.
+def mesh_laplacian(V: np.ndarray, F: np.ndarray):
+    """``(L, M)`` of a mesh, both (n, n) sparse CSC, L positive semi-definite, M diagonal:
+    libigl's cotangent Laplacian and Voronoi mass where the mesh is edge-manifold and both
+    are finite with positive mass, else ``robust_laplacian.mesh_laplacian``'s tufted
+    intrinsic Delaunay Laplacian and mass (Sharp & Crane 2020), which also takes
+    non-manifold edges and zero-area faces (whose cotangents are NaN).
 
-    V: (n, 3) float64, F: (m, 3) int64. Returns ``(evals (k,), evecs (n, k) M-orthonormal,
-    M (n, n) sparse Voronoi mass matrix)``, eigenvalues ascending (shift-invert Lanczos).
-    """
+    V: (n, 3) float64, F: (m, 3) int64."""
     import igl
 
-    L = -igl.cotmatrix(V, F)
-    M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+    manifold = igl.is_edge_manifold(F)
+    if isinstance(manifold, tuple):      # libigl >= 2.6 also returns the offending edges
+        manifold = manifold[0]
+    if bool(manifold):
+        L = -igl.cotmatrix(V, F)
+        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+        if np.isfinite(L.data).all() and np.isfinite(M.data).all() and (M.diagonal() > 0).all():
+            return L.tocsc(), M.tocsc()
+    import robust_laplacian
+
+    L, M = robust_laplacian.mesh_laplacian(np.asarray(V, np.float64), np.asarray(F))
+    return L.tocsc(), M.tocsc()
+
+
+def laplace_beltrami(V: np.ndarray, F: np.ndarray, k: int):
+    """First k eigenpairs of the mesh's Laplace-Beltrami operator (:func:`mesh_laplacian`):
+    ``L phi = lambda M phi``.
+
+    V: (n, 3) float64, F: (m, 3) int64. Returns ``(evals (k,), evecs (n, k) M-orthonormal,
+    M (n, n) sparse diagonal mass matrix)``, eigenvalues ascending (shift-invert Lanczos).
+    """
+    L, M = mesh_laplacian(V, F)
     evals, evecs = _eigenpairs(L, M, k)
     return evals, evecs, M
 

@@ -416,7 +416,7 @@ def test_faust_cloud_normals_agree_with_the_mesh(faust_r_root):
 # ----------------------------------------------------------------------------- non-manifold
 
 def test_non_manifold_mesh_uses_the_tufted_laplacian():
-    """Guards _mesh_laplacian's manifold test: a mesh with a non-manifold edge (a fin: a
+    """Guards mesh_laplacian's manifold test: a mesh with a non-manifold edge (a fin: a
     third triangle on one edge of an ellipsoid) must get robust_laplacian's tufted
     Laplacian and mass, not libigl's cotangent / Voronoi ones."""
     import robust_laplacian

@@ -213,3 +213,45 @@ def test_a_models_own_schedule_is_the_default_for_full_shapes_only(shape_pair):
     assert make_refiner("none", "12:24:6", _ModelWithSchedule()) is None
     with pytest.raises(ValueError, match="K0:K1:STEP"):
         make_refiner("zoomout", "30", None)
+
+
+# ----------------------------------------------------------------------------- degenerate faces
+
+def _with_zero_area_faces(V, F):
+    """The mesh with a copy m of vertex a spliced into the edge a-b, as a remesher left it in a
+    generated body: the edge's two triangles (a, b, c) and (b, a, d) become (m, b, c),
+    (a, m, c), (b, m, d), (m, a, d). Still edge-manifold and consistently oriented, with
+    two faces of area exactly 0 (a and m coincide)."""
+    a, b, c = F[0]
+    other = np.flatnonzero(((F == b) | (F == a)).sum(1) == 2)
+    j = next(int(i) for i in other if i != 0)
+    d = int(next(v for v in F[j] if v not in (a, b)))
+    m = len(V)
+    V = np.vstack([V, V[a]])
+    keep = np.ones(len(F), bool)
+    keep[[0, j]] = False
+    F = np.vstack([F[keep], [[m, b, c], [a, m, c], [b, m, d], [m, a, d]]])
+    return V, F
+
+
+def test_a_zero_area_face_falls_back_to_the_tufted_laplacian():
+    """libigl's cotangents of a zero-area face are not finite, so eigsh failed ("Factor is
+    exactly singular", seen on a remeshed generated body); the basis now comes from the
+    tufted Laplacian and keeps the unit sphere's spectrum l(l+1)."""
+    import igl
+    from data_tools.sources.toy import icosphere
+    from data_tools.spectral import mesh_laplacian
+
+    V, F = icosphere(4)
+    V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    Vd, Fd = _with_zero_area_faces(V, F)
+    assert igl.is_edge_manifold(Fd)[0] and (igl.doublearea(Vd, Fd) == 0).sum() == 2
+    assert not np.isfinite((-igl.cotmatrix(Vd, Fd)).data).all()   # what failed before
+    L, M = mesh_laplacian(Vd, Fd)
+    assert np.isfinite(L.data).all() and (M.diagonal() > 0).all()
+    b = mesh_basis(Vd, Fd, 16)
+    exact = np.array([l * (l + 1) for l in range(4) for _ in range(2 * l + 1)], float)
+    assert b.evals[0] < 1e-8
+    np.testing.assert_allclose(b.evals[1:], exact[1:], rtol=0.02)
+    np.testing.assert_allclose(b.evals, mesh_basis(V, F, 16).evals, rtol=2e-3, atol=1e-8)
+    np.testing.assert_allclose(b.evecs[-1], b.evecs[Fd[-1, 1]], atol=1e-4)  # m moves with a
