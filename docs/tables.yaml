@@ -323,6 +323,34 @@ reports:
     data: faust_r
     args: --checkpoint canon/models/synthetic.pt --refine zoomout
 
+  synthetic_dn:
+    path: docs/results/synthetic_dn
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt
+  synthetic_dn_zoomout:
+    path: docs/results/synthetic_dn_zoomout
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --refine zoomout
+  synthetic_dn_so3:
+    path: docs/results/synthetic_dn_so3
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --rotate so3
+  synthetic_dn_so3_zoomout:
+    path: docs/results/synthetic_dn_so3_zoomout
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --rotate so3 --refine zoomout
+  synthetic_dn_scale:
+    path: docs/results/synthetic_dn_scale
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --scale 0.2:5
+  synthetic_dn_cloud:
+    path: docs/results/synthetic_dn_cloud
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --points 5000
+  synthetic_frame_cloud:
+    path: docs/results/synthetic_frame_cloud
+    data: faust_r
+    args: --checkpoint canon/models/synthetic.pt --points 5000
 tables:
   shipped_models:
     file: README.md
@@ -332,6 +360,7 @@ tables:
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; FAUST_r's units", "{faust_r_euc_frame:mean}", "{faust_r_euc_frame_zoomout:mean}", "{faust_r_euc_frame:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
       - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
+      - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "meshes, any rotation, any units (DiffusionNet); never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
     header: [model, "upright, no 3D frame", upright, "turned about y (`--rotate up`)", "rotated on SO(3) (`--rotate so3`)", "flip rate, SO(3)", "SO(3), no 3D frame"]
@@ -341,18 +370,19 @@ tables:
       - ["`synthetic`", "{synthetic:mean}", "**{synthetic_frame:mean}**", "", "**{synthetic_frame_so3:mean}**", "{synthetic_frame_so3:flip_rate}", "{synthetic_so3:mean}"]
   dn_vs_pointnet:
     file: docs/diffusionnet.md
-    header: [FAUST_r test, "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", reports]
+    header: [FAUST_r test, "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", "`synthetic` (PointNet, with its 3D frame)", "`synthetic_dn` (DiffusionNet)", reports]
     rows:
-      - [nearest neighbour, "**{faust_r_frame:mean}**", "{faust_r_dn:mean}", "`faust_r_frame/`, `faust_r_dn/`"]
-      - ["+ ZoomOut (`--refine zoomout`)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`"]
-      - [flip rate (nearest neighbour), "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", ""]
-      - ["each shape rotated on SO(3) (`--rotate so3`)", "**{faust_r_frame_so3:mean}**", "{faust_r_dn_so3:mean}", "`faust_r_frame_so3/`, `faust_r_dn_so3/`"]
-      - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", ""]
-      - ["the same, no 3D frame (`--no-intrinsic-frame`)", "{faust_r_full_so3:mean}", "", "`faust_r_all80_so3/`"]
-      - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`"]
-      - ["each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_full_scale:mean} (no 3D frame)", "{faust_r_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`"]
-      - ["point clouds: the vertices without faces (`--points 5000`)", "{faust_r_frame_cloud:mean}", "{faust_r_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`"]
-      - ["the same, no 3D frame", "{faust_r_full_cloud:mean}", "", "`faust_r_all80_cloud/`"]
+      - [nearest neighbour, "**{faust_r_frame:mean}**", "{faust_r_dn:mean}", "{synthetic_frame:mean}", "**{synthetic_dn:mean}**", "`faust_r_frame/`, `faust_r_dn/`, `synthetic_frame/`, `synthetic_dn/`"]
+      - ["+ ZoomOut (`--refine zoomout`; the DiffusionNet models' own sizes)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "{synthetic_frame_zoomout:mean}", "**{synthetic_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`, `synthetic_frame_zoomout/`, `synthetic_dn_zoomout/`"]
+      - [flip rate (nearest neighbour), "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", "{synthetic_frame:flip_rate}", "{synthetic_dn:flip_rate}", ""]
+      - ["each shape rotated on SO(3) (`--rotate so3`)", "**{faust_r_frame_so3:mean}**", "{faust_r_dn_so3:mean}", "{synthetic_frame_so3:mean}", "**{synthetic_dn_so3:mean}**", "`faust_r_frame_so3/`, `faust_r_dn_so3/`, `synthetic_frame_so3/`, `synthetic_dn_so3/`"]
+      - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", "{synthetic_frame_so3:flip_rate}", "{synthetic_dn_so3:flip_rate}", ""]
+      - ["the same, no 3D frame (`--no-intrinsic-frame`)", "{faust_r_full_so3:mean}", "", "{synthetic_so3:mean}", "", "`faust_r_all80_so3/`, `synthetic_stride_faust_so3/`"]
+      - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "", "**{synthetic_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`, `synthetic_dn_so3_zoomout/`"]
+      - ["each shape scaled by 0.2–5 (`--scale 0.2:5`; PointNet without its 3D frame)", "{faust_r_full_scale:mean}", "{faust_r_dn_scale:mean}", "{synthetic_scale:mean}", "{synthetic_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`, `synthetic_stride_faust_scale/`, `synthetic_dn_scale/`"]
+      - ["point clouds: the vertices without faces (`--points 5000`)", "**{faust_r_frame_cloud:mean}**", "{faust_r_dn_cloud:mean}", "**{synthetic_frame_cloud:mean}**", "{synthetic_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`, `synthetic_frame_cloud/`, `synthetic_dn_cloud/`"]
+      - ["point clouds, flip rate", "{faust_r_frame_cloud:flip_rate}", "{faust_r_dn_cloud:flip_rate}", "{synthetic_frame_cloud:flip_rate}", "{synthetic_dn_cloud:flip_rate}", ""]
+      - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "about 200 min (6800 steps, three stages)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`"]
   dn_cloud_aug:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
@@ -379,6 +409,16 @@ tables:
       - ["+ ZoomOut, rotated on SO(3)", "{faust_r_dn_so3_zoomout:mean}", "{faust_r_dn_so3_zoomout:median}", "{faust_r_dn_so3_zoomout:flip_rate}", "{faust_r_dn_so3_zoomout:geodesics_method}", "`docs/results/faust_r_dn_so3_zoomout/`"]
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_dn_scale:mean}", "{faust_r_dn_scale:median}", "{faust_r_dn_scale:flip_rate}", "{faust_r_dn_scale:geodesics_method}", "`docs/results/faust_r_dn_scale/`"]
       - ["nearest neighbour, point clouds (`--points 5000`)", "{faust_r_dn_cloud:mean}", "{faust_r_dn_cloud:median}", "{faust_r_dn_cloud:flip_rate}", "{faust_r_dn_cloud:geodesics_method}", "`docs/results/faust_r_dn_cloud/`"]
+  synthetic_dn_card:
+    file: canon/models/synthetic_dn.md
+    header: [map, mean, median, flip rate, geodesics, report]
+    rows:
+      - [nearest neighbour, "**{synthetic_dn:mean}**", "{synthetic_dn:median}", "{synthetic_dn:flip_rate}", "{synthetic_dn:geodesics_method}", "`docs/results/synthetic_dn/`"]
+      - ["+ ZoomOut (`--refine zoomout`: its own 100:150:10)", "**{synthetic_dn_zoomout:mean}**", "{synthetic_dn_zoomout:median}", "{synthetic_dn_zoomout:flip_rate}", "{synthetic_dn_zoomout:geodesics_method}", "`docs/results/synthetic_dn_zoomout/`"]
+      - ["nearest neighbour, each shape rotated on SO(3) (`--rotate so3`)", "{synthetic_dn_so3:mean}", "{synthetic_dn_so3:median}", "{synthetic_dn_so3:flip_rate}", "{synthetic_dn_so3:geodesics_method}", "`docs/results/synthetic_dn_so3/`"]
+      - ["+ ZoomOut, rotated on SO(3)", "{synthetic_dn_so3_zoomout:mean}", "{synthetic_dn_so3_zoomout:median}", "{synthetic_dn_so3_zoomout:flip_rate}", "{synthetic_dn_so3_zoomout:geodesics_method}", "`docs/results/synthetic_dn_so3_zoomout/`"]
+      - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{synthetic_dn_scale:mean}", "{synthetic_dn_scale:median}", "{synthetic_dn_scale:flip_rate}", "{synthetic_dn_scale:geodesics_method}", "`docs/results/synthetic_dn_scale/`"]
+      - ["nearest neighbour, point clouds (`--points 5000`)", "{synthetic_dn_cloud:mean}", "{synthetic_dn_cloud:median}", "{synthetic_dn_cloud:flip_rate}", "{synthetic_dn_cloud:geodesics_method}", "`docs/results/synthetic_dn_cloud/`"]
   partial_shipped:
     file: README.md
     header: [model, for, parts, nearest neighbour, "+ `--refine partial`", flip rate]
