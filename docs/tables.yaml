@@ -360,7 +360,7 @@ tables:
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; FAUST_r's units", "{faust_r_euc_frame:mean}", "{faust_r_euc_frame_zoomout:mean}", "{faust_r_euc_frame:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
       - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
-      - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "meshes, any rotation, any units (DiffusionNet); never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
+      - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "as `faust_r_dn`; never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
     header: [model, "upright, no 3D frame", upright, "turned about y (`--rotate up`)", "rotated on SO(3) (`--rotate so3`)", "flip rate, SO(3)", "SO(3), no 3D frame"]
