@@ -351,6 +351,24 @@ reports:
     path: docs/results/synthetic_frame_cloud
     data: faust_r
     args: --checkpoint canon/models/synthetic.pt --points 5000
+  dn_abl_euc_s0:
+    path: docs/results/dn_abl_euc_s0
+    data: faust_r
+  dn_abl_euc_s1:
+    path: docs/results/dn_abl_euc_s1
+    data: faust_r
+  dn_abl_comm_s0:
+    path: docs/results/dn_abl_comm_s0
+    data: faust_r
+  dn_abl_comm_s1:
+    path: docs/results/dn_abl_comm_s1
+    data: faust_r
+  dn_abl_full_s0:
+    path: docs/results/dn_abl_full_s0
+    data: faust_r
+  dn_abl_full_s1:
+    path: docs/results/dn_abl_full_s1
+    data: faust_r
 tables:
   shipped_models:
     file: README.md
@@ -383,6 +401,13 @@ tables:
       - ["point clouds: the vertices without faces (`--points 5000`)", "**{faust_r_frame_cloud:mean}**", "{faust_r_dn_cloud:mean}", "**{synthetic_frame_cloud:mean}**", "{synthetic_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`, `synthetic_frame_cloud/`, `synthetic_dn_cloud/`"]
       - ["point clouds, flip rate", "{faust_r_frame_cloud:flip_rate}", "{faust_r_dn_cloud:flip_rate}", "{synthetic_frame_cloud:flip_rate}", "{synthetic_dn_cloud:flip_rate}", ""]
       - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "about 200 min (6800 steps, three stages)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`"]
+  dn_ablation:
+    file: docs/diffusionnet.md
+    header: ["losses (DiffusionNet, WKS, 800 steps from scratch)", seed 0, seed 1, "flip rate (seed 0 / 1)", "median (seed 0 / 1)", the paper (PointNet)]
+    rows:
+      - ["Euc. Emb.: L_euc only (`--set lam=0 --set gam=0`)", "**{dn_abl_euc_s0:mean}**", "{dn_abl_euc_s1:mean}", "{dn_abl_euc_s0:flip_rate} / {dn_abl_euc_s1:flip_rate}", "{dn_abl_euc_s0:median} / {dn_abl_euc_s1:median}", "12"]
+      - ["+ comm.: L_euc + L_comm (`--set lam=0`)", "{dn_abl_comm_s0:mean}", "{dn_abl_comm_s1:mean}", "{dn_abl_comm_s0:flip_rate} / {dn_abl_comm_s1:flip_rate}", "{dn_abl_comm_s0:median} / {dn_abl_comm_s1:median}", "10"]
+      - ["+ comm. + lin. inv.: the full loss (λ = γ = 1)", "{dn_abl_full_s0:mean}", "**{dn_abl_full_s1:mean}**", "{dn_abl_full_s0:flip_rate} / {dn_abl_full_s1:flip_rate}", "{dn_abl_full_s0:median} / {dn_abl_full_s1:median}", "**5**"]
   dn_cloud_aug:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
