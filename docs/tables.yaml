@@ -369,6 +369,12 @@ reports:
   dn_abl_full_s1:
     path: docs/results/dn_abl_full_s1
     data: faust_r
+  dn_xyz_s0:
+    path: docs/results/dn_xyz_s0
+    data: faust_r
+  dn_xyz_s0_so3:
+    path: docs/results/dn_xyz_s0_so3
+    data: faust_r
 tables:
   shipped_models:
     file: README.md
@@ -408,6 +414,12 @@ tables:
       - ["Euc. Emb.: L_euc only (`--set lam=0 --set gam=0`)", "**{dn_abl_euc_s0:mean}**", "{dn_abl_euc_s1:mean}", "{dn_abl_euc_s0:flip_rate} / {dn_abl_euc_s1:flip_rate}", "{dn_abl_euc_s0:median} / {dn_abl_euc_s1:median}", "12"]
       - ["+ comm.: L_euc + L_comm (`--set lam=0`)", "{dn_abl_comm_s0:mean}", "{dn_abl_comm_s1:mean}", "{dn_abl_comm_s0:flip_rate} / {dn_abl_comm_s1:flip_rate}", "{dn_abl_comm_s0:median} / {dn_abl_comm_s1:median}", "10"]
       - ["+ comm. + lin. inv.: the full loss (λ = γ = 1)", "{dn_abl_full_s0:mean}", "**{dn_abl_full_s1:mean}**", "{dn_abl_full_s0:flip_rate} / {dn_abl_full_s1:flip_rate}", "{dn_abl_full_s0:median} / {dn_abl_full_s1:median}", "**5**"]
+  dn_inputs:
+    file: docs/diffusionnet.md
+    header: ["input (full loss, 800 steps, seed 0)", upright, "each shape rotated on SO(3) (`--rotate so3`)", "flip rate (upright / SO(3))", reports]
+    rows:
+      - ["WKS (`dn_inputs: wks`, the default)", "**{dn_abl_full_s0:mean}**", "as upright: the input is intrinsic (the shipped WKS models score the same both ways)", "{dn_abl_full_s0:flip_rate}", "`dn_abl_full_s0/`"]
+      - ["xyz with random SO(3) training turns (`--set dn_inputs=xyz`)", "{dn_xyz_s0:mean}", "{dn_xyz_s0_so3:mean}", "{dn_xyz_s0:flip_rate} / {dn_xyz_s0_so3:flip_rate}", "`dn_xyz_s0/`, `dn_xyz_s0_so3/`"]
   dn_cloud_aug:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
