@@ -12,7 +12,8 @@ setup(
     packages=find_packages(include=["canon", "canon.*", "geodesics", "geodesics.*",
                                     "data_tools", "data_tools.*"]),
     # the shipped models: weights and card, 0.9-3.8 MB each (canon/models; python -m canon models)
-    package_data={"canon": ["configs/*.yaml", "models/*.pt", "models/*.json", "models/*.md"]},
+    package_data={"canon": ["configs/*.yaml", "models/*.pt", "models/*.json", "models/*.md",
+                              "models/frames/*.pt"]},
     install_requires=[
         "torch>=2.1,<2.15",
         "numpy>=1.24",

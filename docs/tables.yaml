@@ -375,15 +375,18 @@ reports:
   dn_xyz_s0_so3:
     path: docs/results/dn_xyz_s0_so3
     data: faust_r
+  dn_xyz_s0_cloud:
+    path: docs/results/dn_xyz_s0_cloud
+    data: faust_r
 tables:
   shipped_models:
     file: README.md
     header: [model, for, FAUST_r test, + ZoomOut, flip rate]
     rows:
-      - ["[`faust_r`](canon/models/faust_r.md)", "human bodies, any rotation, any units (recommended)", "**{faust_r_frame:mean}**", "{faust_r_frame_zoomout:mean}", "{faust_r_frame:flip_rate}"]
+      - ["[`faust_r`](canon/models/faust_r.md)", "human meshes or point clouds, any rotation, any units", "{faust_r_frame:mean}", "{faust_r_frame_zoomout:mean}", "{faust_r_frame:flip_rate}"]
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; FAUST_r's units", "{faust_r_euc_frame:mean}", "{faust_r_euc_frame_zoomout:mean}", "{faust_r_euc_frame:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
-      - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet)", "{faust_r_dn:mean}", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
+      - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet; most accurate)", "**{faust_r_dn:mean}**", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
       - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "as `faust_r_dn`; never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
@@ -396,17 +399,17 @@ tables:
     file: docs/diffusionnet.md
     header: [FAUST_r test, "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", "`synthetic` (PointNet, with its 3D frame)", "`synthetic_dn` (DiffusionNet)", reports]
     rows:
-      - [nearest neighbour, "**{faust_r_frame:mean}**", "{faust_r_dn:mean}", "{synthetic_frame:mean}", "**{synthetic_dn:mean}**", "`faust_r_frame/`, `faust_r_dn/`, `synthetic_frame/`, `synthetic_dn/`"]
+      - [nearest neighbour, "{faust_r_frame:mean}", "**{faust_r_dn:mean}**", "{synthetic_frame:mean}", "**{synthetic_dn:mean}**", "`faust_r_frame/`, `faust_r_dn/`, `synthetic_frame/`, `synthetic_dn/`"]
       - ["+ ZoomOut (`--refine zoomout`; the DiffusionNet models' own sizes)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "{synthetic_frame_zoomout:mean}", "**{synthetic_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`, `synthetic_frame_zoomout/`, `synthetic_dn_zoomout/`"]
       - [flip rate (nearest neighbour), "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", "{synthetic_frame:flip_rate}", "{synthetic_dn:flip_rate}", ""]
-      - ["each shape rotated on SO(3) (`--rotate so3`)", "**{faust_r_frame_so3:mean}**", "{faust_r_dn_so3:mean}", "{synthetic_frame_so3:mean}", "**{synthetic_dn_so3:mean}**", "`faust_r_frame_so3/`, `faust_r_dn_so3/`, `synthetic_frame_so3/`, `synthetic_dn_so3/`"]
+      - ["each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_frame_so3:mean}", "**{faust_r_dn_so3:mean}**", "{synthetic_frame_so3:mean}", "**{synthetic_dn_so3:mean}**", "`faust_r_frame_so3/`, `faust_r_dn_so3/`, `synthetic_frame_so3/`, `synthetic_dn_so3/`"]
       - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", "{synthetic_frame_so3:flip_rate}", "{synthetic_dn_so3:flip_rate}", ""]
       - ["the same, no 3D frame (`--no-intrinsic-frame`)", "{faust_r_full_so3:mean}", "", "{synthetic_so3:mean}", "", "`faust_r_all80_so3/`, `synthetic_stride_faust_so3/`"]
       - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "", "**{synthetic_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`, `synthetic_dn_so3_zoomout/`"]
       - ["each shape scaled by 0.2–5 (`--scale 0.2:5`; PointNet without its 3D frame)", "{faust_r_full_scale:mean}", "{faust_r_dn_scale:mean}", "{synthetic_scale:mean}", "{synthetic_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`, `synthetic_stride_faust_scale/`, `synthetic_dn_scale/`"]
       - ["point clouds: the vertices without faces (`--points 5000`)", "**{faust_r_frame_cloud:mean}**", "{faust_r_dn_cloud:mean}", "**{synthetic_frame_cloud:mean}**", "{synthetic_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`, `synthetic_frame_cloud/`, `synthetic_dn_cloud/`"]
       - ["point clouds, flip rate", "{faust_r_frame_cloud:flip_rate}", "{faust_r_dn_cloud:flip_rate}", "{synthetic_frame_cloud:flip_rate}", "{synthetic_dn_cloud:flip_rate}", ""]
-      - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "about 200 min (6800 steps, three stages)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`"]
+      - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "69 min (4000 steps)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`"]
   dn_ablation:
     file: docs/diffusionnet.md
     header: ["losses (DiffusionNet, WKS, 800 steps from scratch)", seed 0, seed 1, "flip rate (seed 0 / 1)", "median (seed 0 / 1)", the paper (PointNet)]
@@ -416,15 +419,15 @@ tables:
       - ["+ comm. + lin. inv.: the full loss (λ = γ = 1)", "{dn_abl_full_s0:mean}", "**{dn_abl_full_s1:mean}**", "{dn_abl_full_s0:flip_rate} / {dn_abl_full_s1:flip_rate}", "{dn_abl_full_s0:median} / {dn_abl_full_s1:median}", "**5**"]
   dn_inputs:
     file: docs/diffusionnet.md
-    header: ["input (full loss, 800 steps, seed 0)", upright, "each shape rotated on SO(3) (`--rotate so3`)", "flip rate (upright / SO(3))", reports]
+    header: ["input (full loss, 800 steps, seed 0)", upright, "each shape rotated on SO(3) (`--rotate so3`)", "point clouds (`--points 5000`)", "flip rate (upright / SO(3) / clouds)", reports]
     rows:
-      - ["WKS (`dn_inputs: wks`, the default)", "**{dn_abl_full_s0:mean}**", "as upright: the input is intrinsic (the shipped WKS models score the same both ways)", "{dn_abl_full_s0:flip_rate}", "`dn_abl_full_s0/`"]
-      - ["xyz with random SO(3) training turns (`--set dn_inputs=xyz`)", "{dn_xyz_s0:mean}", "{dn_xyz_s0_so3:mean}", "{dn_xyz_s0:flip_rate} / {dn_xyz_s0_so3:flip_rate}", "`dn_xyz_s0/`, `dn_xyz_s0_so3/`"]
+      - ["WKS (`dn_inputs: wks`, the default)", "**{dn_abl_full_s0:mean}**", "as upright: the input is intrinsic (the shipped WKS models score the same both ways)", "not measured (the shipped WKS models: 5 to 10 times their meshes' error)", "{dn_abl_full_s0:flip_rate}", "`dn_abl_full_s0/`"]
+      - ["xyz with random SO(3) training turns (`--set dn_inputs=xyz`)", "{dn_xyz_s0:mean}", "{dn_xyz_s0_so3:mean}", "{dn_xyz_s0_cloud:mean}", "{dn_xyz_s0:flip_rate} / {dn_xyz_s0_so3:flip_rate} / {dn_xyz_s0_cloud:flip_rate}", "`dn_xyz_s0/`, `dn_xyz_s0_so3/`, `dn_xyz_s0_cloud/`"]
   dn_cloud_aug:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
     rows:
-      - ["the starting model (`faust_r_dn` after its second stage; meshes only)", "**{faust_r_dn_s2:mean}**", "{faust_r_dn_s2_cloud:mean}", "{faust_r_dn_s2_cloud:flip_rate}", "`faust_r_dn_s2/`, `faust_r_dn_s2_cloud/`"]
+      - ["the starting model (the frame network after its second stage; meshes only)", "**{faust_r_dn_s2:mean}**", "{faust_r_dn_s2_cloud:mean}", "{faust_r_dn_s2_cloud:flip_rate}", "`faust_r_dn_s2/`, `faust_r_dn_s2_cloud/`"]
       - ["+ 3600 steps with `dn_cloud_aug: 0.5` (best on val, step 3000)", "{faust_r_dn_cloudaug:mean}", "**{faust_r_dn_cloudaug_cloud:mean}**", "{faust_r_dn_cloudaug_cloud:flip_rate}", "`faust_r_dn_cloud3k_mesh/`, `faust_r_dn_cloud3k_cloud/`"]
   faust_r_partial_card:
     file: canon/models/faust_r_partial.md
@@ -441,7 +444,7 @@ tables:
     header: [map, mean, median, flip rate, geodesics, report]
     rows:
       - [nearest neighbour, "**{faust_r_dn:mean}**", "{faust_r_dn:median}", "{faust_r_dn:flip_rate}", "{faust_r_dn:geodesics_method}", "`docs/results/faust_r_dn/`"]
-      - ["+ ZoomOut (`--refine zoomout`: its own 80:150:10)", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_zoomout:median}", "{faust_r_dn_zoomout:flip_rate}", "{faust_r_dn_zoomout:geodesics_method}", "`docs/results/faust_r_dn_zoomout/`"]
+      - ["+ ZoomOut (`--refine zoomout`: its own 100:150:10)", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_zoomout:median}", "{faust_r_dn_zoomout:flip_rate}", "{faust_r_dn_zoomout:geodesics_method}", "`docs/results/faust_r_dn_zoomout/`"]
       - ["nearest neighbour, each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_dn_so3:mean}", "{faust_r_dn_so3:median}", "{faust_r_dn_so3:flip_rate}", "{faust_r_dn_so3:geodesics_method}", "`docs/results/faust_r_dn_so3/`"]
       - ["+ ZoomOut, rotated on SO(3)", "{faust_r_dn_so3_zoomout:mean}", "{faust_r_dn_so3_zoomout:median}", "{faust_r_dn_so3_zoomout:flip_rate}", "{faust_r_dn_so3_zoomout:geodesics_method}", "`docs/results/faust_r_dn_so3_zoomout/`"]
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_dn_scale:mean}", "{faust_r_dn_scale:median}", "{faust_r_dn_scale:flip_rate}", "{faust_r_dn_scale:geodesics_method}", "`docs/results/faust_r_dn_scale/`"]

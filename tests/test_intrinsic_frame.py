@@ -247,3 +247,23 @@ def test_a_part_is_left_unturned_and_canon_match_says_so(faust_pair, tmp_path, c
     assert f"warning: {tmp_path / 'part.off'}" in out.err and "--up x" in out.err
     rec = json.loads((tmp_path / "m" / "shapes.json").read_text())
     assert rec[str(tmp_path / "part.off")]["frame"]["skipped"].startswith("a part")
+
+
+def test_the_3d_frame_reads_its_frozen_network_not_the_shipped_model_of_that_name():
+    """The PointNet models' frame record names ``faust_r_dn``; the network and bank it was
+    measured with are the frozen ``canon/models/frames/faust_r_dn.pt``, not the shipped
+    matching model of that name (retrained with another recipe: other weights, no bank)."""
+    import hashlib
+
+    from canon.models import MODELS_DIR, frame_network, model_path
+    from canon.nets.numpy_forward import load_model
+
+    frozen = MODELS_DIR / "frames" / "faust_r_dn.pt"
+    assert frame_network("faust_r_dn") == frozen
+    assert frame_network("no_such_model") is None
+    assert frame_network(str(frozen)) is None and frame_network("faust_r_dn.pt") is None
+    digest = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()  # noqa: E731
+    assert digest(frozen) != digest(model_path("faust_r_dn"))
+    for name in ("faust_r", "synthetic", "faust_r_euc", "faust_r_partial"):
+        frame = load_model(name).intrinsic_frame
+        assert frame is not None and frame.backbone.path == frozen, name

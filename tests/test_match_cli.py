@@ -479,17 +479,22 @@ def test_shipped_models_load_by_name_and_path(model):
 
 def test_each_model_is_in_the_repository_once_weights_only():
     """One copy of each shipped model's weights: canon/models/NAME.pt, no training state,
-    and no other tracked .pt file holding the same tensors."""
+    and no other tracked .pt file but the frozen frame networks canon/models/frames/NAME.pt,
+    each named by a shipped model's 3D-frame record."""
     import torch
 
     tracked = subprocess.run(["git", "ls-files", "*.pt"], cwd=REPO, capture_output=True,
                              text=True).stdout.split()
     shipped_files = {f"canon/models/{shipped.info(n)['file']}" for n in shipped.names()}
+    checkpoints = {n: torch.load(shipped.model_path(n), weights_only=True)
+                   for n in shipped.names()}
+    frame_files = {f"canon/models/frames/{ck['intrinsic_frame']['model']}.pt"
+                   for ck in checkpoints.values() if ck.get("intrinsic_frame")}
     tracked = {f for f in tracked if not f.startswith("checkpoints/resume/")}  # unfinished runs
-    assert tracked == shipped_files, "a .pt outside canon/models/ (resume checkpoints: " \
-        "checkpoints/resume/, untracked)"
-    for name in shipped.names():
-        ck = torch.load(shipped.model_path(name), weights_only=True)
+    assert tracked == shipped_files | frame_files, "a .pt outside canon/models/ (resume " \
+        "checkpoints: checkpoints/resume/, untracked), or a frame network no model names"
+    frames = {f: torch.load(REPO / f, weights_only=True) for f in frame_files}
+    for name, ck in {**checkpoints, **frames}.items():
         assert not {"optimizer", "rng", "train_model"} & set(ck), name
 
 

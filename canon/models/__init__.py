@@ -28,6 +28,11 @@ itself, so the two never disagree. A finished training run becomes a shipped mod
 
 (:mod:`canon.cli.models`).
 
+The 3D frame of the PointNet models names a DiffusionNet by its shipped name
+(``"intrinsic_frame": {"model": "faust_r_dn"}``); the network and bank that frame was measured
+with are kept in ``frames/NAME.pt`` (:func:`frame_network`), so that retraining the shipped
+matching model of that name leaves every other model's frame, and its scores, as they were.
+
 Resume checkpoints of unfinished runs (with optimiser state) live in ``checkpoints/resume/``
 (docs/training.md), never here.
 """
@@ -92,6 +97,16 @@ def model_path(name: str) -> Path:
     if not path.is_file():
         raise UnknownModel(f"shipped model {key!r}: {path} is missing (reinstall canon)")
     return path
+
+
+def frame_network(name: str) -> Path | None:
+    """The frozen DiffusionNet (with its bank) of a 3D-frame record naming ``name``:
+    ``frames/NAME.pt`` in this folder where it exists, else None (the frame then uses the
+    shipped model or the path the record names)."""
+    if not name or Path(name).name != name or Path(name).suffix:
+        return None
+    path = MODELS_DIR / "frames" / f"{name}.pt"
+    return path if path.is_file() else None
 
 
 def info(name: str) -> dict:

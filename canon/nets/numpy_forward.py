@@ -364,13 +364,16 @@ class NumpyModel:
 def load_intrinsic_frame(record, source: str = "<checkpoint>") -> IntrinsicFrame:
     """The :class:`~canon.nets.intrinsic_frame.IntrinsicFrame` a checkpoint's
     ``"intrinsic_frame"`` record names (a DiffusionNet model by shipped name or path, whose
-    checkpoint carries the bank). Raises :class:`CheckpointError` naming ``source`` for a
+    checkpoint carries the bank; for a name, its frozen copy
+    :func:`canon.models.frame_network` where there is one). Raises :class:`CheckpointError` naming ``source`` for a
     damaged record, a model that is not an intrinsic DiffusionNet or has no bank."""
     if not isinstance(record, dict) or record.get("format") != INTRINSIC_FORMAT \
             or "model" not in record:
         raise CheckpointError(f"{source}: not an intrinsic frame record "
                               f"(format {INTRINSIC_FORMAT!r})")
-    backbone = load_model(record["model"])
+    from ..models import frame_network     # the frozen frame network, where there is one
+
+    backbone = load_model(frame_network(str(record["model"])) or record["model"])
     try:
         return IntrinsicFrame(backbone, FrameBank.from_payload(backbone.frame_bank,
                                                                str(backbone.path)), source)
