@@ -567,7 +567,7 @@ def test_memo_returns_the_same_operators():
 
 #: small enough for a CPU test; everything else from the faust_r_dn preset
 DN_QUICK = ["n_points=128", "dn_width=16", "dn_blocks=2", "dn_k_eig=32", "log_every=1",
-            "val_every=1000", "val_pairs=2", "lr_decay_steps=3000"]
+            "val_every=1000", "val_pairs=2", "lr_decay_steps=3000", "lr_warmup_steps=0"]
 
 
 @contextlib.contextmanager
