@@ -24,8 +24,8 @@ Where it is used: a model checkpoint records ``"intrinsic_frame": {"format":
 "canon.intrinsic_frame", "model": NAME}`` (a shipped DiffusionNet model's name or a path);
 the DiffusionNet checkpoint carries the bank under ``"frame_bank"``. A name is read from its
 frozen copy ``canon/models/frames/NAME.pt`` where there is one
-(:func:`canon.models.frame_network`): the frame does not move when the shipped model is retrained. Both inference paths
-(:mod:`canon.matching.api`, :mod:`canon.nets.numpy_forward`) load it as an
+(:func:`canon.models.frame_network`): the frame does not move when the shipped model is
+retrained. Both inference paths (:mod:`canon.matching.api`, :mod:`canon.nets.numpy_forward`) load it as an
 :class:`IntrinsicFrame` and turn every input with it before the heading frame (if any) and
 the input normalisation (:func:`canon.nets.inputs.model_points`). NumPy and SciPy only.
 """

@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..checkpoint import FRAME_FORMAT, CheckpointError, read_checkpoint, resolve_model
+from ..models import frame_network
 from .intrinsic_frame import FORMAT as INTRINSIC_FORMAT, FrameBank, IntrinsicFrame
 
 # the input normalisation and turns, shared with canon.training.data / canon.nets.frame; re-exported
@@ -364,15 +365,13 @@ class NumpyModel:
 def load_intrinsic_frame(record, source: str = "<checkpoint>") -> IntrinsicFrame:
     """The :class:`~canon.nets.intrinsic_frame.IntrinsicFrame` a checkpoint's
     ``"intrinsic_frame"`` record names (a DiffusionNet model by shipped name or path, whose
-    checkpoint carries the bank; for a name, its frozen copy
-    :func:`canon.models.frame_network` where there is one). Raises :class:`CheckpointError` naming ``source`` for a
-    damaged record, a model that is not an intrinsic DiffusionNet or has no bank."""
+    checkpoint carries the bank; for a name, its frozen copy :func:`canon.models.frame_network`
+    where there is one). Raises :class:`CheckpointError` naming ``source`` for a damaged
+    record, a model that is not an intrinsic DiffusionNet or has no bank."""
     if not isinstance(record, dict) or record.get("format") != INTRINSIC_FORMAT \
             or "model" not in record:
         raise CheckpointError(f"{source}: not an intrinsic frame record "
                               f"(format {INTRINSIC_FORMAT!r})")
-    from ..models import frame_network     # the frozen frame network, where there is one
-
     backbone = load_model(frame_network(str(record["model"])) or record["model"])
     try:
         return IntrinsicFrame(backbone, FrameBank.from_payload(backbone.frame_bank,
