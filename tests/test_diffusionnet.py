@@ -674,6 +674,32 @@ def test_checkpoint_loads_and_embed_reproduces_the_training_network(dn_run, toy_
     assert cloud.shape == phi.shape and rel(cloud, phi) > 1e-3
 
 
+def test_both_forwards_hand_the_mesh_to_the_3d_frame(dn_run, toy_data):
+    """Guards the intrinsic 3D frame of a DiffusionNet model (an xyz-input model turns its
+    input with it): the torch and the NumPy forwards both give the frame the shape's faces
+    (a mesh's frame comes from its mesh operators, not from its vertices as a cloud), and
+    embed the same turned points alike."""
+    import canon
+    from canon.nets.numpy_forward import load_model as load_numpy
+    from data_tools.cache import PreparedDataset
+
+    run, _ = dn_run
+    s = PreparedDataset(toy_data).shape(PreparedDataset(toy_data).splits["test"][0])
+    R = random_rotation(np.random.default_rng(3)).astype(np.float32)
+    seen = []
+
+    def frame(points, faces=None):
+        seen.append(faces)
+        return (points @ R.T).astype(np.float32)
+
+    torch_model, numpy_model = canon.load_model(run / "last.pt"), load_numpy(run / "last.pt")
+    torch_model.intrinsic_frame = numpy_model.intrinsic_frame = frame
+    a = canon.embed(torch_model, s.points, faces=s.faces)
+    b = numpy_model.embed(s.points, faces=s.faces)
+    assert len(seen) == 2 and all(f is not None and np.array_equal(f, s.faces) for f in seen)
+    np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4 * np.abs(a).max())
+
+
 def test_canon_match_maps_a_mesh_pair_and_warns_on_a_cloud(dn_run, toy_data, tmp_path, capsys):
     """Guards the DiffusionNet path of ``python -m canon match`` (the torch-free forward on
     the files' operators): two test meshes give the map canon.match gives, with no

@@ -358,7 +358,7 @@ class NumpyModel:
 
             ops = cached_operators(p, faces, self.net.k_eig)
             return self.net.forward(input_features(self.net.inputs, ops,
-                                                   self.model_points(p, scale)), ops)
+                                                   self.model_points(p, scale, faces)), ops)
         return self.net.forward(self.model_points(p, scale, faces), chunk)
 
 
