@@ -88,6 +88,26 @@ reports:
     path: docs/results/faust_r_all80_cloud
     data: faust_r
     args: --checkpoint canon/models/faust_r.pt --points 5000 --no-intrinsic-frame
+  faust_r_dn_xyz:
+    path: docs/results/faust_r_dn_xyz
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt
+  faust_r_dn_xyz_zoomout:
+    path: docs/results/faust_r_dn_xyz_zoomout
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt --refine zoomout
+  faust_r_dn_xyz_so3:
+    path: docs/results/faust_r_dn_xyz_so3
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt --rotate so3
+  faust_r_dn_xyz_scale:
+    path: docs/results/faust_r_dn_xyz_scale
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt --scale 0.2:5
+  faust_r_dn_xyz_cloud:
+    path: docs/results/faust_r_dn_xyz_cloud
+    data: faust_r
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt --points 5000
   faust_r_dn:
     path: docs/results/faust_r_dn
     data: faust_r
@@ -387,6 +407,7 @@ tables:
       - ["[`faust_r_euc`](canon/models/faust_r_euc.md)", "the Euclidean-loss baseline; FAUST_r's units", "{faust_r_euc_frame:mean}", "{faust_r_euc_frame_zoomout:mean}", "{faust_r_euc_frame:flip_rate}"]
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
       - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet; most accurate)", "**{faust_r_dn:mean}**", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
+      - ["[`faust_r_dn_xyz`](canon/models/faust_r_dn_xyz.md)", "as `faust_r`; DiffusionNet, best on clouds", "{faust_r_dn_xyz:mean}", "{faust_r_dn_xyz_zoomout:mean}", "{faust_r_dn_xyz:flip_rate}"]
       - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "as `faust_r_dn`; never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
@@ -397,19 +418,19 @@ tables:
       - ["`synthetic`", "{synthetic:mean}", "**{synthetic_frame:mean}**", "", "**{synthetic_frame_so3:mean}**", "{synthetic_frame_so3:flip_rate}", "{synthetic_so3:mean}"]
   dn_vs_pointnet:
     file: docs/diffusionnet.md
-    header: [FAUST_r test, "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", "`synthetic` (PointNet, with its 3D frame)", "`synthetic_dn` (DiffusionNet)", reports]
+    header: ["FAUST_r test", "`faust_r` (PointNet, with its 3D frame)", "`faust_r_dn` (DiffusionNet)", "`faust_r_dn_xyz` (DiffusionNet, xyz)", "`synthetic` (PointNet, with its 3D frame)", "`synthetic_dn` (DiffusionNet)", "reports"]
     rows:
-      - [nearest neighbour, "{faust_r_frame:mean}", "**{faust_r_dn:mean}**", "{synthetic_frame:mean}", "**{synthetic_dn:mean}**", "`faust_r_frame/`, `faust_r_dn/`, `synthetic_frame/`, `synthetic_dn/`"]
-      - ["+ ZoomOut (`--refine zoomout`; the DiffusionNet models' own sizes)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "{synthetic_frame_zoomout:mean}", "**{synthetic_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`, `synthetic_frame_zoomout/`, `synthetic_dn_zoomout/`"]
-      - [flip rate (nearest neighbour), "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", "{synthetic_frame:flip_rate}", "{synthetic_dn:flip_rate}", ""]
-      - ["each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_frame_so3:mean}", "**{faust_r_dn_so3:mean}**", "{synthetic_frame_so3:mean}", "**{synthetic_dn_so3:mean}**", "`faust_r_frame_so3/`, `faust_r_dn_so3/`, `synthetic_frame_so3/`, `synthetic_dn_so3/`"]
-      - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", "{synthetic_frame_so3:flip_rate}", "{synthetic_dn_so3:flip_rate}", ""]
-      - ["the same, no 3D frame (`--no-intrinsic-frame`)", "{faust_r_full_so3:mean}", "", "{synthetic_so3:mean}", "", "`faust_r_all80_so3/`, `synthetic_stride_faust_so3/`"]
-      - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "", "**{synthetic_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`, `synthetic_dn_so3_zoomout/`"]
-      - ["each shape scaled by 0.2–5 (`--scale 0.2:5`; PointNet without its 3D frame)", "{faust_r_full_scale:mean}", "{faust_r_dn_scale:mean}", "{synthetic_scale:mean}", "{synthetic_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`, `synthetic_stride_faust_scale/`, `synthetic_dn_scale/`"]
-      - ["point clouds: the vertices without faces (`--points 5000`)", "**{faust_r_frame_cloud:mean}**", "{faust_r_dn_cloud:mean}", "**{synthetic_frame_cloud:mean}**", "{synthetic_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`, `synthetic_frame_cloud/`, `synthetic_dn_cloud/`"]
-      - ["point clouds, flip rate", "{faust_r_frame_cloud:flip_rate}", "{faust_r_dn_cloud:flip_rate}", "{synthetic_frame_cloud:flip_rate}", "{synthetic_dn_cloud:flip_rate}", ""]
-      - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "69 min (4000 steps)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`"]
+      - ["nearest neighbour", "{faust_r_frame:mean}", "**{faust_r_dn:mean}**", "{faust_r_dn_xyz:mean}", "{synthetic_frame:mean}", "**{synthetic_dn:mean}**", "`faust_r_frame/`, `faust_r_dn/`, `synthetic_frame/`, `synthetic_dn/`, `faust_r_dn_xyz/`"]
+      - ["+ ZoomOut (`--refine zoomout`; the DiffusionNet models' own sizes)", "{faust_r_frame_zoomout:mean}", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn_xyz_zoomout:mean}", "{synthetic_frame_zoomout:mean}", "**{synthetic_dn_zoomout:mean}**", "`faust_r_frame_zoomout/`, `faust_r_dn_zoomout/`, `synthetic_frame_zoomout/`, `synthetic_dn_zoomout/`, `faust_r_dn_xyz_zoomout/`"]
+      - ["flip rate (nearest neighbour)", "{faust_r_frame:flip_rate}", "{faust_r_dn:flip_rate}", "{faust_r_dn_xyz:flip_rate}", "{synthetic_frame:flip_rate}", "{synthetic_dn:flip_rate}", ""]
+      - ["each shape rotated on SO(3) (`--rotate so3`)", "{faust_r_frame_so3:mean}", "**{faust_r_dn_so3:mean}**", "{faust_r_dn_xyz_so3:mean}", "{synthetic_frame_so3:mean}", "**{synthetic_dn_so3:mean}**", "`faust_r_frame_so3/`, `faust_r_dn_so3/`, `synthetic_frame_so3/`, `synthetic_dn_so3/`, `faust_r_dn_xyz_so3/`"]
+      - ["the same, flip rate", "{faust_r_frame_so3:flip_rate}", "{faust_r_dn_so3:flip_rate}", "{faust_r_dn_xyz_so3:flip_rate}", "{synthetic_frame_so3:flip_rate}", "{synthetic_dn_so3:flip_rate}", ""]
+      - ["the same, no 3D frame (`--no-intrinsic-frame`)", "{faust_r_full_so3:mean}", "", "", "{synthetic_so3:mean}", "", "`faust_r_all80_so3/`, `synthetic_stride_faust_so3/`"]
+      - ["rotated on SO(3), + ZoomOut", "", "**{faust_r_dn_so3_zoomout:mean}**", "", "", "**{synthetic_dn_so3_zoomout:mean}**", "`faust_r_dn_so3_zoomout/`, `synthetic_dn_so3_zoomout/`"]
+      - ["each shape scaled by 0.2–5 (`--scale 0.2:5`; PointNet without its 3D frame)", "{faust_r_full_scale:mean}", "{faust_r_dn_scale:mean}", "{faust_r_dn_xyz_scale:mean}", "{synthetic_scale:mean}", "{synthetic_dn_scale:mean}", "`faust_r_all80_scale/`, `faust_r_dn_scale/`, `synthetic_stride_faust_scale/`, `synthetic_dn_scale/`, `faust_r_dn_xyz_scale/`"]
+      - ["point clouds: the vertices without faces (`--points 5000`)", "{faust_r_frame_cloud:mean}", "{faust_r_dn_cloud:mean}", "**{faust_r_dn_xyz_cloud:mean}**", "**{synthetic_frame_cloud:mean}**", "{synthetic_dn_cloud:mean}", "`faust_r_frame_cloud/`, `faust_r_dn_cloud/`, `synthetic_frame_cloud/`, `synthetic_dn_cloud/`, `faust_r_dn_xyz_cloud/`"]
+      - ["point clouds, flip rate", "{faust_r_frame_cloud:flip_rate}", "{faust_r_dn_cloud:flip_rate}", "{faust_r_dn_xyz_cloud:flip_rate}", "{synthetic_frame_cloud:flip_rate}", "{synthetic_dn_cloud:flip_rate}", ""]
+      - ["training on 2 cores (AVX2, float32)", "not logged in one place (about 14,500 steps from `synthetic`; its card)", "69 min (4000 steps)", "76 min (4000 steps)", "not logged in one place (seven stages; its card)", "about 190 min (8000 steps) + 45 min of data", "the cards, `faust_r_dn_train/`, `synthetic_dn_train/`, `faust_r_dn_xyz_train/`"]
   dn_ablation:
     file: docs/diffusionnet.md
     header: ["losses (DiffusionNet, WKS, 800 steps from scratch)", seed 0, seed 1, "flip rate (seed 0 / 1)", "median (seed 0 / 1)", the paper (PointNet)]
@@ -439,6 +460,15 @@ tables:
       - ["one depth view (35–50% kept)", "{faust_r_partial_hv:breakdown.kind.view.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.view.mean}**", "{faust_r_parts_hv:breakdown.kind.view.mean}", "{faust_r_partial_hv:breakdown.kind.view.flip_rate}", ""]
       - ["whole bodies (the 380 test pairs)", "{faust_r_partial_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{faust_r_frame:mean}**", "{faust_r_partial_whole:flip_rate}", "`faust_r_partial_whole/`, `faust_r_frame/`"]
       - ["30 generated humans (other bodies, metres, remeshed): cuts, holes, views", "{anny_parts_faust_r_partial:n_pairs}", "{anny_parts_faust_r_partial:mean}", "**{anny_parts_faust_r:mean}**", "{anny_parts_faust_r_partial:flip_rate}", "`anny_parts_faust_r_partial/`, `anny_parts_faust_r/`"]
+  faust_r_dn_xyz_card:
+    file: canon/models/faust_r_dn_xyz.md
+    header: [map, mean, median, flip rate, geodesics, report]
+    rows:
+      - [nearest neighbour, "**{faust_r_dn_xyz:mean}**", "{faust_r_dn_xyz:median}", "{faust_r_dn_xyz:flip_rate}", "{faust_r_dn_xyz:geodesics_method}", "`docs/results/faust_r_dn_xyz/`"]
+      - ["+ ZoomOut (`--refine zoomout`: its own 60:150:10)", "**{faust_r_dn_xyz_zoomout:mean}**", "{faust_r_dn_xyz_zoomout:median}", "{faust_r_dn_xyz_zoomout:flip_rate}", "{faust_r_dn_xyz_zoomout:geodesics_method}", "`docs/results/faust_r_dn_xyz_zoomout/`"]
+      - ["nearest neighbour, each mesh rotated on SO(3) (`--rotate so3`)", "{faust_r_dn_xyz_so3:mean}", "{faust_r_dn_xyz_so3:median}", "{faust_r_dn_xyz_so3:flip_rate}", "{faust_r_dn_xyz_so3:geodesics_method}", "`docs/results/faust_r_dn_xyz_so3/`"]
+      - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{faust_r_dn_xyz_scale:mean}", "{faust_r_dn_xyz_scale:median}", "{faust_r_dn_xyz_scale:flip_rate}", "{faust_r_dn_xyz_scale:geodesics_method}", "`docs/results/faust_r_dn_xyz_scale/`"]
+      - ["nearest neighbour, point clouds (`--points 5000`, upright)", "**{faust_r_dn_xyz_cloud:mean}**", "{faust_r_dn_xyz_cloud:median}", "{faust_r_dn_xyz_cloud:flip_rate}", "{faust_r_dn_xyz_cloud:geodesics_method}", "`docs/results/faust_r_dn_xyz_cloud/`"]
   faust_r_dn_card:
     file: canon/models/faust_r_dn.md
     header: [map, mean, median, flip rate, geodesics, report]

@@ -728,6 +728,32 @@ def test_canon_match_maps_a_mesh_pair_and_warns_on_a_cloud(dn_run, toy_data, tmp
     assert "y.xyz: a point cloud" in err and "give the mesh" in err
 
 
+def test_an_xyz_model_maps_a_cloud_without_the_warning(toy_data, tmp_path, capsys):
+    """Guards the point-cloud warning's condition: an xyz-input DiffusionNet sees the same
+    input on a mesh and on its cloud (only the operators change), so ``python -m canon match``
+    gives a cloud its map (canon.match's, on the cloud's operators) without the warning that
+    a WKS model's cloud gets."""
+    import canon
+    from canon.cli.match import main as match_main
+    from canon.training.loop import train
+    from data_tools.cache import PreparedDataset
+    from data_tools.io import write_mesh, write_points
+
+    run = tmp_path / "xyz"
+    with one_thread():
+        train("faust_r_dn", toy_data, run, steps=3, device="cpu", progress=False,
+              overrides=DN_QUICK + ["dn_inputs=xyz", "ckpt_every=3"])
+    ds = PreparedDataset(toy_data)
+    x, y = (ds.shape(n) for n in ds.splits["test"][:2])
+    write_mesh(tmp_path / "x.off", x.points, x.faces)
+    write_points(tmp_path / "y.xyz", y.points)
+    assert match_main([str(tmp_path / "x.off"), str(tmp_path / "y.xyz"), "--model",
+                       str(run / "last.pt"), "--out", str(tmp_path / "c"), "--no-picture"]) == 0
+    assert "a point cloud" not in capsys.readouterr().err
+    want = canon.match(x.points, y.points, canon.load_model(run / "last.pt"), faces_x=x.faces)
+    np.testing.assert_array_equal(np.load(tmp_path / "c" / "map.npy"), want)
+
+
 def test_resume_is_bit_for_bit(toy_data, tmp_path):
     """Guards resuming: 4 steps straight through and 2 steps + --resume to 4 give
     identical weights, Adam state and logged losses."""

@@ -13,40 +13,37 @@ Inputs: any mesh (OFF, PLY, OBJ) or point cloud (PLY without faces, XYZ/TXT/PTS)
 :mod:`data_tools.io` reads. The map is nearest neighbours in the model's embedding space
 (:func:`canon.matching.api.embed` + the exact search of :func:`canon.matching.neighbors.nearest_neighbors`,
 by :func:`canon.matching.neighbors.nearest_neighbors_numpy` for small runs so that numba is not imported), X -> Y
-(docs/conventions.md), optionally refined by ZoomOut, or for a source that is a part of the
-target by partial ZoomOut (meshes: cotangent Laplacian; point clouds:
-:func:`data_tools.spectral.cloud_basis`; :mod:`canon.matching.refine`). Written per pair: ``map.txt``
+(docs/conventions.md), optionally refined by ZoomOut, or for a source that is a part of the target by
+partial ZoomOut (meshes: cotangent Laplacian; point clouds: :func:`data_tools.spectral.cloud_basis`;
+:mod:`canon.matching.refine`). Written per pair: ``map.txt``
 (one 0-based target vertex index per source vertex, line i = vertex i), ``map.npy`` (int64),
 ``match.png`` (the target coloured by its coordinates, the source by the colours pulled back
 through the map) and, with ``--html``, a self-contained rotatable 3D page.
 
-Runtime (``--backend``, or ``$CANON_BACKEND``; :func:`choose_backend`): a nearest-neighbour
-run of up to :data:`NUMPY_MAX_SHAPES` shapes embeds them with
-:mod:`canon.nets.numpy_forward` (the checkpoint read and the PointNet / frame network run in
-NumPy; torch, ~5 s of CPU to import on 2 cores, is never imported), equal to torch's
-embedding to float32 rounding; ZoomOut runs, larger batches, checkpoints the torch-free reader
-cannot rebuild, and processes that have torch loaded already use torch. A checkpoint of the
-Marin et al. 2020 baseline (:mod:`canon.baselines.marin`, whose maps need both shapes) runs on torch,
-its map X -> Y :func:`canon.baselines.marin.match` of the prepared shapes (``--backend numpy``
-refuses it).
+Runtime (``--backend``, or ``$CANON_BACKEND``; :func:`choose_backend`): a nearest-neighbour run
+of up to :data:`NUMPY_MAX_SHAPES` shapes embeds them with :mod:`canon.nets.numpy_forward` (the
+checkpoint read and the networks run in NumPy; torch, ~5 s of CPU to import on 2 cores, is never
+imported), equal to torch's embedding to float32 rounding; ZoomOut runs, larger batches,
+checkpoints the torch-free reader cannot rebuild, and processes with torch loaded use torch. The
+Marin et al. 2020 baseline (:mod:`canon.baselines.marin`, whose maps need both shapes) runs on
+torch (``--backend numpy`` refuses it), its map X -> Y :func:`canon.baselines.marin.match`'s.
 
 What is done to the inputs before embedding (and undone on the map):
 
 - vertices no face uses are dropped (they would enter the PointNet max-pool and change every
   embedding); the map is given back on the original indices: a dropped source vertex gets
   the map of its nearest kept vertex, and target indices are only ever kept vertices;
-- ``--up AXIS``: the inputs' up axis, rotated (a proper 90-degree rotation, never a mirror)
-  onto the model's (``config.up_axis``, y for every shipped model);
+- ``--up AXIS``: the inputs' up axis, turned onto the model's (``config.up_axis``, y for every
+  shipped model) by a proper 90-degree rotation, never a mirror;
 - ``--rescale``: for models with ``normalize: center`` (which keep the units they were
   trained in), each shape is scaled so that its size (RMS radius of a voxel thinning,
   :func:`canon.training.data.normalization`) matches the training shapes'; without it a size more
   than 1.5x off is reported. Models with ``normalize: unit`` need neither.
 
 Very large inputs: the embedding runs in chunks of :data:`canon.matching.api.EMBED_CHUNK` points with
-the exact max-pool (:func:`canon.matching.api.embed_chunked`), and the nearest-neighbour search keeps
-tens of MiB of scratch, so memory stays O(n) (about 1.3 KB a point); time grows as n_x * n_y.
-Nothing is subsampled for the map; pictures draw at most :data:`PICTURE_MAX` points.
-See docs/matching.md.
+the exact max-pool (:func:`canon.matching.api.embed_chunked`), the nearest-neighbour search keeps tens
+of MiB of scratch: memory stays O(n) (about 1.3 KB a point), time grows as n_x * n_y. Nothing is
+subsampled for the map; pictures draw at most :data:`PICTURE_MAX` points. See docs/matching.md.
 """
 from __future__ import annotations
 
@@ -298,6 +295,11 @@ class Matcher:
             return bool(getattr(self.model, "is_diffusionnet", False))
         return getattr(self.model, "backbone", "pointnet") == "diffusionnet"
 
+    @property
+    def intrinsic_input(self) -> bool:
+        """A DiffusionNet on WKS / HKS input, read from a mesh's or a cloud's own Laplacian."""
+        return self.is_diffusionnet and self.model.config.dn_inputs != "xyz"
+
     def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in
         chunks of :data:`canon.nets.numpy_forward.EMBED_CHUNK` / :data:`canon.matching.api.EMBED_CHUNK`
@@ -314,8 +316,7 @@ class Matcher:
 
     def _phi_towards(self, x: Input, y: Input) -> np.ndarray:
         """X's embedding for matching X -> Y: ``x.phi``, or for a model with ``scale_from:
-        target`` X divided by Y's RMS radius (:func:`canon.matching.api.embed_pair`), computed per
-        target."""
+        target`` X divided by Y's RMS radius (:func:`canon.matching.api.embed_pair`), per target."""
         if getattr(self.model.config, "scale_from", "self") != "target":
             return x.phi
         key = (x.path, y.path)
@@ -336,10 +337,10 @@ class Matcher:
                                   rescale_to=self.reference_radius if self.rescale else None,
                                   reference_radius=self.reference_radius)
             self.times["read"] += time.perf_counter() - t
-            if s.Fk is None and self.is_diffusionnet:
-                print(f"warning: {path}: a point cloud; this DiffusionNet model learned on mesh "
-                      "operators and maps clouds far worse than meshes (its card's point-cloud "
-                      "row): give the mesh, or use a PointNet model in its frame",
+            if s.Fk is None and self.intrinsic_input:
+                print(f"warning: {path}: a point cloud; this DiffusionNet model's WKS input "
+                      "maps clouds far worse than meshes (its card): give the mesh, or use "
+                      "faust_r_dn_xyz or a PointNet model",
                       file=sys.stderr)
             if not self.pairwise:       # the Marin baseline embeds inside match()
                 t = time.perf_counter()
