@@ -156,6 +156,19 @@ reports:
     path: docs/results/faust_r_parts_hv
     data: faust_r_parts_hv
     args: --checkpoint canon/models/faust_r.pt
+  faust_r_dn_xyz_parts_cuts:
+    path: docs/results/faust_r_dn_xyz_parts_cuts
+    data: faust_r_parts
+    args: --checkpoint canon/models/faust_r_dn_xyz.pt --max-pairs 76
+  dn_xyz_parts_cuts:
+    path: docs/results/dn_xyz_parts_cuts
+    data: faust_r_parts
+  dn_xyz_parts_cuts_refine:
+    path: docs/results/dn_xyz_parts_cuts_refine
+    data: faust_r_parts
+  dn_xyz_parts_whole:
+    path: docs/results/dn_xyz_parts_whole
+    data: faust_r_parts
   faust_r_partial_cuts:
     path: docs/results/faust_r_partial_parts_cuts
     data: faust_r_parts
@@ -495,6 +508,13 @@ tables:
     rows:
       - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "animals, people; z up", "SHREC'16 cuts / holes", "**{partial_full:by_kind.cuts.mean}** / **{partial_full:by_kind.holes.mean}**", "**{partial_refine:by_kind.cuts.mean}** / **{partial_refine:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
       - ["[`faust_r_partial`](canon/models/faust_r_partial.md)", "people; y up", "FAUST_r cut by a plane", "**{faust_r_partial_cuts:mean}**", "**{faust_r_partial_cuts_refine:mean}** (40 pairs)", "{faust_r_partial_cuts:flip_rate}"]
+  dn_xyz_parts:
+    file: docs/partial.md
+    header: [FAUST_r test bodies, pairs, "`faust_r_partial` (PointNet)", "`faust_r_dn_xyz` + 600 steps on parts", "flip rate (the fine-tune)", reports]
+    rows:
+      - ["one plane cut keeping 60–80%, nearest neighbour", "{dn_xyz_parts_cuts:n_pairs}", "{faust_r_partial_cuts:mean}", "**{dn_xyz_parts_cuts:mean}**", "{dn_xyz_parts_cuts:flip_rate}", "`faust_r_partial_parts_cuts/`, `dn_xyz_parts_cuts/`"]
+      - ["the same, + partial ZoomOut (`--refine partial --max-pairs 40`)", "{dn_xyz_parts_cuts_refine:n_pairs}", "{faust_r_partial_cuts_refine:mean}", "**{dn_xyz_parts_cuts_refine:mean}**", "{dn_xyz_parts_cuts_refine:flip_rate}", "`faust_r_partial_parts_cuts_refine/`, `dn_xyz_parts_cuts_refine/`"]
+      - ["whole bodies (`--split whole`)", "{dn_xyz_parts_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{dn_xyz_parts_whole:mean}**", "{dn_xyz_parts_whole:flip_rate}", "`faust_r_partial_whole/`, `dn_xyz_parts_whole/`"]
   csls_test:
     file: docs/results.md
     header: [model, test set, nearest neighbour, CSLS (k = 30), "+ ZoomOut: from NN / from CSLS", reports]
