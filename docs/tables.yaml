@@ -169,6 +169,9 @@ reports:
   dn_xyz_parts_whole:
     path: docs/results/dn_xyz_parts_whole
     data: faust_r_parts
+  dn_xyz_parts_hv:
+    path: docs/results/dn_xyz_parts_hv
+    data: faust_r_parts_hv
   faust_r_partial_cuts:
     path: docs/results/faust_r_partial_parts_cuts
     data: faust_r_parts
@@ -514,6 +517,8 @@ tables:
     rows:
       - ["one plane cut keeping 60–80%, nearest neighbour", "{dn_xyz_parts_cuts:n_pairs}", "{faust_r_partial_cuts:mean}", "**{dn_xyz_parts_cuts:mean}**", "{dn_xyz_parts_cuts:flip_rate}", "`faust_r_partial_parts_cuts/`, `dn_xyz_parts_cuts/`"]
       - ["the same, + partial ZoomOut (`--refine partial --max-pairs 40`)", "{dn_xyz_parts_cuts_refine:n_pairs}", "{faust_r_partial_cuts_refine:mean}", "**{dn_xyz_parts_cuts_refine:mean}**", "{dn_xyz_parts_cuts_refine:flip_rate}", "`faust_r_partial_parts_cuts_refine/`, `dn_xyz_parts_cuts_refine/`"]
+      - ["geodesic holes keeping 35–95%", "{dn_xyz_parts_hv:breakdown.kind.holes.n_pairs}", "{faust_r_partial_hv:breakdown.kind.holes.mean}", "**{dn_xyz_parts_hv:breakdown.kind.holes.mean}**", "{dn_xyz_parts_hv:breakdown.kind.holes.flip_rate}", "`faust_r_partial_parts_hv/`, `dn_xyz_parts_hv/`"]
+      - ["one depth view (35–50% kept)", "{dn_xyz_parts_hv:breakdown.kind.view.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.view.mean}**", "{dn_xyz_parts_hv:breakdown.kind.view.mean}", "{dn_xyz_parts_hv:breakdown.kind.view.flip_rate}", ""]
       - ["whole bodies (`--split whole`)", "{dn_xyz_parts_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{dn_xyz_parts_whole:mean}**", "{dn_xyz_parts_whole:flip_rate}", "`faust_r_partial_whole/`, `dn_xyz_parts_whole/`"]
   csls_test:
     file: docs/results.md
