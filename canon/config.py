@@ -69,6 +69,9 @@ LR_SCHEDULES = ("constant", "cosine")
 METHODS = ("canon", "marin")
 BACKBONES = ("pointnet", "diffusionnet")
 DN_INPUTS = ("wks", "hks", "xyz")
+#: the DN_INPUTS read from a shape's own eigenbasis: unchanged by any rigid motion, but not the
+#: same on a mesh and on its point cloud (whose Laplacian differs)
+INTRINSIC_DN_INPUTS = ("wks", "hks")
 MARIN_STAGES = ("basis", "desc")
 MARIN_DESC_LOSSES = ("fro", "transfer")
 

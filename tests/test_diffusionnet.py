@@ -684,7 +684,8 @@ def test_both_forwards_hand_the_mesh_to_the_3d_frame(dn_run, toy_data):
     from data_tools.cache import PreparedDataset
 
     run, _ = dn_run
-    s = PreparedDataset(toy_data).shape(PreparedDataset(toy_data).splits["test"][0])
+    ds = PreparedDataset(toy_data)
+    s = ds.shape(ds.splits["test"][0])
     R = random_rotation(np.random.default_rng(3)).astype(np.float32)
     seen = []
 

@@ -66,7 +66,7 @@ from tqdm.auto import tqdm  # noqa: E402
 
 from data_tools.io import ShapeFileError
 
-from .. import checkpoint, models
+from .. import checkpoint, config, models
 from ..checkpoint import CheckpointError
 from ..command import run_command
 from ..matching.inputs import (AXES, SHAPE_FORMATS, Input, MatchError, lift_map, prepare_input,
@@ -298,7 +298,7 @@ class Matcher:
     @property
     def intrinsic_input(self) -> bool:
         """A DiffusionNet on WKS / HKS input, read from a mesh's or a cloud's own Laplacian."""
-        return self.is_diffusionnet and self.model.config.dn_inputs != "xyz"
+        return self.is_diffusionnet and self.model.config.dn_inputs in config.INTRINSIC_DN_INPUTS
 
     def embed(self, points: np.ndarray, scale: float | None = None, faces=None) -> np.ndarray:
         """Φ (n, k) float32 of points (n, 3) in the model's frame, by the chosen backend (in

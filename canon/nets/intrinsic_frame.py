@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import INTRINSIC_DN_INPUTS
 from ..geometry import PART_BOUNDARY, boundary_ratio
 
 #: the format tag of a model's ``"intrinsic_frame"`` record and of a DiffusionNet checkpoint's
@@ -228,7 +229,8 @@ class IntrinsicFrame:
     MEMO = 64
 
     def __init__(self, backbone, bank: FrameBank, source: str = "<frame>"):
-        if getattr(backbone, "backbone", None) != "diffusionnet" or backbone.net.inputs == "xyz":
+        if getattr(backbone, "backbone", None) != "diffusionnet" \
+                or backbone.net.inputs not in INTRINSIC_DN_INPUTS:
             raise ValueError(f"{source}: an intrinsic frame needs a DiffusionNet model on "
                              "intrinsic input (wks / hks)")
         self.backbone, self.bank, self.source = backbone, bank, source

@@ -27,6 +27,7 @@ from data_tools.cache import PreparedDataset
 from data_tools.operators import OperatorCache
 from data_tools.shape import Shape, ground_truth_map
 
+from ..config import INTRINSIC_DN_INPUTS
 from ..nets.diffusionnet import TorchOperators, input_features
 
 # the input normalisation, rotations and vertex areas are torch-free (canon match uses them
@@ -125,7 +126,7 @@ class OperatorStore:
             ops = (self.cache.get(f"{s.name}.cloud", s.points, None) if cloud
                    else self.cache.get(s.name, s.points, s.faces))
             self._ops[key] = TorchOperators.from_numpy(ops, self.cfg.dn_k_eig)
-            if self.cfg.dn_inputs != "xyz":
+            if self.cfg.dn_inputs in INTRINSIC_DN_INPUTS:
                 self._feat[key] = torch.from_numpy(input_features(self.cfg.dn_inputs, ops))
         return self._ops[key], self._feat.get(key)
 

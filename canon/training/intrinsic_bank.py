@@ -17,6 +17,7 @@ import numpy as np
 
 from data_tools.cache import PreparedDataset, atomic_write_bytes
 
+from ..config import INTRINSIC_DN_INPUTS
 from ..geometry import plane_axes, random_rotation
 from ..models import KEEP_KEYS
 from ..matching.api import read_checkpoint, save_checkpoint
@@ -56,7 +57,8 @@ def write_bank(model_path, data, refs: list[str], out_path, points: int = 1000,
     ``"frame_bank"``) of the shapes ``refs`` of the prepared dataset ``data``, in the
     dataset's frame (``points`` seeded vertices of each, their embedding by that model)."""
     model = load_model(model_path)
-    if not getattr(model, "is_diffusionnet", False) or model.net.inputs == "xyz":
+    if not getattr(model, "is_diffusionnet", False) \
+            or model.net.inputs not in INTRINSIC_DN_INPUTS:
         raise ValueError(f"{model_path}: a bank needs a DiffusionNet model on intrinsic input")
     ds = PreparedDataset(data)
     up = "xyz".index((ds.manifest.get("frame") or {}).get("up", "y"))
