@@ -160,18 +160,26 @@ reports:
     path: docs/results/faust_r_dn_xyz_parts_cuts
     data: faust_r_parts
     args: --checkpoint canon/models/faust_r_dn_xyz.pt --max-pairs 76
-  dn_xyz_parts_cuts:
-    path: docs/results/dn_xyz_parts_cuts
+  faust_r_partial_dn_cuts:
+    path: docs/results/faust_r_partial_dn_cuts
     data: faust_r_parts
-  dn_xyz_parts_cuts_refine:
-    path: docs/results/dn_xyz_parts_cuts_refine
+    args: --checkpoint canon/models/faust_r_partial_dn.pt
+  faust_r_partial_dn_cuts_refine:
+    path: docs/results/faust_r_partial_dn_cuts_refine
     data: faust_r_parts
-  dn_xyz_parts_whole:
-    path: docs/results/dn_xyz_parts_whole
+    args: --checkpoint canon/models/faust_r_partial_dn.pt --refine partial --max-pairs 40
+  faust_r_partial_dn_whole:
+    path: docs/results/faust_r_partial_dn_whole
     data: faust_r_parts
-  dn_xyz_parts_hv:
-    path: docs/results/dn_xyz_parts_hv
+    args: --checkpoint canon/models/faust_r_partial_dn.pt --split whole
+  faust_r_partial_dn_hv:
+    path: docs/results/faust_r_partial_dn_hv
     data: faust_r_parts_hv
+    args: --checkpoint canon/models/faust_r_partial_dn.pt
+  anny_parts_faust_r_partial_dn:
+    path: docs/results/anny_parts_faust_r_partial_dn
+    data: anny_parts_val
+    args: --checkpoint canon/models/faust_r_partial_dn.pt --split val --max-pairs 270
   faust_r_partial_cuts:
     path: docs/results/faust_r_partial_parts_cuts
     data: faust_r_parts
@@ -510,16 +518,21 @@ tables:
     header: [model, for, parts, nearest neighbour, "+ `--refine partial`", flip rate]
     rows:
       - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "animals, people; z up", "SHREC'16 cuts / holes", "**{partial_full:by_kind.cuts.mean}** / **{partial_full:by_kind.holes.mean}**", "**{partial_refine:by_kind.cuts.mean}** / **{partial_refine:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
-      - ["[`faust_r_partial`](canon/models/faust_r_partial.md)", "people; y up", "FAUST_r cut by a plane", "**{faust_r_partial_cuts:mean}**", "**{faust_r_partial_cuts_refine:mean}** (40 pairs)", "{faust_r_partial_cuts:flip_rate}"]
-  dn_xyz_parts:
+      - ["[`faust_r_partial_dn`](canon/models/faust_r_partial_dn.md)", "people; y up", "FAUST_r cut by a plane", "**{faust_r_partial_dn_cuts:mean}**", "**{faust_r_partial_dn_cuts_refine:mean}** (40 pairs)", "{faust_r_partial_dn_cuts:flip_rate}"]
+  people_partial_dn:
     file: docs/partial.md
-    header: [FAUST_r test bodies, pairs, "`faust_r_partial` (PointNet)", "`faust_r_dn_xyz` + 600 steps on parts", "flip rate (the fine-tune)", reports]
-    rows:
-      - ["one plane cut keeping 60–80%, nearest neighbour", "{dn_xyz_parts_cuts:n_pairs}", "{faust_r_partial_cuts:mean}", "**{dn_xyz_parts_cuts:mean}**", "{dn_xyz_parts_cuts:flip_rate}", "`faust_r_partial_parts_cuts/`, `dn_xyz_parts_cuts/`"]
-      - ["the same, + partial ZoomOut (`--refine partial --max-pairs 40`)", "{dn_xyz_parts_cuts_refine:n_pairs}", "{faust_r_partial_cuts_refine:mean}", "**{dn_xyz_parts_cuts_refine:mean}**", "{dn_xyz_parts_cuts_refine:flip_rate}", "`faust_r_partial_parts_cuts_refine/`, `dn_xyz_parts_cuts_refine/`"]
-      - ["geodesic holes keeping 35–95%", "{dn_xyz_parts_hv:breakdown.kind.holes.n_pairs}", "{faust_r_partial_hv:breakdown.kind.holes.mean}", "**{dn_xyz_parts_hv:breakdown.kind.holes.mean}**", "{dn_xyz_parts_hv:breakdown.kind.holes.flip_rate}", "`faust_r_partial_parts_hv/`, `dn_xyz_parts_hv/`"]
-      - ["one depth view (35–50% kept)", "{dn_xyz_parts_hv:breakdown.kind.view.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.view.mean}**", "{dn_xyz_parts_hv:breakdown.kind.view.mean}", "{dn_xyz_parts_hv:breakdown.kind.view.flip_rate}", ""]
-      - ["whole bodies (`--split whole`)", "{dn_xyz_parts_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{dn_xyz_parts_whole:mean}**", "{dn_xyz_parts_whole:flip_rate}", "`faust_r_partial_whole/`, `dn_xyz_parts_whole/`"]
+    header: &people_partial_dn_header [FAUST_r test bodies, pairs, "`faust_r_partial` (PointNet)", "`faust_r_partial_dn` (DiffusionNet)", "flip rate (`faust_r_partial_dn`)", reports]
+    rows: &people_partial_dn_rows
+      - ["one plane cut keeping 60–80%, nearest neighbour", "{faust_r_partial_dn_cuts:n_pairs}", "{faust_r_partial_cuts:mean}", "**{faust_r_partial_dn_cuts:mean}**", "{faust_r_partial_dn_cuts:flip_rate}", "`faust_r_partial_parts_cuts/`, `faust_r_partial_dn_cuts/`"]
+      - ["the same, + partial ZoomOut (`--refine partial --max-pairs 40`)", "{faust_r_partial_dn_cuts_refine:n_pairs}", "{faust_r_partial_cuts_refine:mean}", "**{faust_r_partial_dn_cuts_refine:mean}**", "{faust_r_partial_dn_cuts_refine:flip_rate}", "`faust_r_partial_parts_cuts_refine/`, `faust_r_partial_dn_cuts_refine/`"]
+      - ["geodesic holes keeping 35–95%", "{faust_r_partial_dn_hv:breakdown.kind.holes.n_pairs}", "{faust_r_partial_hv:breakdown.kind.holes.mean}", "**{faust_r_partial_dn_hv:breakdown.kind.holes.mean}**", "{faust_r_partial_dn_hv:breakdown.kind.holes.flip_rate}", "`faust_r_partial_parts_hv/`, `faust_r_partial_dn_hv/`"]
+      - ["one depth view (35–50% kept)", "{faust_r_partial_dn_hv:breakdown.kind.view.n_pairs}", "**{faust_r_partial_hv:breakdown.kind.view.mean}**", "{faust_r_partial_dn_hv:breakdown.kind.view.mean}", "{faust_r_partial_dn_hv:breakdown.kind.view.flip_rate}", ""]
+      - ["whole bodies (`--split whole`)", "{faust_r_partial_dn_whole:n_pairs}", "{faust_r_partial_whole:mean}", "**{faust_r_partial_dn_whole:mean}**", "{faust_r_partial_dn_whole:flip_rate}", "`faust_r_partial_whole/`, `faust_r_partial_dn_whole/`"]
+      - ["30 generated humans (other bodies, metres, remeshed): cuts, holes, views", "{anny_parts_faust_r_partial_dn:n_pairs}", "{anny_parts_faust_r_partial:mean}", "**{anny_parts_faust_r_partial_dn:mean}**", "{anny_parts_faust_r_partial_dn:flip_rate}", "`anny_parts_faust_r_partial/`, `anny_parts_faust_r_partial_dn/`"]
+  faust_r_partial_dn_card:
+    file: canon/models/faust_r_partial_dn.md
+    header: *people_partial_dn_header
+    rows: *people_partial_dn_rows
   csls_test:
     file: docs/results.md
     header: [model, test set, nearest neighbour, CSLS (k = 30), "+ ZoomOut: from NN / from CSLS", reports]

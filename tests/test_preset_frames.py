@@ -12,8 +12,8 @@ from data_tools.prepare import main as prepare
 #: preset -> the prepared source it is meant for (its header comment says which)
 PRESET_DATA = {"cpu_small": "faust_r", "euc": "faust_r", "euc_comm": "faust_r",
                "paper_full": "faust_r", "marin_cpu": "faust_r", "faust_r_dn": "faust_r",
-               "faust_r_dn_xyz": "faust_r",
-               "synthetic_cpu": "anny", "synthetic_dn": "anny", "people_partial": "faust_r",
+               "faust_r_dn_xyz": "faust_r", "people_partial_dn": "faust_r",
+               "synthetic_cpu": "anny", "synthetic_dn": "anny", "synthetic_dn_xyz": "anny", "people_partial": "faust_r",
                "partial": "shrec16", "partial_cpu": "shrec16"}
 
 
