@@ -7,7 +7,8 @@ eigenvalues, the diffusion times a network learns and the descriptors (:func:`wk
 orientation, which fixes the sign of the second tangent axis ``e2 = n × e1`` and so the
 chirality of the gradient: the mirror image of a shape has the same mass, Laplacian and
 eigenbasis and the complex-conjugate gradient (:meth:`ShapeOperators.mirrored`). Normals are
-oriented **outward** for meshes and point clouds alike (the sign of Σ m_i n_i·(x_i − c),
+oriented **outward** per connected piece for meshes (their faces first oriented one way) and
+point clouds alike (the sign of Σ m_i n_i·(x_i − c),
 three times the enclosed volume on a closed surface), so a cloud sampled from a mesh gets
 the mesh's orientation.
 
@@ -47,8 +48,9 @@ __all__ = ["ShapeOperators", "shape_operators", "outward_normals", "cloud_normal
            "cached_operators", "OPERATOR_VERSION",
            "DEFAULT_K"]
 
-#: bumped whenever the numbers an operator file holds would change
-OPERATOR_VERSION = 1
+#: bumped whenever the numbers an operator file holds would change (2: faces oriented one
+#: way and normals outward per connected piece)
+OPERATOR_VERSION = 2
 #: eigenpairs per shape (the DiffusionNet paper's)
 DEFAULT_K = 128
 #: stencil size of a point cloud's gradient (its k nearest neighbours)
@@ -132,6 +134,19 @@ def outward_normals(V: np.ndarray, normals: np.ndarray, mass: np.ndarray,
         if (w * ((V[sel] - c) * normals[sel]).sum(1)).sum() < 0:
             out[sel] *= -1
     return out
+
+
+def _oriented_faces(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """F (m, 3) -> (F with one orientation per connected piece (libigl ``bfs_orient``),
+    labels (n,) of each vertex's piece). Scans may come with neighbouring faces that
+    disagree (39 of SHREC'16's 207 shapes do); their vertex normals would cancel there."""
+    import igl
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.ascontiguousarray(igl.bfs_orient(F)[0], dtype=np.int64)
+    E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    graph = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    return F, connected_components(graph, directed=False)[1]
 
 
 def _mesh_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -268,7 +283,8 @@ def shape_operators(points: np.ndarray, faces: np.ndarray | None = None,
     mass = np.asarray(M.diagonal(), np.float64)
     evals, evecs = _eigenpairs(L, M, k)
     if F is not None:
-        normals = outward_normals(V, _mesh_normals(V, F), mass)
+        F, pieces = _oriented_faces(F, len(V))
+        normals = outward_normals(V, _mesh_normals(V, F), mass, pieces)
         src, dst = _mesh_edges(F)
     else:
         normals = cloud_normals(V, mass)

@@ -375,7 +375,13 @@ def _chunk(solver, rows_src, dtype, once: bool):
     """One chunk's result: a (r, n) ``dtype`` block of rows, or, when ``once``, one
     (targets (t,) int64, distances (t,) ``dtype``) pair per source (:func:`once_targets`)."""
     if not once:
-        return solver.distances(rows_src).astype(dtype, copy=False)
+        rows = solver.distances(rows_src)
+        if np.isnan(rows).any():
+            bad = np.flatnonzero(np.isnan(rows).any(axis=1))
+            raise FloatingPointError(
+                f"{type(solver).__name__}: NaN distances in {bad.size} of {len(rows)} rows "
+                f"(first from source {int(rows_src[bad[0]])}); nothing of this chunk is stored")
+        return rows.astype(dtype, copy=False)
     out = []
     for i in rows_src:
         t = once_targets(int(i), solver.n)

@@ -253,6 +253,10 @@ class HeatSolver(_MeshSolver):
             self._parts[0].backend = self._build(self.V, self.F)
 
     def _build(self, V, F):
+        # One orientation for every face of the component: the heat method itself does not
+        # depend on it, but libigl's upsample reads corrupt memory (NaN rows or a segfault)
+        # on a mesh whose neighbouring faces disagree (SHREC'16's null david and michael).
+        F = np.ascontiguousarray(igl.bfs_orient(F)[0], dtype=np.int64)
         out = []
         for r, tc in self.levels:
             VL, FL = V, F

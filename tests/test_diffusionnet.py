@@ -314,6 +314,24 @@ def test_cloud_inputs_are_invariant_to_rigid_motion_and_scale(posed):
         assert rel(run_net(net, ops2), out) < 0.06
 
 
+def test_normals_outward_whatever_the_winding():
+    """Guards the mesh normals against the winding a scan comes with: an ellipsoid whose
+    faces near one pole are turned the other way (neighbouring faces disagree, as on 39 of
+    SHREC'16's shapes), next to a second, inward-wound ellipsoid, gets the normals of the
+    two consistently outward-wound pieces: the reference of each piece, both outward. With
+    the faces taken as they come, the seam's vertex normals cancel and the inward piece
+    points in."""
+    V, F = ellipsoid(2)
+    ref = reference_outward_normals(V, F)
+    top = V[F].mean(1)[:, 2] > 0.25
+    mixed = F.copy()
+    mixed[top] = mixed[top][:, [0, 2, 1]]
+    V2 = np.r_[V, V + [4.0, 0.0, 0.0]]
+    F2 = np.r_[mixed, F[:, [0, 2, 1]] + len(V)]
+    ops = shape_operators(V2, F2, k=16)
+    np.testing.assert_allclose(ops.normals, np.r_[ref, ref], atol=1e-5)
+
+
 def test_mirror_image_is_the_conjugate_gradient(posed):
     """Guards chirality: the output on the mirrored mesh (V * [-1, 1, 1], same faces, so
     inward-wound: the normals must still come out outward) equals the output on the

@@ -207,6 +207,40 @@ def test_heat_finite_on_bad_meshes(kind):
         assert rel_err(D[:, :64], E) < 0.1, kw                # measured 3-7 %
 
 
+def test_heat_ignores_face_orientation(bumpy):
+    """Faces of a patch turned the other way (as in SHREC'16's null david): the same rows as
+    the consistently oriented mesh. libigl's upsample, which the fine level needs, tears the
+    mesh along such a seam (28 extra vertices here; corrupt memory on david) unless the
+    solver orients the faces first."""
+    V, F, _ = bumpy
+    Fb = F.copy()
+    Fb[40:90] = Fb[40:90][:, [0, 2, 1]]
+    src = [0, 77, 150]
+    D, Db = g.heat_geodesic(V, F, src), g.heat_geodesic(V, Fb, src)
+    assert np.all(np.isfinite(Db))
+    np.testing.assert_allclose(Db, D, rtol=1e-5, atol=1e-6)  # float32 Poisson solve
+
+
+def test_nan_rows_are_refused_not_stored(tmp_path, monkeypatch):
+    """A solver that returns NaN rows stops the matrix with an error; no file is left that
+    a later run would take for finished."""
+    from geodesics import solvers
+
+    V, F = grid(6)
+    real = solvers.HeatSolver.distances
+
+    def nan_rows(self, sources):
+        D = real(self, sources)
+        D[0, 3] = np.nan
+        return D
+
+    monkeypatch.setattr(solvers.HeatSolver, "distances", nan_rows)
+    out = tmp_path / "D.npy"
+    with pytest.raises(FloatingPointError, match="NaN distances"):
+        g.distance_matrix(V, F, method="heat", out=str(out), n_jobs=1)
+    assert not out.exists() or os.path.exists(g.sidecar_path(str(out)))
+
+
 def test_heat_factor_solves_spd_system():
     from geodesics._heat import _Factor
 
