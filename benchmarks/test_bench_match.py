@@ -18,7 +18,9 @@ the numba paths they replaced, results asserted identical.
   holds ``ratio_vs_torch`` (its min over torch's, same run);
 - the backbones: the same command with the PointNet ``faust_r`` (no 3D frame) and with the
   DiffusionNet ``faust_r_dn``, whose run computes both meshes' operators
-  (``ratio_vs_pointnet``).
+  (``ratio_vs_pointnet``);
+- partial ZoomOut: one SHREC'16 cut matched to its null shape with `--refine none` and
+  `--refine partial` (``ratio_vs_nearest``; skipped without the dataset).
 
 ``extra_info`` records ``loadavg_1min`` (the machine is shared); compare the two rows of a
 group (the ratio), not absolute times.
@@ -284,3 +286,31 @@ def test_embed_warm(benchmark, path, tmp_path):
     got = _record(benchmark, group, fn, rounds=5)
     _ratio(benchmark, group, path)
     np.testing.assert_allclose(got, ref, rtol=0, atol=2e-5)
+
+
+@pytest.mark.parametrize("refine", ["none", "partial"])
+def test_partial_refinement_of_a_shrec16_pair(benchmark, refine, pair_dir):
+    """One ``python -m canon match PART WHOLE --model shrec16_partial --refine R`` run,
+    whole, on a SHREC'16 cut (cuts_horse_shape_1) and its null shape (horse, 10000
+    vertices; the null cat's duplicate faces are refused by the reader): nearest neighbour alone against partial ZoomOut, whose run adds both meshes'
+    eigenbases and the refinement. The refined row's ``extra_info`` holds
+    ``ratio_vs_nearest``. Skipped without the dataset."""
+    from conftest import dataset_path
+
+    root = dataset_path("SHREC16_partial")
+    if root is None:
+        pytest.skip("SHREC16_partial is not in ../shared/datasets")
+    a, b = root / "cuts" / "cuts_horse_shape_1.off", root / "null" / "horse.off"
+    out = pair_dir / f"shrec16_{refine}"
+    cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
+           "--no-picture", "--model", "shrec16_partial", "--refine", refine]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    group = "match: python -m canon match, one SHREC'16 cut -> null, --refine none vs partial"
+    _record(benchmark, group, lambda: subprocess.run(cmd, check=True, cwd=REPO, env=env,
+                                                     capture_output=True), rounds=2)
+    _MIN[(group, refine)] = benchmark.stats.stats.min
+    if refine == "partial" and (group, "none") in _MIN:
+        benchmark.extra_info["ratio_vs_nearest"] = _MIN[(group, refine)] / _MIN[(group, "none")]
+    from data_tools.io import read_mesh
+
+    assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)

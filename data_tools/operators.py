@@ -235,6 +235,7 @@ def gradient_matrices(V: np.ndarray, e1: np.ndarray, e2: np.ndarray, src: np.nda
     A[:, 0, 0] += eps
     A[:, 1, 1] += eps
     det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    det[det == 0] = np.inf    # a vertex of no edge (no face): no gradient, not NaN
     inv = np.stack([np.stack([A[:, 1, 1], -A[:, 0, 1]], 1),
                     np.stack([-A[:, 1, 0], A[:, 0, 0]], 1)], 1) / det[:, None, None]
     c = np.einsum("eij,ej->ei", inv[src], z)                               # (E, 2)

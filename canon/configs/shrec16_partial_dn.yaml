@@ -4,7 +4,10 @@
 # (lambda = 1, gamma = 0.1). Train it on `prepare shrec16` data (pairing "target"). The shapes
 # are z up, x the left-right axis, and mostly face their null shape's way, hence the
 # `partial_cpu` jitter of +-30 degrees about z. The network sees the whole mesh (a partial
-# shape of 2500-9000 vertices, a null shape of 10000); the losses use 2000 of its vertices.
+# shape of 1400-9000 vertices, a null shape of 10000); the losses use 2000 of its vertices.
+# Measured, not shipped (docs/partial.md): val 27.5 / 28.1 / 26.1 at steps 250 / 500 / 750
+# while the training loss fell threefold (WKS input: 44.2 / 42.4 / 40.3); the PointNet's
+# best is 15.09.
 name: shrec16_partial_dn
 backbone: diffusionnet
 dn_width: 128
