@@ -232,6 +232,14 @@ reports:
     path: docs/results/shrec16_partial_refine
     data: shrec16
     args: --checkpoint canon/models/shrec16_partial.pt --refine partial
+  partial_dn:
+    path: docs/results/shrec16_partial_dn
+    data: shrec16
+    args: --checkpoint canon/models/shrec16_partial_dn.pt
+  partial_dn_refine:
+    path: docs/results/shrec16_partial_dn_refine
+    data: shrec16
+    args: --checkpoint canon/models/shrec16_partial_dn.pt --refine partial --zoomout 20:140:5
   partial_full_1000:            # the shipped model's first 1000 steps; not shipped
     path: docs/results/shrec16_partial_full
     data: shrec16
@@ -517,7 +525,7 @@ tables:
     file: README.md
     header: [model, for, parts, nearest neighbour, "+ `--refine partial`", flip rate]
     rows:
-      - ["[`shrec16_partial`](canon/models/shrec16_partial.md)", "animals, people; z up", "SHREC'16 cuts / holes", "**{partial_full:by_kind.cuts.mean}** / **{partial_full:by_kind.holes.mean}**", "**{partial_refine:by_kind.cuts.mean}** / **{partial_refine:by_kind.holes.mean}**", "{partial_full:all.flip_rate}"]
+      - ["[`shrec16_partial_dn`](canon/models/shrec16_partial_dn.md)", "animals, people; z up", "SHREC'16 cuts / holes", "**{partial_dn:by_kind.cuts.mean}** / **{partial_dn:by_kind.holes.mean}**", "**{partial_dn_refine:by_kind.cuts.mean}** / **{partial_dn_refine:by_kind.holes.mean}** (20:140:5)", "{partial_dn:all.flip_rate}"]
       - ["[`faust_r_partial_dn`](canon/models/faust_r_partial_dn.md)", "people; y up", "FAUST_r cut by a plane", "**{faust_r_partial_dn_cuts:mean}**", "**{faust_r_partial_dn_cuts_refine:mean}** (40 pairs)", "{faust_r_partial_dn_cuts:flip_rate}"]
   people_partial_dn:
     file: docs/partial.md
@@ -546,7 +554,8 @@ tables:
     file: docs/results.md
     header: [model, cuts, holes, flip rate, how]
     rows:
-      - ["`shrec16_partial` (full loss, λ = 1, γ = 0.1; 1000 + 2250 steps)", "**{partial_full:by_kind.cuts.mean}**", "**{partial_full:by_kind.holes.mean}**", "{partial_full:all.flip_rate}", "its card's commands"]
+      - ["`shrec16_partial_dn` (DiffusionNet, xyz; + 176 TOSCA_r parts; 2500 steps)", "**{partial_dn:by_kind.cuts.mean}**", "**{partial_dn:by_kind.holes.mean}**", "{partial_dn:all.flip_rate}", "its card's commands"]
+      - ["`shrec16_partial` (full loss, λ = 1, γ = 0.1; 1000 + 2250 steps)", "{partial_full:by_kind.cuts.mean}", "{partial_full:by_kind.holes.mean}", "{partial_full:all.flip_rate}", "its card's commands"]
       - ["the same, its first 1000 steps", "{partial_full_1000:by_kind.cuts.mean}", "{partial_full_1000:by_kind.holes.mean}", "{partial_full_1000:all.flip_rate}", "`python -m canon.train --config partial_cpu --data DIR --out RUN --steps 1000`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 + 2500 steps (the shipped model's budget)", "{partial_euc_long:by_kind.cuts.mean}", "{partial_euc_long:by_kind.holes.mean}", "{partial_euc_long:all.flip_rate}", "the card's two commands with `--set lam=0 --set gam=0`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 steps", "{partial_euc:by_kind.cuts.mean}", "{partial_euc:by_kind.holes.mean}", "{partial_euc:all.flip_rate}", "the same with `--set lam=0 --set gam=0 --steps 1000`"]
@@ -593,6 +602,20 @@ tables:
       - ["the same, + partial ZoomOut (`--refine partial`, 15:100:5)", "**{partial_refine:by_kind.cuts.mean}**", "**{partial_refine:by_kind.holes.mean}**", "{partial_refine:all.flip_rate}", "`docs/results/shrec16_partial_refine/`"]
       - ["the same, its first 1000 steps", "{partial_full_1000:by_kind.cuts.mean}", "{partial_full_1000:by_kind.holes.mean}", "{partial_full_1000:all.flip_rate}", "`docs/results/shrec16_partial_full/`"]
       - ["Euclidean embedding (λ = γ = 0), 1000 steps", "{partial_euc:by_kind.cuts.mean}", "{partial_euc:by_kind.holes.mean}", "{partial_euc:all.flip_rate}", "`docs/results/shrec16_partial_euc/`"]
+
+  partial_dn_card:
+    file: canon/models/shrec16_partial_dn.md
+    header: &partial_dn_header [model, cuts, holes, flip rate, report]
+    rows: &partial_dn_rows
+      - ["this model (2500 steps, step 2000 kept)", "**{partial_dn:by_kind.cuts.mean}**", "**{partial_dn:by_kind.holes.mean}**", "{partial_dn:all.flip_rate}", "`docs/results/shrec16_partial_dn/`"]
+      - ["the same, + partial ZoomOut (`--refine partial --zoomout 20:140:5`)", "**{partial_dn_refine:by_kind.cuts.mean}**", "**{partial_dn_refine:by_kind.holes.mean}**", "{partial_dn_refine:all.flip_rate}", "`docs/results/shrec16_partial_dn_refine/`"]
+      - ["`shrec16_partial` (PointNet)", "{partial_full:by_kind.cuts.mean}", "{partial_full:by_kind.holes.mean}", "{partial_full:all.flip_rate}", "`docs/results/shrec16_partial_long/`"]
+      - ["`shrec16_partial` + partial ZoomOut (15:100:5)", "{partial_refine:by_kind.cuts.mean}", "{partial_refine:by_kind.holes.mean}", "{partial_refine:all.flip_rate}", "`docs/results/shrec16_partial_refine/`"]
+
+  partial_dn_doc:
+    file: docs/partial.md
+    header: *partial_dn_header
+    rows: *partial_dn_rows
 
   curves_ablation:
     file: docs/results.md

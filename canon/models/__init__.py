@@ -3,7 +3,7 @@
 >>> import canon
 >>> model = canon.load_model("faust_r")       # canon/models/faust_r.pt
 >>> canon.models.names()
-['faust_r', 'faust_r_dn', 'faust_r_dn_xyz', 'faust_r_euc', 'faust_r_partial', 'faust_r_partial_dn', 'shrec16_partial', 'synthetic', 'synthetic_dn']
+['faust_r', 'faust_r_dn', 'faust_r_dn_xyz', 'faust_r_euc', 'faust_r_partial', 'faust_r_partial_dn', 'shrec16_partial', 'shrec16_partial_dn', 'synthetic', 'synthetic_dn']
 
 Every shipped model is three files in this folder, the only copy of it in the repository:
 
