@@ -219,6 +219,17 @@ def _ratio(benchmark, group, path):
         benchmark.extra_info["ratio_vs_torch"] = _MIN[(group, "numpy")] / _MIN[(group, "torch")]
 
 
+def _time_command(benchmark, group, cmd, row, base, ratio_key):
+    """Time ``cmd`` (a fresh ``python -m canon ...`` process) as row ``row`` of ``group``;
+    once the ``base`` row has run, record ``ratio_key``: this row's min over base's."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    _record(benchmark, group, lambda: subprocess.run(cmd, check=True, cwd=REPO, env=env,
+                                                     capture_output=True), rounds=2)
+    _MIN[(group, row)] = benchmark.stats.stats.min
+    if row != base and (group, base) in _MIN:
+        benchmark.extra_info[ratio_key] = _MIN[(group, row)] / _MIN[(group, base)]
+
+
 @pytest.fixture(scope="module")
 def pair_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("pair")
@@ -255,13 +266,8 @@ def test_match_command_by_backbone(benchmark, model, pair_dir):
            "--no-picture", "--model", model]
     if model == "faust_r":
         cmd.append("--no-intrinsic-frame")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
     group = "match: python -m canon match, one FAUST_r pair, PointNet vs DiffusionNet, fresh process"
-    _record(benchmark, group, lambda: subprocess.run(cmd, check=True, cwd=REPO, env=env,
-                                                     capture_output=True), rounds=2)
-    _MIN[(group, model)] = benchmark.stats.stats.min
-    if model == "faust_r_dn" and (group, "faust_r") in _MIN:
-        benchmark.extra_info["ratio_vs_pointnet"] = _MIN[(group, model)] / _MIN[(group, "faust_r")]
+    _time_command(benchmark, group, cmd, model, "faust_r", "ratio_vs_pointnet")
     from data_tools.io import read_mesh
 
     assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)
@@ -292,8 +298,9 @@ def test_embed_warm(benchmark, path, tmp_path):
 def test_partial_refinement_of_a_shrec16_pair(benchmark, refine, pair_dir):
     """One ``python -m canon match PART WHOLE --model shrec16_partial --refine R`` run,
     whole, on a SHREC'16 cut (cuts_horse_shape_1) and its null shape (horse, 10000
-    vertices; the null cat's duplicate faces are refused by the reader): nearest neighbour alone against partial ZoomOut, whose run adds both meshes'
-    eigenbases and the refinement. The refined row's ``extra_info`` holds
+    vertices; the null cat's duplicate faces are refused by the reader): nearest neighbour
+    alone against partial ZoomOut, whose run adds both meshes' eigenbases and the
+    refinement. The refined row's ``extra_info`` holds
     ``ratio_vs_nearest``. Skipped without the dataset."""
     from conftest import dataset_path
 
@@ -304,13 +311,8 @@ def test_partial_refinement_of_a_shrec16_pair(benchmark, refine, pair_dir):
     out = pair_dir / f"shrec16_{refine}"
     cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
            "--no-picture", "--model", "shrec16_partial", "--refine", refine]
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
     group = "match: python -m canon match, one SHREC'16 cut -> null, --refine none vs partial"
-    _record(benchmark, group, lambda: subprocess.run(cmd, check=True, cwd=REPO, env=env,
-                                                     capture_output=True), rounds=2)
-    _MIN[(group, refine)] = benchmark.stats.stats.min
-    if refine == "partial" and (group, "none") in _MIN:
-        benchmark.extra_info["ratio_vs_nearest"] = _MIN[(group, refine)] / _MIN[(group, "none")]
+    _time_command(benchmark, group, cmd, refine, "none", "ratio_vs_nearest")
     from data_tools.io import read_mesh
 
     assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)

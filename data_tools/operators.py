@@ -138,15 +138,15 @@ def outward_normals(V: np.ndarray, normals: np.ndarray, mass: np.ndarray,
 
 def _oriented_faces(F: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """F (m, 3) -> (F with one orientation per connected piece (libigl ``bfs_orient``),
-    labels (n,) of each vertex's piece). Scans may come with neighbouring faces that
-    disagree (39 of SHREC'16's 207 shapes do); their vertex normals would cancel there."""
+    labels (n,) of each vertex's piece, -1 for a vertex of no face). Scans may come with
+    neighbouring faces that disagree (39 of SHREC'16's 207 shapes do); their vertex normals
+    would cancel there."""
     import igl
-    from scipy.sparse.csgraph import connected_components
 
-    F = np.ascontiguousarray(igl.bfs_orient(F)[0], dtype=np.int64)
-    E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    graph = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
-    return F, connected_components(graph, directed=False)[1]
+    F, piece = igl.bfs_orient(F)               # piece (m,): each face's connected piece
+    labels = np.full(n, -1, dtype=np.int64)
+    labels[F] = piece[:, None]
+    return np.ascontiguousarray(F, dtype=np.int64), labels
 
 
 def _mesh_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -376,8 +376,8 @@ def _chunk(solver, rows_src, dtype, once: bool):
     (targets (t,) int64, distances (t,) ``dtype``) pair per source (:func:`once_targets`)."""
     if not once:
         rows = solver.distances(rows_src)
-        if np.isnan(rows).any():
-            bad = np.flatnonzero(np.isnan(rows).any(axis=1))
+        bad = np.flatnonzero(np.isnan(rows).any(axis=1))
+        if bad.size:
             raise FloatingPointError(
                 f"{type(solver).__name__}: NaN distances in {bad.size} of {len(rows)} rows "
                 f"(first from source {int(rows_src[bad[0]])}); nothing of this chunk is stored")

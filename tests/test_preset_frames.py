@@ -13,7 +13,8 @@ from data_tools.prepare import main as prepare
 PRESET_DATA = {"cpu_small": "faust_r", "euc": "faust_r", "euc_comm": "faust_r",
                "paper_full": "faust_r", "marin_cpu": "faust_r", "faust_r_dn": "faust_r",
                "faust_r_dn_xyz": "faust_r", "people_partial_dn": "faust_r",
-               "synthetic_cpu": "anny", "synthetic_dn": "anny", "synthetic_dn_xyz": "anny", "people_partial": "faust_r",
+               "people_partial": "faust_r",
+               "synthetic_cpu": "anny", "synthetic_dn": "anny", "synthetic_dn_xyz": "anny",
                "partial": "shrec16", "partial_cpu": "shrec16", "shrec16_partial_dn": "shrec16"}
 
 
