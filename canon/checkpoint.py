@@ -223,22 +223,28 @@ def check_checkpoint(ckpt, path) -> dict:
         ckpt["config_obj"] = config_from_dict(ckpt["config"], source=f"{path} (stored config)")
     except ConfigError as e:
         raise CheckpointError(f"{path}: stored config is not valid for this canon: {e}") from e
-    if ckpt.get("zoomout_schedule") is not None:
-        ckpt["zoomout_schedule"] = _schedule_record(ckpt["zoomout_schedule"], path)
+    for key in SCHEDULE_KEYS.values():
+        if ckpt.get(key) is not None:
+            ckpt[key] = _schedule_record(ckpt[key], path, key)
     return ckpt
 
 
-def _schedule_record(value, path) -> tuple[int, int, int]:
-    """A checkpoint's ``zoomout_schedule`` (the model's own full-shape ZoomOut sizes, chosen
-    on its validation pairs) as (k0, k1, step), or CheckpointError naming ``path``."""
+#: the checkpoint key of a model's own ZoomOut sizes (k0, k1, step), chosen on its validation
+#: pairs, for each refinement method: two full shapes, a part matched to its whole
+#: (canon.matching.refine.model_schedules)
+SCHEDULE_KEYS = {"zoomout": "zoomout_schedule", "partial": "partial_schedule"}
+
+
+def _schedule_record(value, path, key) -> tuple[int, int, int]:
+    """A checkpoint's ``key`` (a value of :data:`SCHEDULE_KEYS`) as (k0, k1, step), or
+    CheckpointError naming ``path``."""
     try:
         k0, k1, step = (int(v) for v in value)
     except (TypeError, ValueError):
-        raise CheckpointError(f"{path}: zoomout_schedule {value!r} is not three integers "
+        raise CheckpointError(f"{path}: {key} {value!r} is not three integers "
                               "(k0, k1, step)") from None
     if not (1 <= k0 <= k1 and step >= 1):
-        raise CheckpointError(f"{path}: zoomout_schedule {value!r}: need 1 <= k0 <= k1 and "
-                              "step >= 1")
+        raise CheckpointError(f"{path}: {key} {value!r}: need 1 <= k0 <= k1 and step >= 1")
     return k0, k1, step
 
 

@@ -553,10 +553,11 @@ def test_build_strips_a_training_checkpoint_deterministically(tmp_path):
     assert (out / "syn3.pt").read_bytes() == (shipped.MODELS_DIR / "synthetic.pt").read_bytes()
 
 
-def test_build_records_the_models_own_zoomout_schedule(tmp_path):
-    """``--build ... --zoomout K0:K1:STEP``: the shipped file and its record carry the sizes,
-    both inference paths load them, a rebuild without the option keeps them, and a damaged
-    record is refused naming the file."""
+@pytest.mark.parametrize("key", ["zoomout_schedule", "partial_schedule"])
+def test_build_records_the_models_own_schedule(tmp_path, key):
+    """``--build ... --zoomout K0:K1:STEP`` / ``--partial K0:K1:STEP``: the shipped file and
+    its record carry the sizes, both inference paths load them, a rebuild without the option
+    keeps them, and a damaged record is refused naming the file and the key."""
     import torch
 
     from canon.matching.api import CheckpointError, load_model, save_checkpoint
@@ -567,17 +568,19 @@ def test_build_records_the_models_own_zoomout_schedule(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     shutil.copy(shipped.MODELS_DIR / "synthetic.md", out / "syn2.md")
-    meta = models_cli.build_one("syn2", tmp_path / "run.pt", zoomout_schedule=(60, 150, 10),
-                                out_dir=out)
-    assert meta["zoomout_schedule"] == [60, 150, 10]
-    assert load_model(out / "syn2.pt").zoomout_schedule == (60, 150, 10)
-    assert NumpyModel(checkpoint.read_checkpoint(out / "syn2.pt"), out / "syn2.pt"
-                      ).zoomout_schedule == (60, 150, 10)
+    meta = models_cli.build_one("syn2", tmp_path / "run.pt", out_dir=out,
+                                **{key: (60, 150, 10)})
+    assert meta[key] == [60, 150, 10]
+    other = ({"zoomout_schedule", "partial_schedule"} - {key}).pop()
+    assert meta[other] is None
+    assert getattr(load_model(out / "syn2.pt"), key) == (60, 150, 10)
+    assert getattr(NumpyModel(checkpoint.read_checkpoint(out / "syn2.pt"), out / "syn2.pt"),
+                   key) == (60, 150, 10)
     models_cli.build_one("syn2", tmp_path / "run.pt", out_dir=out)          # kept
-    assert json.loads((out / "syn2.json").read_text())["zoomout_schedule"] == [60, 150, 10]
-    assert load_model(tmp_path / "run.pt").zoomout_schedule is None
-    save_checkpoint(tmp_path / "bad.pt", {**src, "zoomout_schedule": [60, 10, 10]})
-    with pytest.raises(CheckpointError, match="bad.pt: zoomout_schedule"):
+    assert json.loads((out / "syn2.json").read_text())[key] == [60, 150, 10]
+    assert getattr(load_model(tmp_path / "run.pt"), key) is None
+    save_checkpoint(tmp_path / "bad.pt", {**src, key: [60, 10, 10]})
+    with pytest.raises(CheckpointError, match=f"bad.pt: {key}"):
         load_model(tmp_path / "bad.pt")
 
 

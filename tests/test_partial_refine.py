@@ -261,6 +261,41 @@ def test_refiner_partial_and_auto_equal_the_function():
     assert "partial" not in ZoomOutRefiner(None).describe()
 
 
+class _PartialModel:
+    """Stands in for a loaded model that records its own sizes for both methods."""
+    zoomout_schedule = (10, 30, 10)
+    partial_schedule = (20, 60, 10)
+
+
+def test_a_models_own_partial_sizes_are_the_default_for_a_part():
+    """make_refiner and model_schedules: a model's partial_schedule is what "partial" and
+    "auto" use for a part when the caller gives no sizes (the map equals partial ZoomOut
+    with those sizes, computed directly; the library's 15:100:5 gives another), while two
+    full shapes keep its zoomout_schedule; sizes the caller gives win."""
+    from data_tools.shape import Shape
+
+    from canon.matching.refine import make_refiner, model_schedules
+
+    assert model_schedules(_PartialModel()) == {"zoomout": (10, 30, 10), "partial": (20, 60, 10)}
+    assert model_schedules(None) == {}
+    V, _, _ = rest_body(4)
+    PX, FX, PY, FY, truth, _ = body_pair(V[:, 1] + 0.8 * V[:, 0] > 0)
+    x = Shape(name="part", points=PX.astype(np.float32), faces=FX, corr=None, ref_map=None)
+    y = Shape(name="whole", points=PY.astype(np.float32), faces=FY, corr=None, ref_map=None)
+    m0 = noisy(truth, PY, np.random.default_rng(2))
+    bx, by = spectral_basis(x.points, FX, 100), spectral_basis(y.points, FY, 100)
+    want = partial_zoomout(m0, bx, by, (20, 60, 10), 1.0)
+    library = partial_zoomout(m0, bx, by, rf.PARTIAL_SCHEDULE, 1.0)
+    assert not np.array_equal(want, library)
+    for how in ("partial", "auto"):
+        ref = make_refiner(how, None, _PartialModel())
+        np.testing.assert_array_equal(ref(x, y, m0), want)
+        assert "partial ZoomOut refinement, k = 20..60 step 10" in ref.describe()
+    assert make_refiner("auto", None, _PartialModel()).k == 60        # max(30, 60)
+    given = make_refiner("partial", "15:100:5", _PartialModel())
+    np.testing.assert_array_equal(given(x, y, m0), library)
+
+
 # ----------------------------------------------------------------------------- entry points
 
 def test_canon_match_and_the_command_line_refine_a_part(tmp_path, capsys):

@@ -207,7 +207,7 @@ def test_a_models_own_schedule_is_the_default_for_full_shapes_only(shape_pair):
     given = make_refiner("zoomout", "12:24:6", _ModelWithSchedule())
     assert given.k == 24 and "k = 12..24 step 6" in given.describe()
     assert make_refiner("zoomout", None, None).describe() == ZoomOutRefiner(None).describe()
-    assert default_schedule("partial", (10, 30, 10)) == PARTIAL_SCHEDULE
+    assert default_schedule("partial", {"zoomout": (10, 30, 10)}) == PARTIAL_SCHEDULE
     auto = make_refiner("auto", None, _ModelWithSchedule())
     assert auto.k == PARTIAL_SCHEDULE[1] and "10..30 step 10" in auto.describe()
     assert make_refiner("none", "12:24:6", _ModelWithSchedule()) is None

@@ -257,16 +257,16 @@ class Matcher:
         #: how a map is read from the two embeddings (canon.matching.neighbors.search)
         self.search = search
         self.schedule = None            # (k0, k1, step) of the refinement; None: the method's
-        self.zoomout_default = None     # the model's own full-shape sizes, or None
+        self.own = {}                   # the model's own sizes per method (model_schedules)
         self._k = 0                     # functions in each shape's basis
         if refine != "none" or schedule is not None:
             # scipy: only for ZoomOut
-            from ..matching.refine import _check_schedule, basis_size, model_schedule
+            from ..matching.refine import _check_schedule, basis_size, model_schedules
 
             self.schedule = None if schedule is None else _check_schedule(schedule)
-            self.zoomout_default = model_schedule(self.model)
+            self.own = model_schedules(self.model)
             self._k = basis_size("zoomout" if refine == "none" else refine, self.schedule,
-                                 self.zoomout_default)
+                                 self.own)
         self.methods: dict[tuple, str] = {}     # (source, target) -> "zoomout" / "partial"
         self.shapes: dict[Path, Input] = {}
         self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0}
@@ -421,7 +421,7 @@ class Matcher:
                 method = refine_method(self.refine, x.V[x.keep], x.Fk, y.V[y.keep], y.Fk)
                 self.methods[x.path, y.path] = method
                 m = refine(m, self._basis(x), self._basis(y), method, self.schedule,
-                           zoomout_default=self.zoomout_default,
+                           own=self.own,
                            points=(x.V[x.keep], y.V[y.keep]))
             except ValueError as e:
                 raise MatchError(f"{x.path} -> {y.path}: {e}") from None
@@ -454,9 +454,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "partial where the source mesh has an open boundary the target lacks, "
                          "else zoomout (a mesh's cotangent Laplace-Beltrami basis, a point "
                          "cloud's robust_laplacian one)")
-    ap.add_argument("--schedule", help="refinement K0:K1:STEP (default: the model's own for two "
-                                       "full shapes where it records one, else 20:100:10; "
-                                       "partial 15:100:5)")
+    ap.add_argument("--schedule", help="refinement K0:K1:STEP (default: the model's own for the "
+                                       "method where it records one, else 20:100:10 for two "
+                                       "full shapes, 15:100:5 for a part)")
     ap.add_argument("--search", choices=SEARCHES, default="nn",
                     help="how the map is read from the embeddings: nn, nearest neighbours "
                          "(default, the paper's); csls, nearest neighbours with hubs "
@@ -562,7 +562,7 @@ def _print_method(args, matcher: "Matcher") -> None:
     if args.refine != "none":
         from ..matching.refine import describe_refine  # scipy: only for ZoomOut
 
-        print(f"map: {how} + {describe_refine(args.refine, matcher.schedule, matcher.zoomout_default)}")
+        print(f"map: {how} + {describe_refine(args.refine, matcher.schedule, matcher.own)}")
     else:
         print(f"map: {how}")
 

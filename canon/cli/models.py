@@ -14,13 +14,13 @@ from ..models import KEEP_KEYS, MODELS_DIR, UnknownModel, _entries, card, listin
 
 
 def build_one(name: str, checkpoint, *, aliases=None, reference_radius=None,
-              zoomout_schedule=None, out_dir=None) -> dict:
+              zoomout_schedule=None, partial_schedule=None, out_dir=None) -> dict:
     """Write ``NAME.pt`` (the weights of training checkpoint ``checkpoint``, no training
     state) and ``NAME.json`` into ``out_dir`` (default: this folder), beside the card
     ``NAME.md`` that must already be there. ``aliases`` / ``reference_radius`` /
-    ``zoomout_schedule`` ((k0, k1, step), the model's own full-shape ZoomOut sizes, chosen on
-    its validation pairs): None keeps those of an existing ``NAME.json``. Returns the record
-    written."""
+    ``zoomout_schedule`` / ``partial_schedule`` ((k0, k1, step), the model's own ZoomOut sizes
+    for two full shapes / for a part matched to its whole, chosen on its validation pairs):
+    None keeps those of an existing ``NAME.json``. Returns the record written."""
     from ..matching.api import read_checkpoint, save_checkpoint  # torch: only to build
 
     out_dir = Path(out_dir or MODELS_DIR)
@@ -31,9 +31,11 @@ def build_one(name: str, checkpoint, *, aliases=None, reference_radius=None,
     old = _entries(out_dir).get(name, {})
     ckpt = read_checkpoint(checkpoint)
     kept = {k: ckpt[k] for k in KEEP_KEYS if k in ckpt}
-    schedule = old.get("zoomout_schedule") if zoomout_schedule is None else zoomout_schedule
-    if schedule is not None:
-        kept["zoomout_schedule"] = [int(v) for v in schedule]
+    for key, given in (("zoomout_schedule", zoomout_schedule),
+                       ("partial_schedule", partial_schedule)):
+        schedule = old.get(key) if given is None else given
+        if schedule is not None:
+            kept[key] = [int(v) for v in schedule]
     save_checkpoint(out_dir / f"{name}.pt", kept)
     meta = {
         "format": "canon.shipped_model", "file": f"{name}.pt", "card": f"{name}.md",
@@ -44,6 +46,7 @@ def build_one(name: str, checkpoint, *, aliases=None, reference_radius=None,
         "config": ckpt["config"], "arch": ckpt["arch"], "step": ckpt.get("step"),
         "best_val": ckpt.get("best_val"), "best_of": ckpt.get("best_of"),
         "zoomout_schedule": kept.get("zoomout_schedule"),
+        "partial_schedule": kept.get("partial_schedule"),
     }
     (out_dir / f"{name}.json").write_text(json.dumps(meta, indent=1, default=str) + "\n")
     return meta
@@ -68,17 +71,21 @@ def main(argv=None) -> int:
                     help="with --build: the model's own ZoomOut sizes for two full shapes, "
                          "chosen on its validation pairs; what --refine zoomout uses where no "
                          "sizes are given (default: the existing model's, else the library's)")
+    ap.add_argument("--partial", default=None, metavar="K0:K1:STEP",
+                    help="with --build: the model's own partial ZoomOut sizes (of the whole) "
+                         "for a part matched to its whole, chosen on its validation pairs; "
+                         "what --refine partial uses where no sizes are given (default: the "
+                         "existing model's, else the library's)")
     args = ap.parse_args(argv)
     if args.build is not None:
         name, ckpt = args.build
         try:
-            schedule = None
-            if args.zoomout is not None:
-                from ..matching.refine import parse_schedule  # scipy: only to build
+            from ..matching.refine import parse_schedule  # scipy: only to build
 
-                schedule = parse_schedule(args.zoomout)
+            full, part = (None if text is None else parse_schedule(text)
+                          for text in (args.zoomout, args.partial))
             build_one(name, ckpt, aliases=args.alias, reference_radius=args.reference_radius,
-                      zoomout_schedule=schedule)
+                      zoomout_schedule=full, partial_schedule=part)
         except (CheckpointError, ValueError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

@@ -378,8 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "partial, partial ZoomOut of a part to its whole; auto, partial where "
                         "the source mesh has an open boundary the target lacks, else zoomout")
     p.add_argument("--zoomout", default=None, metavar="K0:K1:STEP",
-                   help="spectral sizes of --refine (default: the method's: for two full shapes "
-                        "the model's own where it records one, else 20:100:10; partial 15:100:5)")
+                   help="spectral sizes of --refine (default: the model's own for the method "
+                        "where it records one, else 20:100:10 for two full shapes, 15:100:5 "
+                        "for a part)")
     p.add_argument("--search", choices=SEARCHES, default="nn",
                    help="how maps are read from the embeddings: nn, nearest neighbours (the "
                         "paper's); csls, nearest neighbours with hubs penalised "

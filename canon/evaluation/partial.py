@@ -518,7 +518,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refine every map before scoring (canon.evaluate --refine; partial: "
                         "partial ZoomOut, part -> whole)")
     p.add_argument("--zoomout", default=None, metavar="K0:K1:STEP",
-                   help="spectral sizes of --refine (default: the method's)")
+                   help="spectral sizes of --refine (default: the model's own for the method "
+                        "where it records one, else the library's)")
     return p
 
 

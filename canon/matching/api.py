@@ -29,12 +29,12 @@ from ..nets.marin import MarinNet
 from ..nets.inputs import as_points as _as_points, config_of as _config_of, model_points
 from ..nets.numpy_forward import load_intrinsic_frame
 from .neighbors import CSLS_K, SEARCHES, search as search_map
-from .refine import (REFINES, basis_size, model_schedule, refine as refine_map, refine_method,
+from .refine import (REFINES, basis_size, model_schedules, refine as refine_map, refine_method,
                      spectral_basis)
 # CheckpointError and resolve_model are the torch-free canon.checkpoint's: both inference paths
 # raise the same class and resolve names the same way (re-exported: canon.CheckpointError)
 from ..checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError,  # noqa: F401
-                         check_checkpoint, resolve_model)
+                         SCHEDULE_KEYS, check_checkpoint, resolve_model)
 
 
 # ----------------------------------------------------------------------------- checkpoint I/O
@@ -93,7 +93,8 @@ def model_from_checkpoint(ckpt: dict, path="<checkpoint>", device="cpu") -> Poin
         except ValueError as e:
             raise CheckpointError(str(e)) from e
     model.frame_bank = ckpt.get("frame_bank")     # a DiffusionNet's reference bodies, or None
-    model.zoomout_schedule = ckpt.get("zoomout_schedule")  # its own ZoomOut sizes, or None
+    for key in SCHEDULE_KEYS.values():           # its own ZoomOut sizes per method, or None
+        setattr(model, key, ckpt.get(key))
     model.intrinsic_frame = None                 # the 3D frame (canon.nets.intrinsic_frame)
     if ckpt.get("intrinsic_frame") is not None:
         model.intrinsic_frame = load_intrinsic_frame(ckpt["intrinsic_frame"], str(path))
@@ -240,8 +241,8 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
     any units (:func:`~canon.matching.refine.partial_zoomout`); ``"auto"``, partial where
     the source mesh has an open boundary the target lacks
     (:func:`~canon.matching.refine.is_part`), else zoomout. ``schedule`` (k0, k1, step)
-    defaults to the method's (:func:`~canon.matching.refine.default_schedule`): for two full
-    shapes the model's own where it records one (:func:`~canon.matching.refine.model_schedule`).
+    defaults to the method's (:func:`~canon.matching.refine.default_schedule`): the model's
+    own where it records one (:func:`~canon.matching.refine.model_schedules`).
     """
     if search not in SEARCHES:
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
@@ -252,10 +253,10 @@ def match(points_x, points_y, model, *, refine: str = "none", faces_x=None, face
         return map_xy
     px, py = _as_points(points_x, "points_x"), _as_points(points_y, "points_y")
     method = refine_method(refine, px, faces_x, py, faces_y)
-    own = model_schedule(model)
+    own = model_schedules(model)
     k = basis_size(method, schedule, own)
     return refine_map(map_xy, spectral_basis(px, faces_x, k), spectral_basis(py, faces_y, k),
-                      method, schedule, points=(px, py), zoomout_default=own)
+                      method, schedule, points=(px, py), own=own)
 
 
 #: points per forward pass in :func:`embed_chunked`

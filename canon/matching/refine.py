@@ -36,10 +36,11 @@ whole is, and the part keeps at most the whole's area.
 ``refine="auto"`` picks partial for a part (:func:`is_part`: a source mesh with an open
 boundary that the target lacks) and ZoomOut otherwise.
 
-The sizes that refine a map best depend on the map: a model may carry its own full-shape
-schedule, chosen on its validation pairs (``zoomout_schedule`` of a shipped model,
-``python -m canon models --build ... --zoomout K0:K1:STEP``; :func:`model_schedule`), which
-every entry point uses where the caller gives none (``zoomout_default`` below).
+The sizes that refine a map best depend on the map: a model may carry its own schedules,
+chosen on its validation pairs, one per method (``zoomout_schedule`` / ``partial_schedule``
+of a shipped model, ``python -m canon models --build ... --zoomout K0:K1:STEP --partial
+K0:K1:STEP``; :func:`model_schedules`), which every entry point uses where the caller gives
+none (``own`` below: method -> (k0, k1, step)).
 
 Both keep a symmetric flip a flip: they fix local errors, not the global ambiguity the
 symmetry losses address. Reports say when refinement was used ("map" in ``summary.json``).
@@ -51,12 +52,13 @@ import numpy as np
 from data_tools.spectral import (CLOUD_NEIGHBORS, SpectralBasis, cloud_basis, mesh_basis,
                                  partial_sizes, scale_basis, zoomout as _spectral_zoomout)
 
+from ..checkpoint import SCHEDULE_KEYS
 from ..geometry import PART_BOUNDARY, boundary_ratio  # noqa: F401  (re-exported)
 from .neighbors import nearest_neighbors
 
 __all__ = ["DEFAULT_SCHEDULE", "PARTIAL_SCHEDULE", "REFINES", "SpectralBasis", "spectral_basis",
            "parse_schedule", "zoomout", "partial_zoomout", "map_scale", "is_part", "refine_method",
-           "default_schedule", "model_schedule", "describe_refine", "basis_size", "refine",
+           "default_schedule", "model_schedules", "describe_refine", "basis_size", "refine",
            "ZoomOutRefiner", "make_refiner"]
 
 #: default schedule (k0, k1, step): k = 20, 30, ..., 100. ZoomOut's paper grows k one by
@@ -236,30 +238,34 @@ def refine_method(how: str, points_x=None, faces_x=None, points_y=None, faces_y=
     return how
 
 
-def default_schedule(method: str, zoomout_default=None) -> tuple[int, int, int]:
-    """The default (k0, k1, step) of ``"zoomout"`` or ``"partial"``: for ``"zoomout"``,
-    ``zoomout_default`` (a model's own, :func:`model_schedule`) where given, else
-    :data:`DEFAULT_SCHEDULE`; for ``"partial"``, :data:`PARTIAL_SCHEDULE`."""
-    if method == "partial":
-        return PARTIAL_SCHEDULE
-    return DEFAULT_SCHEDULE if zoomout_default is None else _check_schedule(zoomout_default)
+def default_schedule(method: str, own=None) -> tuple[int, int, int]:
+    """The default (k0, k1, step) of ``"zoomout"`` or ``"partial"``: a model's own for that
+    method where ``own`` (method -> schedule, :func:`model_schedules`) has one, else the
+    library's, :data:`DEFAULT_SCHEDULE` / :data:`PARTIAL_SCHEDULE`."""
+    if own and own.get(method) is not None:
+        return _check_schedule(own[method])
+    return PARTIAL_SCHEDULE if method == "partial" else DEFAULT_SCHEDULE
 
 
-def model_schedule(model) -> tuple[int, int, int] | None:
-    """A model's own full-shape ZoomOut schedule (k0, k1, step), chosen on its validation
-    pairs and recorded in its checkpoint (``zoomout_schedule``), or None (the library's
-    :data:`DEFAULT_SCHEDULE`). ``model``: a loaded model (torch or NumPy) or None."""
-    s = getattr(model, "zoomout_schedule", None)
-    return None if s is None else _check_schedule(s)
+def model_schedules(model) -> dict[str, tuple[int, int, int]]:
+    """A model's own ZoomOut schedules, chosen on its validation pairs and recorded in its
+    checkpoint (:data:`SCHEDULE_KEYS`): method -> (k0, k1, step), only the methods it records
+    (none: the library's defaults). ``model``: a loaded model (torch or NumPy) or None."""
+    own = {}
+    for method, key in SCHEDULE_KEYS.items():
+        s = getattr(model, key, None)
+        if s is not None:
+            own[method] = _check_schedule(s)
+    return own
 
 
-def describe_refine(how: str, schedule=None, zoomout_default=None) -> str:
+def describe_refine(how: str, schedule=None, own=None) -> str:
     """One line naming a ``refine`` choice (not ``"none"``) and its sizes, for reports;
     ``schedule`` None: each method's default (:func:`default_schedule`)."""
     methods = ("zoomout", "partial") if how == "auto" else (refine_method(how),)
     parts = []
     for method in methods:
-        k0, k1, step = schedule or default_schedule(method, zoomout_default)
+        k0, k1, step = schedule or default_schedule(method, own)
         name = "ZoomOut refinement" if method == "zoomout" else "partial ZoomOut refinement"
         note = ("" if method == "zoomout" else " of the whole, the part's size the number of "
                 "its eigenvalues below the whole's k-th (both scaled by the whole's area)")
@@ -270,22 +276,22 @@ def describe_refine(how: str, schedule=None, zoomout_default=None) -> str:
             "robust_laplacian on point clouds)")
 
 
-def basis_size(how: str, schedule=None, zoomout_default=None) -> int:
+def basis_size(how: str, schedule=None, own=None) -> int:
     """Functions each shape's basis needs for a ``refine`` choice: the largest k1."""
     methods = ("zoomout", "partial") if how == "auto" else (refine_method(how),)
-    return max((schedule or default_schedule(m, zoomout_default))[1] for m in methods)
+    return max((schedule or default_schedule(m, own))[1] for m in methods)
 
 
 def refine(map_xy, basis_x: SpectralBasis, basis_y: SpectralBasis, method: str,
-           schedule=None, points=None, zoomout_default=None) -> np.ndarray:
+           schedule=None, points=None, own=None) -> np.ndarray:
     """:func:`zoomout` or :func:`partial_zoomout` (``method``), ``schedule`` defaulting to
-    the method's (:func:`default_schedule`, with ``zoomout_default``); map_xy (n_x,) -> the
+    the method's (:func:`default_schedule`, a model's ``own`` first); map_xy (n_x,) -> the
     refined (n_x,) int64, x_i -> y_{map_xy[i]}.
     points: ``(points_x (n_x, 3), points_y (n_y, 3))``, the points the bases were computed
     on: partial ZoomOut then brings the part to the whole's units by :func:`map_scale` where
     that is more than :data:`SAME_UNITS_RATIO` from 1 (else it takes them for the same), and
     lets no part exceed its whole's area."""
-    schedule = tuple(schedule or default_schedule(method, zoomout_default))
+    schedule = tuple(schedule or default_schedule(method, own))
     if method != "partial":
         return zoomout(map_xy, basis_x, basis_y, schedule)
     scale = None if points is None else map_scale(points[0], points[1], map_xy)
@@ -302,25 +308,23 @@ class ZoomOutRefiner:
     pairs of a split solves one eigenproblem per shape. how: ``"zoomout"`` (two full shapes),
     ``"partial"`` (x a part of y: :func:`partial_zoomout`) or ``"auto"`` (per pair,
     :func:`refine_method`); schedule: (k0, k1, step), None for each method's default
-    (:func:`default_schedule`; ``zoomout_default``: the full-shape one, a model's own
-    :func:`model_schedule`).
+    (:func:`default_schedule`; ``own``: a model's own per method, :func:`model_schedules`).
     """
 
     def __init__(self, schedule: tuple[int, int, int] | None = DEFAULT_SCHEDULE,
-                 how: str = "zoomout", zoomout_default=None):
+                 how: str = "zoomout", own=None):
         refine_method(how)                                   # checks the choice
         self.how = how
         self.schedule = None if schedule is None else _check_schedule(schedule)
-        self.zoomout_default = (None if zoomout_default is None
-                                else _check_schedule(zoomout_default))
-        self.k = basis_size(how, self.schedule, self.zoomout_default)
+        self.own = {m: _check_schedule(v) for m, v in (own or {}).items()}
+        self.k = basis_size(how, self.schedule, self.own)
         self._bases: dict[str, SpectralBasis] = {}
 
     def _schedule(self, method: str) -> tuple[int, int, int]:
-        return self.schedule or default_schedule(method, self.zoomout_default)
+        return self.schedule or default_schedule(method, self.own)
 
     def describe(self) -> str:
-        return describe_refine(self.how, self.schedule, self.zoomout_default)
+        return describe_refine(self.how, self.schedule, self.own)
 
     def basis(self, shape) -> SpectralBasis:
         if shape.name not in self._bases:
@@ -342,9 +346,9 @@ class ZoomOutRefiner:
 def make_refiner(how: str, schedule=None, model=None) -> ZoomOutRefiner | None:
     """The refinement a command line asks for (``--refine HOW``, ``--zoomout K0:K1:STEP``),
     or None for ``"none"``: sizes ``schedule`` (text or a tuple) where given, else each
-    method's default, the full-shape one ``model``'s own (:func:`model_schedule`)."""
+    method's default, ``model``'s own where it records one (:func:`model_schedules`)."""
     if how == "none":
         return None
     if isinstance(schedule, str):
         schedule = parse_schedule(schedule)
-    return ZoomOutRefiner(schedule or None, how=how, zoomout_default=model_schedule(model))
+    return ZoomOutRefiner(schedule or None, how=how, own=model_schedules(model))

@@ -10,8 +10,9 @@ Every shipped model is three files in this folder, the only copy of it in the re
 - ``NAME.pt``: a canon checkpoint holding ``config``, ``arch``, ``model`` (the state_dict),
   ``step``, ``best_val``, ``best_of``, ``frame`` (a heading frame network),
   ``intrinsic_frame`` (the 3D frame's record) or ``frame_bank`` (a DiffusionNet model's
-  reference bodies for it), ``data_frame`` and ``zoomout_schedule`` (its own full-shape
-  ZoomOut sizes, chosen on its validation pairs) where present: no
+  reference bodies for it), ``data_frame``, ``zoomout_schedule`` and ``partial_schedule``
+  (its own ZoomOut sizes for two full shapes and for a part, chosen on its validation pairs)
+  where present: no
   optimiser or RNG state (it loads with :func:`canon.matching.api.load_model`, ``weights_only=True``);
 - ``NAME.md``: its card, written by hand (what it is for, the inputs it expects, its scores
   with the commands that measure them, the commands that made it); the score tables in it
@@ -25,6 +26,7 @@ The registry is the set of ``NAME.json`` files here; :func:`info` adds what the 
 itself, so the two never disagree. A finished training run becomes a shipped model with::
 
     python -m canon models --build NAME RUN/best.pt [--alias OTHER] [--reference-radius R]
+        [--zoomout K0:K1:STEP] [--partial K0:K1:STEP]
 
 (:mod:`canon.cli.models`).
 
@@ -50,7 +52,8 @@ MODELS_DIR = Path(__file__).resolve().parent
 KEEP_KEYS = ("config", "arch", "model", "step", "best_val", "best_of", "frame",  # frame: canon.nets.frame
              "data_frame",  # the training data's recorded frame (up axis, units)
              "intrinsic_frame", "frame_bank",  # the 3D frame: canon.nets.intrinsic_frame
-             "zoomout_schedule")  # its own ZoomOut sizes (canon.matching.refine.model_schedule)
+             "zoomout_schedule", "partial_schedule")  # its own ZoomOut sizes
+             # (canon.matching.refine.model_schedules)
 
 
 class UnknownModel(KeyError):

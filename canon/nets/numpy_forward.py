@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..checkpoint import FRAME_FORMAT, CheckpointError, read_checkpoint, resolve_model
+from ..checkpoint import (FRAME_FORMAT, SCHEDULE_KEYS, CheckpointError, read_checkpoint,
+                          resolve_model)
 from ..models import frame_network
 from .intrinsic_frame import FORMAT as INTRINSIC_FORMAT, FrameBank, IntrinsicFrame
 
@@ -319,8 +320,10 @@ class NumpyModel:
             self.frame = NumpyFrameNet(ckpt["frame"], f"{path} (frame)")
         #: a DiffusionNet model's reference bodies (canon.nets.intrinsic_frame), or None
         self.frame_bank = ckpt.get("frame_bank")
-        #: the model's own full-shape ZoomOut sizes (k0, k1, step), or None (canon.matching.refine)
-        self.zoomout_schedule = ckpt.get("zoomout_schedule")
+        #: the model's own ZoomOut sizes (k0, k1, step) for two full shapes and for a part,
+        #: or None (canon.matching.refine.model_schedules)
+        for key in SCHEDULE_KEYS.values():
+            setattr(self, key, ckpt.get(key))
         self.intrinsic_frame = None
         if ckpt.get("intrinsic_frame") is not None:
             self.intrinsic_frame = load_intrinsic_frame(ckpt["intrinsic_frame"], str(path))
