@@ -412,6 +412,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perturb-seed", type=int, default=0,
                    help="seed of --rotate / --scale, of the --points start vertex and of the "
                         "--remesh vertex order (each shape's draw also depends on its name)")
+    p.add_argument("--adapt", type=int, default=0, metavar="STEPS",
+                   help="test-time adaptation: fine-tune a copy of the network (DiffusionNet) "
+                        "for STEPS steps on each pair's unlabelled functional-map losses "
+                        "before matching it (canon.matching.adapt; default 0, off)")
+    p.add_argument("--adapt-lr", type=float, default=None, metavar="LR",
+                   help="with --adapt: its Adam rate (default canon.matching.adapt's)")
+    p.add_argument("--adapt-blocks", type=int, default=None, metavar="N",
+                   help="with --adapt: how many of the last diffusion blocks it trains, with "
+                        "the output layer (default canon.matching.adapt's)")
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--protocol", choices=("auto", "samples", "partial"), default="auto",
@@ -474,6 +483,24 @@ def _parse_scale(text: str) -> tuple:
     if not (0 < lo <= hi):
         raise ValueError(f"--scale {text!r}: need 0 < LO <= HI")
     return (lo, hi)
+
+
+def _adapt_args(model, args, perturb) -> dict:
+    """:func:`evaluate` keywords for ``--adapt``: maps by test-time adaptation of each pair
+    (:func:`canon.matching.adapt.adapted_map`)."""
+    from ..matching.adapt import AdaptConfig, adapted_map, describe_adapt
+
+    if args.search != "nn":
+        raise ValueError("--adapt reads maps by nearest neighbours (--search nn)")
+    if perturb.active:
+        raise ValueError("--adapt: --rotate / --scale are not applied to adapted maps")
+    given = {"lr": args.adapt_lr, "blocks": args.adapt_blocks}
+    config = AdaptConfig(steps=args.adapt, **{k: v for k, v in given.items() if v is not None})
+
+    def map_fn(x, y):
+        return adapted_map(model, x.points, y.points, x.faces, y.faces, config)
+
+    return {"map_fn": map_fn, "map_method": describe_adapt(config)}
 
 
 def check_frame(model, ds, allow: bool = False) -> list[str]:
@@ -554,7 +581,9 @@ def main(argv=None) -> int:
                 up = "xyz"[model.config.up_axis]
             perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,
                                    "xyz".index(up) if up in ("x", "y", "z") else 1)
-            report = evaluate(ds, args.split, **matcher_args(model, args.search, args.csls_k),
+            how = (matcher_args(model, args.search, args.csls_k) if args.adapt == 0 else
+                   _adapt_args(model, args, perturb))
+            report = evaluate(ds, args.split, **how,
                               max_pairs=args.max_pairs, keep_maps=keep,
                               progress=not args.no_progress, refine=refine, perturb=perturb,
                               resample=view if isinstance(view, Resampling) else None,
