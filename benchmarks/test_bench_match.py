@@ -21,6 +21,8 @@ the numba paths they replaced, results asserted identical.
   (``ratio_vs_pointnet``);
 - partial ZoomOut: one SHREC'16 cut matched to its null shape with `--refine none` and
   `--refine partial` (``ratio_vs_nearest``; skipped without the dataset).
+- test-time adaptation: the FAUST_r pair matched by ``synthetic_dn`` with ``--adapt 0`` and
+  ``--adapt 60`` (``ratio_vs_nearest``).
 
 ``extra_info`` records ``loadavg_1min`` (the machine is shared); compare the two rows of a
 group (the ratio), not absolute times.
@@ -230,6 +232,18 @@ def _time_command(benchmark, group, cmd, row, base, ratio_key):
         benchmark.extra_info[ratio_key] = _MIN[(group, row)] / _MIN[(group, base)]
 
 
+def _time_match(benchmark, group, a, b, out, options, row, base, ratio_key):
+    """Time ``python -m canon match A B --out OUT --no-picture OPTIONS`` as row ``row`` of
+    ``group`` (:func:`_time_command`), then check that it wrote one target index per
+    source vertex."""
+    from data_tools.io import read_mesh
+
+    cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
+           "--no-picture", *options]
+    _time_command(benchmark, group, cmd, row, base, ratio_key)
+    assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)
+
+
 @pytest.fixture(scope="module")
 def pair_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("pair")
@@ -261,16 +275,10 @@ def test_match_command_by_backbone(benchmark, model, pair_dir):
     DiffusionNet ``faust_r_dn``, whose run includes both meshes' operators. The DiffusionNet
     row's ``extra_info`` holds ``ratio_vs_pointnet``."""
     a, b = _faust_pair(pair_dir)
-    out = pair_dir / f"model_{model}"
-    cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
-           "--no-picture", "--model", model]
-    if model == "faust_r":
-        cmd.append("--no-intrinsic-frame")
+    options = ["--model", model] + (["--no-intrinsic-frame"] if model == "faust_r" else [])
     group = "match: python -m canon match, one FAUST_r pair, PointNet vs DiffusionNet, fresh process"
-    _time_command(benchmark, group, cmd, model, "faust_r", "ratio_vs_pointnet")
-    from data_tools.io import read_mesh
-
-    assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)
+    _time_match(benchmark, group, a, b, pair_dir / f"model_{model}", options, model, "faust_r",
+                "ratio_vs_pointnet")
 
 
 @pytest.mark.parametrize("path", ["torch", "numpy"])
@@ -308,11 +316,19 @@ def test_partial_refinement_of_a_shrec16_pair(benchmark, refine, pair_dir):
     if root is None:
         pytest.skip("SHREC16_partial is not in ../shared/datasets")
     a, b = root / "cuts" / "cuts_horse_shape_1.off", root / "null" / "horse.off"
-    out = pair_dir / f"shrec16_{refine}"
-    cmd = [sys.executable, "-m", "canon", "match", str(a), str(b), "--out", str(out),
-           "--no-picture", "--model", "shrec16_partial", "--refine", refine]
     group = "match: python -m canon match, one SHREC'16 cut -> null, --refine none vs partial"
-    _time_command(benchmark, group, cmd, refine, "none", "ratio_vs_nearest")
-    from data_tools.io import read_mesh
+    _time_match(benchmark, group, a, b, pair_dir / f"shrec16_{refine}",
+                ["--model", "shrec16_partial", "--refine", refine], refine, "none",
+                "ratio_vs_nearest")
 
-    assert np.load(out / "map.npy").shape == (len(read_mesh(a)[0]),)
+
+@pytest.mark.parametrize("adapt", ["0", "60"])
+def test_adapted_match_of_a_faust_r_pair(benchmark, adapt, pair_dir):
+    """One ``python -m canon match A B --model synthetic_dn --adapt STEPS`` run, whole, on
+    the FAUST_r pair: nearest neighbours of the shipped network (``0``) against 60 steps of
+    test-time adaptation of its output layer on the pair (``canon.matching.adapt``, the
+    default sizes). The adapted row's ``extra_info`` holds ``ratio_vs_nearest``."""
+    a, b = _faust_pair(pair_dir)
+    group = "match: python -m canon match, one FAUST_r pair, synthetic_dn, --adapt 0 vs 60"
+    _time_match(benchmark, group, a, b, pair_dir / f"adapt_{adapt}",
+                ["--model", "synthetic_dn", "--adapt", adapt], adapt, "0", "ratio_vs_nearest")

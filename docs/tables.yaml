@@ -383,6 +383,13 @@ reports:
     path: docs/results/synthetic_dn_zoomout
     data: faust_r
     args: --checkpoint canon/models/synthetic_dn.pt --refine zoomout
+  synthetic_dn_adapt:
+    path: docs/results/synthetic_dn_adapt
+    data: faust_r
+    args: --checkpoint canon/models/synthetic_dn.pt --adapt 60
+  synthetic_dn_adapt_zoomout:   # the maps of synthetic_dn_adapt (--save-maps), re-scored with ZoomOut
+    path: docs/results/synthetic_dn_adapt_zoomout
+    data: faust_r
   synthetic_dn_so3:
     path: docs/results/synthetic_dn_so3
     data: faust_r
@@ -440,7 +447,7 @@ tables:
       - ["[`synthetic`](canon/models/synthetic.md)", "humans, any rotation, any units; never saw FAUST_r", "{synthetic_frame:mean}", "{synthetic_frame_zoomout:mean}", "{synthetic_frame:flip_rate}"]
       - ["[`faust_r_dn`](canon/models/faust_r_dn.md)", "meshes, any rotation, any units (DiffusionNet; most accurate)", "**{faust_r_dn:mean}**", "**{faust_r_dn_zoomout:mean}**", "{faust_r_dn:flip_rate}"]
       - ["[`faust_r_dn_xyz`](canon/models/faust_r_dn_xyz.md)", "as `faust_r`; DiffusionNet, best on clouds", "{faust_r_dn_xyz:mean}", "{faust_r_dn_xyz_zoomout:mean}", "{faust_r_dn_xyz:flip_rate}"]
-      - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "as `faust_r_dn`; never saw FAUST_r", "{synthetic_dn:mean}", "{synthetic_dn_zoomout:mean}", "{synthetic_dn:flip_rate}"]
+      - ["[`synthetic_dn`](canon/models/synthetic_dn.md)", "as `faust_r_dn`; never saw FAUST_r", "{synthetic_dn:mean}; `--adapt 60`: **{synthetic_dn_adapt:mean}**", "{synthetic_dn_zoomout:mean}; adapted: **{synthetic_dn_adapt_zoomout:mean}**", "{synthetic_dn:flip_rate}"]
   frame_rotation:
     file: docs/matching.md
     header: [model, "upright, no 3D frame", upright, "turned about y (`--rotate up`)", "rotated on SO(3) (`--rotate so3`)", "flip rate, SO(3)", "SO(3), no 3D frame"]
@@ -476,6 +483,14 @@ tables:
     rows:
       - ["WKS (`dn_inputs: wks`, the default)", "**{dn_abl_full_s0:mean}**", "as upright: the input is intrinsic (the shipped WKS models score the same both ways)", "not measured (the shipped WKS models: 5 to 10 times their meshes' error)", "{dn_abl_full_s0:flip_rate}", "`dn_abl_full_s0/`"]
       - ["xyz with random SO(3) training turns (`--set dn_inputs=xyz`)", "{dn_xyz_s0:mean}", "{dn_xyz_s0_so3:mean}", "{dn_xyz_s0_cloud:mean}", "{dn_xyz_s0:flip_rate} / {dn_xyz_s0_so3:flip_rate} / {dn_xyz_s0_cloud:flip_rate}", "`dn_xyz_s0/`, `dn_xyz_s0_so3/`, `dn_xyz_s0_cloud/`"]
+  adapt:
+    file: docs/matching.md
+    header: ["`synthetic_dn`, FAUST_r test (380 pairs)", mean, median, flip rate, report]
+    rows:
+      - ["nearest neighbour", "{synthetic_dn:mean}", "{synthetic_dn:median}", "{synthetic_dn:flip_rate}", "`synthetic_dn/`"]
+      - ["+ ZoomOut (its own 100:150:10)", "{synthetic_dn_zoomout:mean}", "{synthetic_dn_zoomout:median}", "{synthetic_dn_zoomout:flip_rate}", "`synthetic_dn_zoomout/`"]
+      - ["`--adapt 60`, then nearest neighbour", "**{synthetic_dn_adapt:mean}**", "{synthetic_dn_adapt:median}", "{synthetic_dn_adapt:flip_rate}", "`synthetic_dn_adapt/`"]
+      - ["`--adapt 60`, + ZoomOut (100:150:10)", "**{synthetic_dn_adapt_zoomout:mean}**", "{synthetic_dn_adapt_zoomout:median}", "{synthetic_dn_adapt_zoomout:flip_rate}", "`synthetic_dn_adapt_zoomout/`"]
   dn_cloud_aug:
     file: docs/diffusionnet.md
     header: [FAUST_r test, meshes, "point clouds (`--points 5000`)", "clouds: flip rate", reports]
@@ -517,6 +532,8 @@ tables:
     rows:
       - [nearest neighbour, "**{synthetic_dn:mean}**", "{synthetic_dn:median}", "{synthetic_dn:flip_rate}", "{synthetic_dn:geodesics_method}", "`docs/results/synthetic_dn/`"]
       - ["+ ZoomOut (`--refine zoomout`: its own 100:150:10)", "**{synthetic_dn_zoomout:mean}**", "{synthetic_dn_zoomout:median}", "{synthetic_dn_zoomout:flip_rate}", "{synthetic_dn_zoomout:geodesics_method}", "`docs/results/synthetic_dn_zoomout/`"]
+      - ["test-time adaptation (`--adapt 60`), nearest neighbour", "**{synthetic_dn_adapt:mean}**", "{synthetic_dn_adapt:median}", "{synthetic_dn_adapt:flip_rate}", "{synthetic_dn_adapt:geodesics_method}", "`docs/results/synthetic_dn_adapt/`"]
+      - ["`--adapt 60` + ZoomOut (100:150:10)", "**{synthetic_dn_adapt_zoomout:mean}**", "{synthetic_dn_adapt_zoomout:median}", "{synthetic_dn_adapt_zoomout:flip_rate}", "{synthetic_dn_adapt_zoomout:geodesics_method}", "`docs/results/synthetic_dn_adapt_zoomout/`"]
       - ["nearest neighbour, each shape rotated on SO(3) (`--rotate so3`)", "{synthetic_dn_so3:mean}", "{synthetic_dn_so3:median}", "{synthetic_dn_so3:flip_rate}", "{synthetic_dn_so3:geodesics_method}", "`docs/results/synthetic_dn_so3/`"]
       - ["+ ZoomOut, rotated on SO(3)", "{synthetic_dn_so3_zoomout:mean}", "{synthetic_dn_so3_zoomout:median}", "{synthetic_dn_so3_zoomout:flip_rate}", "{synthetic_dn_so3_zoomout:geodesics_method}", "`docs/results/synthetic_dn_so3_zoomout/`"]
       - ["nearest neighbour, each shape scaled by 0.2–5 (`--scale 0.2:5`)", "{synthetic_dn_scale:mean}", "{synthetic_dn_scale:median}", "{synthetic_dn_scale:flip_rate}", "{synthetic_dn_scale:geodesics_method}", "`docs/results/synthetic_dn_scale/`"]

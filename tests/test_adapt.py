@@ -102,3 +102,29 @@ def test_evaluate_adapt_writes_the_method_and_refuses_rotation(tmp_path):
         main(["--checkpoint", "faust_r_dn", "--data", str(data), "--max-pairs", "2",
               "--adapt", "3", "--rotate", "so3", "--out", str(tmp_path / "s"),
               "--no-progress"])
+
+
+def test_canon_match_adapt_equals_the_function_and_refuses_a_pointnet(tmp_path, pair, capsys):
+    """``canon match --adapt STEPS``: the map of :func:`adapted_map` at those steps; a
+    PointNet model is refused by name."""
+    from canon.cli.match import main
+    from canon.matching.adapt import adapted_map
+    from data_tools.io import write_mesh
+
+    x, y, _ = pair
+    write_mesh(tmp_path / "x.off", x.points, x.faces)
+    write_mesh(tmp_path / "y.off", y.points, y.faces)
+    argv = [str(tmp_path / "x.off"), str(tmp_path / "y.off"), "--model", "faust_r_dn",
+            "--no-picture", "--out", str(tmp_path / "m"), "--adapt", "4"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "after test-time adaptation of each pair: 4 Adam steps" in out and "adapt " in out
+    from data_tools.io import read_mesh
+
+    PX, FX = read_mesh(tmp_path / "x.off")[:2]
+    PY, FY = read_mesh(tmp_path / "y.off")[:2]
+    want = adapted_map(load_model("faust_r_dn"), PX, PY, FX, FY, AdaptConfig(steps=4))
+    np.testing.assert_array_equal(np.load(tmp_path / "m" / "map.npy"), want)
+    assert main(argv[:2] + ["--model", "faust_r", "--no-picture", "--out",
+                            str(tmp_path / "p"), "--adapt", "4"]) == 2
+    assert "not a DiffusionNet model" in capsys.readouterr().err

@@ -69,8 +69,7 @@ from data_tools.io import ShapeFileError
 from .. import checkpoint, config, models
 from ..checkpoint import CheckpointError
 from ..command import run_command
-from ..matching.inputs import (AXES, SHAPE_FORMATS, Input, MatchError, lift_map, prepare_input,
-                               up_axis_warning)
+from ..matching.inputs import AXES, Input, MatchError, lift_map, prepare_input, up_axis_warning
 from ..geometry import normalization
 from ..matching.neighbors import (CSLS_K, SEARCHES, csls_neighbors, nearest_neighbors,
                                   nearest_neighbors_numpy)
@@ -78,8 +77,8 @@ from ..matching.refine import REFINES
 from ..nets import numpy_forward
 from ..nets.intrinsic_frame import UNSURE_RESIDUAL
 from .match_files import unique_names as _unique_names
-from .match_files import (write_map, write_output as _write_output, write_pairs_list,
-                          write_shape_records, write_views)
+from .match_files import (collect_pairs, write_map, write_output as _write_output,
+                          write_pairs_list, write_shape_records, write_views)
 
 #: a run's nearest-neighbour searches use NumPy up to this many distances in all (n_x * n_y
 #: summed over pairs; ~8 FAUST_r pairs), numba's faster kernel beyond (it costs an import)
@@ -88,64 +87,6 @@ NUMPY_NN_WORK = 200_000_000
 BACKENDS = ("auto", "numpy", "torch")
 #: ``auto`` embeds with NumPy (no torch import) for runs of at most this many distinct shapes
 NUMPY_MAX_SHAPES = 16
-
-
-# ----------------------------------------------------------------------------- pairs
-
-def _shape_files(folder: Path) -> list[Path]:
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SHAPE_FORMATS)
-    if not files:
-        raise MatchError(f"{folder}: no shape files ({', '.join(SHAPE_FORMATS)})")
-    return files
-
-
-def _find(name: str, root: Path, listfile: Path, lineno: int) -> Path:
-    for cand in [Path(name), root / name] + [root / (name + ext) for ext in SHAPE_FORMATS]:
-        if cand.is_file():
-            return cand
-    raise MatchError(f"{listfile}:{lineno}: no shape file {name!r} (looked in {root}, "
-                     f"with the extensions {', '.join(SHAPE_FORMATS)})")
-
-
-def read_pairs(listfile, root=None) -> list[tuple[Path, Path]]:
-    """``SOURCE TARGET`` per line (``#`` comments, blank lines skipped); names are paths,
-    relative ones against ``root`` (default: the list's folder), the extension optional."""
-    listfile = Path(listfile)
-    if not listfile.is_file():
-        raise MatchError(f"{listfile}: no such pairs file")
-    root = Path(root) if root else listfile.parent
-    pairs = []
-    for lineno, line in enumerate(listfile.read_text().splitlines(), 1):
-        parts = line.split("#", 1)[0].split()
-        if not parts:
-            continue
-        if len(parts) != 2:
-            raise MatchError(f"{listfile}:{lineno}: expected 'SOURCE TARGET', got {line.strip()!r}")
-        pairs.append((_find(parts[0], root, listfile, lineno), _find(parts[1], root, listfile, lineno)))
-    if not pairs:
-        raise MatchError(f"{listfile}: no pairs")
-    return pairs
-
-
-def collect_pairs(paths, pairs_file=None, root=None) -> list[tuple[Path, Path]]:
-    """The pairs a command line asks for (see the module docstring)."""
-    paths = [Path(p) for p in paths]
-    if pairs_file:
-        if paths:
-            raise MatchError("give either --pairs LIST or SOURCE TARGET, not both")
-        return read_pairs(pairs_file, root)
-    if len(paths) == 1 and paths[0].is_dir():
-        files = _shape_files(paths[0])
-        return [(a, b) for a in files for b in files if a != b]
-    if len(paths) == 2 and paths[0].is_dir() and paths[1].is_dir():
-        return [(a, b) for a in _shape_files(paths[0]) for b in _shape_files(paths[1])
-                if a.resolve() != b.resolve()]
-    if len(paths) == 2:
-        for p in paths:
-            if p.is_dir():
-                raise MatchError(f"{p}: a folder; give two files, two folders, or one folder")
-        return [(paths[0], paths[1])]
-    raise MatchError("give SOURCE TARGET (files), one or two folders, or --pairs LIST.txt")
 
 
 # ----------------------------------------------------------------------------- matching
@@ -161,20 +102,21 @@ def _requested_backend(backend: str | None) -> str:
     return backend
 
 
-def choose_backend(backend: str | None, *, refine: str = "none", n_shapes: int | None = None) -> str:
+def choose_backend(backend: str | None, *, refine: str = "none", n_shapes: int | None = None,
+                   adapt: bool = False) -> str:
     """``"numpy"`` or ``"torch"``: the runtime that embeds the shapes of a run.
 
     ``backend``: ``"numpy"`` / ``"torch"`` force it; ``"auto"`` or None (then
     ``$CANON_BACKEND``, default ``auto``) gives torch when the run refines with ZoomOut (its
     maps stay exactly those of ``canon.match(..., refine="zoomout")``; the eigenproblems
-    dominate such a run anyway), when torch is imported already (nothing left to save), or
+    dominate such a run anyway) or adapts the network to each pair (``adapt``), when torch is imported already (nothing left to save), or
     for more than :data:`NUMPY_MAX_SHAPES` distinct shapes (where torch's forward, a little
     faster, pays for its import); NumPy (:mod:`canon.nets.numpy_forward`, no torch import)
     otherwise."""
     backend = _requested_backend(backend)
     if backend != "auto":
         return backend
-    if refine != "none" or "torch" in sys.modules:
+    if refine != "none" or adapt or "torch" in sys.modules:
         return "torch"
     if n_shapes is not None and n_shapes > NUMPY_MAX_SHAPES:
         return "torch"
@@ -197,11 +139,15 @@ class Matcher:
     def __init__(self, model_spec: str = "faust_r", *, up: str | None = None,
                  rescale: bool = False, refine: str = "none", schedule=None,
                  backend: str | None = None, n_shapes: int | None = None,
-                 search: str = "nn", intrinsic_frame: bool = True):
+                 search: str = "nn", intrinsic_frame: bool = True, adapt=None):
         self.model_spec = model_spec
         self.model_path = checkpoint.resolve_model(model_spec)
         forced = _requested_backend(backend) == "numpy"
-        self.backend = choose_backend(backend, refine=refine, n_shapes=n_shapes)
+        self.backend = choose_backend(backend, refine=refine, n_shapes=n_shapes,
+                                      adapt=adapt is not None)
+        if adapt is not None and self.backend == "numpy":
+            raise MatchError("--adapt fine-tunes the network on each pair: it needs torch "
+                             "(--backend torch or auto)")
         self.notes = []
         self.model = None
         if self.backend == "numpy":
@@ -230,6 +176,12 @@ class Matcher:
             self.model = load_model(self.model_path)
         if not intrinsic_frame:         # --no-intrinsic-frame: the inputs as they are
             self.model.intrinsic_frame = None
+        #: test-time adaptation (canon.matching.adapt.AdaptConfig) of each pair, or None
+        self.adapt = adapt
+        if adapt is not None and getattr(self.model, "backbone", None) != "diffusionnet":
+            raise MatchError(f"--adapt: {model_spec} is not a DiffusionNet model")
+        if adapt is not None and search != "nn":
+            raise MatchError("--adapt reads maps by nearest neighbours (--search nn)")
         #: the Marin baseline (canon.nets.marin.MarinNet): no per-shape embedding, a map per pair
         self.pairwise = bool(getattr(self.model, "pairwise", False))
         if self.pairwise and self.model.stage == "basis":
@@ -269,7 +221,7 @@ class Matcher:
                                  self.own)
         self.methods: dict[tuple, str] = {}     # (source, target) -> "zoomout" / "partial"
         self.shapes: dict[Path, Input] = {}
-        self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0}
+        self.times = {"read": 0.0, "embed": 0.0, "match": 0.0, "refine": 0.0, "adapt": 0.0}
         self._nn_work = 0
         self._towards: dict[tuple, np.ndarray] = {}     # scale_from "target": X's Φ per Y
 
@@ -342,7 +294,7 @@ class Matcher:
                       "maps clouds far worse than meshes (its card): give the mesh, or use "
                       "faust_r_dn_xyz or a PointNet model",
                       file=sys.stderr)
-            if not self.pairwise:       # the Marin baseline embeds inside match()
+            if not self.pairwise and self.adapt is None:   # those embed inside match()
                 t = time.perf_counter()
                 s.phi = self.embed(s.P, faces=s.Fk)
                 self.times["embed"] += time.perf_counter() - t
@@ -410,6 +362,12 @@ class Matcher:
             from ..baselines.marin import match as marin_match  # torch: the Marin baseline
 
             m = marin_match(x.P, y.P, self.model)
+        elif self.adapt is not None:
+            from ..matching.adapt import adapted_map  # torch: the adaptation
+
+            m = adapted_map(self.model, x.P, y.P, x.Fk, y.Fk, self.adapt)
+            self.times["adapt"] += time.perf_counter() - t
+            t = time.perf_counter()
         else:
             m = self._search(self._phi_towards(x, y), y.phi)
         self.times["match"] += time.perf_counter() - t
@@ -457,6 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--schedule", help="refinement K0:K1:STEP (default: the model's own for the "
                                        "method where it records one, else 20:100:10 for two "
                                        "full shapes, 15:100:5 for a part)")
+    ap.add_argument("--adapt", type=int, default=0, metavar="STEPS",
+                    help="test-time adaptation: fine-tune a copy of a DiffusionNet model for "
+                         "STEPS steps on each pair's unlabelled functional-map losses, then "
+                         "match (canon.matching.adapt; docs/matching.md; default 0, off)")
     ap.add_argument("--search", choices=SEARCHES, default="nn",
                     help="how the map is read from the embeddings: nn, nearest neighbours "
                          "(default, the paper's); csls, nearest neighbours with hubs "
@@ -521,7 +483,8 @@ def run(args) -> dict:
     tm = matcher.times
     total = time.perf_counter() - t0
     print(f"time: model {t_model:.2f} s, read {tm['read']:.2f} s, embed {tm['embed']:.2f} s, "
-          f"match {tm['match']:.2f} s" + (f", refine {tm['refine']:.2f} s" if args.refine != "none" else "")
+          f"match {tm['match']:.2f} s" + (f", adapt {tm['adapt']:.2f} s" if args.adapt else "")
+          + (f", refine {tm['refine']:.2f} s" if args.refine != "none" else "")
           + (f", pictures {t_pic:.2f} s" if picture or args.html else "") + f"; total {total:.2f} s")
     return {"pairs": rows, "backend": matcher.backend,
             "times": {**tm, "model": t_model, "pictures": t_pic, "total": total}}
@@ -540,13 +503,26 @@ def _parse_schedule(text: str | None):
         raise MatchError(str(e)) from None
 
 
+def _adapt_config(args):
+    """The AdaptConfig of ``--adapt STEPS`` (None without it)."""
+    if not args.adapt:
+        return None
+    from ..matching.adapt import AdaptConfig  # torch: only to adapt
+
+    try:
+        return AdaptConfig(steps=args.adapt)
+    except ValueError as e:
+        raise MatchError(f"--adapt: {e}") from None
+
+
 def _load_matcher(args, schedule, n_shapes: int) -> "Matcher":
     """The :class:`Matcher` the command line asks for; a checkpoint that cannot be read
     raises MatchError."""
     try:
         return Matcher(args.model, up=args.up, rescale=args.rescale, refine=args.refine,
                        schedule=schedule, backend=args.backend, n_shapes=n_shapes,
-                       search=args.search, intrinsic_frame=not args.no_intrinsic_frame)
+                       search=args.search, intrinsic_frame=not args.no_intrinsic_frame,
+                       adapt=_adapt_config(args))
     except CheckpointError as e:
         raise MatchError(str(e)) from None
 
@@ -556,9 +532,14 @@ def _print_method(args, matcher: "Matcher") -> None:
     for note in matcher.notes:
         print(f"note: {note}", file=sys.stderr)
     print(f"model: {matcher.describe()}")
-    how = (matcher.model.describe() if matcher.pairwise else
-           "nearest neighbours in embedding space" + (
-               f", hubs penalised (CSLS, k = {CSLS_K})" if args.search == "csls" else ""))
+    if matcher.adapt is not None:
+        from ..matching.adapt import describe_adapt  # torch: only to adapt
+
+        how = describe_adapt(matcher.adapt)
+    else:
+        how = (matcher.model.describe() if matcher.pairwise else
+               "nearest neighbours in embedding space" + (
+                   f", hubs penalised (CSLS, k = {CSLS_K})" if args.search == "csls" else ""))
     if args.refine != "none":
         from ..matching.refine import describe_refine  # scipy: only for ZoomOut
 

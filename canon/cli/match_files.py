@@ -1,4 +1,5 @@
-"""The files ``canon match`` writes for each run, and their names: a pair's map (``map.npy``,
+"""The files ``canon match`` reads and writes: the pairs a command line names (two files, one
+or two folders, a ``--pairs`` list); for each run, a pair's map (``map.npy``,
 ``map.txt``), picture (``match.png``) and page (``--html``), ``pairs.csv`` (the pairs of a run
 of several) and ``shapes.json``, what was done to each input shape before it was embedded.
 Every file is written whole or not at all."""
@@ -13,9 +14,69 @@ import numpy as np
 
 from data_tools.cache import atomic_write_bytes
 
+from ..matching.inputs import SHAPE_FORMATS, MatchError
 from ..pictures.html_view import write_html
 from ..pictures.render import write_picture
 
+
+def _shape_files(folder: Path) -> list[Path]:
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in SHAPE_FORMATS)
+    if not files:
+        raise MatchError(f"{folder}: no shape files ({', '.join(SHAPE_FORMATS)})")
+    return files
+
+
+def _find(name: str, root: Path, listfile: Path, lineno: int) -> Path:
+    for cand in [Path(name), root / name] + [root / (name + ext) for ext in SHAPE_FORMATS]:
+        if cand.is_file():
+            return cand
+    raise MatchError(f"{listfile}:{lineno}: no shape file {name!r} (looked in {root}, "
+                     f"with the extensions {', '.join(SHAPE_FORMATS)})")
+
+
+def read_pairs(listfile, root=None) -> list[tuple[Path, Path]]:
+    """``SOURCE TARGET`` per line (``#`` comments, blank lines skipped); names are paths,
+    relative ones against ``root`` (default: the list's folder), the extension optional."""
+    listfile = Path(listfile)
+    if not listfile.is_file():
+        raise MatchError(f"{listfile}: no such pairs file")
+    root = Path(root) if root else listfile.parent
+    pairs = []
+    for lineno, line in enumerate(listfile.read_text().splitlines(), 1):
+        parts = line.split("#", 1)[0].split()
+        if not parts:
+            continue
+        if len(parts) != 2:
+            raise MatchError(f"{listfile}:{lineno}: expected 'SOURCE TARGET', got {line.strip()!r}")
+        pairs.append((_find(parts[0], root, listfile, lineno), _find(parts[1], root, listfile, lineno)))
+    if not pairs:
+        raise MatchError(f"{listfile}: no pairs")
+    return pairs
+
+
+def collect_pairs(paths, pairs_file=None, root=None) -> list[tuple[Path, Path]]:
+    """The pairs a command line asks for (see the module docstring)."""
+    paths = [Path(p) for p in paths]
+    if pairs_file:
+        if paths:
+            raise MatchError("give either --pairs LIST or SOURCE TARGET, not both")
+        return read_pairs(pairs_file, root)
+    if len(paths) == 1 and paths[0].is_dir():
+        files = _shape_files(paths[0])
+        return [(a, b) for a in files for b in files if a != b]
+    if len(paths) == 2 and paths[0].is_dir() and paths[1].is_dir():
+        return [(a, b) for a in _shape_files(paths[0]) for b in _shape_files(paths[1])
+                if a.resolve() != b.resolve()]
+    if len(paths) == 2:
+        for p in paths:
+            if p.is_dir():
+                raise MatchError(f"{p}: a folder; give two files, two folders, or one folder")
+        return [(paths[0], paths[1])]
+    raise MatchError("give SOURCE TARGET (files), one or two folders, or --pairs LIST.txt")
+
+
+
+# ----------------------------------------------------------------------------- outputs
 
 def write_output(path: Path, data: bytes) -> None:
     """Every output file is written whole or not at all (temporary file + rename): a run

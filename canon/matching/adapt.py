@@ -52,13 +52,13 @@ class AdaptConfig:
     blocks before them are run once), with the soft maps between ``points`` random samples
     of each shape (None: every vertex)."""
 
-    steps: int = 15
-    lr: float = 1e-4
+    steps: int = 60
+    lr: float = 3e-3
     k: int = 30
     w_bij: float = 1.0
     w_orth: float = 1.0
     w_lap: float = 1e-3
-    blocks: int = 1
+    blocks: int = 0
     points: int | None = 2000
     seed: int = 0
 
