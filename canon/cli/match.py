@@ -145,9 +145,6 @@ class Matcher:
         forced = _requested_backend(backend) == "numpy"
         self.backend = choose_backend(backend, refine=refine, n_shapes=n_shapes,
                                       adapt=adapt is not None)
-        if adapt is not None and self.backend == "numpy":
-            raise MatchError("--adapt fine-tunes the network on each pair: it needs torch "
-                             "(--backend torch or auto)")
         self.notes = []
         self.model = None
         if self.backend == "numpy":
@@ -176,12 +173,7 @@ class Matcher:
             self.model = load_model(self.model_path)
         if not intrinsic_frame:         # --no-intrinsic-frame: the inputs as they are
             self.model.intrinsic_frame = None
-        #: test-time adaptation (canon.matching.adapt.AdaptConfig) of each pair, or None
-        self.adapt = adapt
-        if adapt is not None and getattr(self.model, "backbone", None) != "diffusionnet":
-            raise MatchError(f"--adapt: {model_spec} is not a DiffusionNet model")
-        if adapt is not None and search != "nn":
-            raise MatchError("--adapt reads maps by nearest neighbours (--search nn)")
+        self.adapt = self._check_adapt(adapt, search)     # test-time adaptation, or None
         #: the Marin baseline (canon.nets.marin.MarinNet): no per-shape embedding, a map per pair
         self.pairwise = bool(getattr(self.model, "pairwise", False))
         if self.pairwise and self.model.stage == "basis":
@@ -239,6 +231,18 @@ class Matcher:
         forward = "NumPy, torch-free" if self.backend == "numpy" else "torch"
         return (f"{self.model_spec} ({self.model_path}; k = {cfg.k}, normalize = {cfg.normalize},"
                 f" up axis {AXES[self.model_up]}; forward: {forward})")
+
+    def _check_adapt(self, adapt, search: str):
+        """``adapt`` (a canon.matching.adapt.AdaptConfig of each pair, or None) once the
+        backend, the model and the search allow it."""
+        if adapt is not None and self.backend == "numpy":
+            raise MatchError("--adapt fine-tunes the network on each pair: it needs torch "
+                             "(--backend torch or auto)")
+        if adapt is not None and getattr(self.model, "backbone", None) != "diffusionnet":
+            raise MatchError(f"--adapt: {self.model_spec} is not a DiffusionNet model")
+        if adapt is not None and search != "nn":
+            raise MatchError("--adapt reads maps by nearest neighbours (--search nn)")
+        return adapt
 
     @property
     def is_diffusionnet(self) -> bool:

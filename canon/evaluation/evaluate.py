@@ -49,8 +49,9 @@ from .metrics import flip_score, geodesic_errors, largest_finite
 from .partial import main as partial_main
 from .perturb import (PERTURB_ROTATIONS, Perturbation, Remeshing, Resampling, remesh_floor,
                       sampling_floor)
-from .protocol import (canon_version, check_map, embedder, matcher_args,
-                       pair_groupings, pair_key, save_maps, select_pairs)
+from .protocol import (add_adapt_arguments, adapted_matcher_args, canon_version, check_map,
+                       embedder, matcher_args, pair_groupings, pair_key, save_maps,
+                       select_pairs)
 from .report import EVAL_POINTS, PAIRING, PairResult, Report, write_report
 
 
@@ -412,15 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perturb-seed", type=int, default=0,
                    help="seed of --rotate / --scale, of the --points start vertex and of the "
                         "--remesh vertex order (each shape's draw also depends on its name)")
-    p.add_argument("--adapt", type=int, default=0, metavar="STEPS",
-                   help="test-time adaptation: fine-tune a copy of the network (DiffusionNet) "
-                        "for STEPS steps on each pair's unlabelled functional-map losses "
-                        "before matching it (canon.matching.adapt; default 0, off)")
-    p.add_argument("--adapt-lr", type=float, default=None, metavar="LR",
-                   help="with --adapt: its Adam rate (default canon.matching.adapt's)")
-    p.add_argument("--adapt-blocks", type=int, default=None, metavar="N",
-                   help="with --adapt: how many of the last diffusion blocks it trains, with "
-                        "the output layer (default canon.matching.adapt's)")
+    add_adapt_arguments(p)
     p.add_argument("--device", default="cpu", help="device for the model")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--protocol", choices=("auto", "samples", "partial"), default="auto",
@@ -483,24 +476,6 @@ def _parse_scale(text: str) -> tuple:
     if not (0 < lo <= hi):
         raise ValueError(f"--scale {text!r}: need 0 < LO <= HI")
     return (lo, hi)
-
-
-def _adapt_args(model, args, perturb) -> dict:
-    """:func:`evaluate` keywords for ``--adapt``: maps by test-time adaptation of each pair
-    (:func:`canon.matching.adapt.adapted_map`)."""
-    from ..matching.adapt import AdaptConfig, adapted_map, describe_adapt
-
-    if args.search != "nn":
-        raise ValueError("--adapt reads maps by nearest neighbours (--search nn)")
-    if perturb.active:
-        raise ValueError("--adapt: --rotate / --scale are not applied to adapted maps")
-    given = {"lr": args.adapt_lr, "blocks": args.adapt_blocks}
-    config = AdaptConfig(steps=args.adapt, **{k: v for k, v in given.items() if v is not None})
-
-    def map_fn(x, y):
-        return adapted_map(model, x.points, y.points, x.faces, y.faces, config)
-
-    return {"map_fn": map_fn, "map_method": describe_adapt(config)}
 
 
 def check_frame(model, ds, allow: bool = False) -> list[str]:
@@ -581,8 +556,11 @@ def main(argv=None) -> int:
                 up = "xyz"[model.config.up_axis]
             perturb = Perturbation(args.rotate, _parse_scale(args.scale), args.perturb_seed,
                                    "xyz".index(up) if up in ("x", "y", "z") else 1)
+            if args.adapt and (args.search != "nn" or perturb.active):
+                raise ValueError("--adapt reads maps by nearest neighbours of the shapes as "
+                                 "they are: not with --search csls, --rotate or --scale")
             how = (matcher_args(model, args.search, args.csls_k) if args.adapt == 0 else
-                   _adapt_args(model, args, perturb))
+                   adapted_matcher_args(model, args.adapt, args.adapt_lr, args.adapt_blocks))
             report = evaluate(ds, args.split, **how,
                               max_pairs=args.max_pairs, keep_maps=keep,
                               progress=not args.no_progress, refine=refine, perturb=perturb,

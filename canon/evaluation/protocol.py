@@ -157,3 +157,35 @@ def matcher_args(model, search: str = "nn", k: int = CSLS_K) -> dict:
     if search != "nn":
         out.update(search=search, csls_k=k)
     return out
+
+
+def add_adapt_arguments(parser) -> None:
+    """``--adapt STEPS``, ``--adapt-lr``, ``--adapt-blocks`` (test-time adaptation of each
+    pair, :mod:`canon.matching.adapt`) on an evaluation command line."""
+    parser.add_argument("--adapt", type=int, default=0, metavar="STEPS",
+                        help="test-time adaptation: fine-tune a copy of the network "
+                             "(DiffusionNet) for STEPS steps on each pair's unlabelled "
+                             "functional-map losses before matching it (canon.matching.adapt; "
+                             "default 0, off)")
+    parser.add_argument("--adapt-lr", type=float, default=None, metavar="LR",
+                        help="with --adapt: its Adam rate (default canon.matching.adapt's)")
+    parser.add_argument("--adapt-blocks", type=int, default=None, metavar="N",
+                        help="with --adapt: how many of the last diffusion blocks it trains, "
+                             "with the output layer (default canon.matching.adapt's)")
+
+
+def adapted_matcher_args(model, steps: int, lr: float | None = None,
+                         blocks: int | None = None) -> dict:
+    """:func:`evaluate` keywords for maps by test-time adaptation of each pair
+    (:func:`canon.matching.adapt.adapted_map`, ``steps`` steps; ``lr`` / ``blocks`` None:
+    :class:`~canon.matching.adapt.AdaptConfig`'s defaults): ``{"map_fn", "map_method"}``."""
+    # torch: only once a model is loaded
+    from ..matching.adapt import AdaptConfig, adapted_map, describe_adapt
+
+    given = {"lr": lr, "blocks": blocks}
+    config = AdaptConfig(steps=steps, **{k: v for k, v in given.items() if v is not None})
+
+    def map_fn(x, y):
+        return adapted_map(model, x.points, y.points, x.faces, y.faces, config)
+
+    return {"map_fn": map_fn, "map_method": describe_adapt(config)}
